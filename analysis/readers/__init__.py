@@ -1,0 +1,82 @@
+"""Point-cloud readers: LAS/LAZ (and COPC), E57, PLY, PCD and XYZ-like text files.
+
+``read_cloud(path)`` sniffs the format from the file's content (the extension only breaks
+ties between text dialects) and returns a :class:`Cloud`: float64 (N, 3) coordinates in the
+file's own frame F0 (spec section 0) with the non-finite points already dropped and counted.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from analysis.errors import EmptyCloudError, UnsupportedFormatError
+from analysis.readers._common import Cloud, CloudMetadata, finish
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+FORMATS = ("las", "e57", "ply", "pcd", "xyz")
+
+__all__ = ["Cloud", "CloudMetadata", "read_cloud", "sniff_format", "FORMATS"]
+
+
+def sniff_format(path: str | Path) -> str:
+    """Name the reader for ``path`` from its first bytes.
+
+    Returns one of ``FORMATS``. Raises :class:`EmptyCloudError` for an empty file and
+    :class:`UnsupportedFormatError` when no reader recognises the content.
+    """
+    path = Path(path)
+    with open(path, "rb") as fh:
+        head = fh.read(4096)
+    if not head:
+        raise EmptyCloudError(f"{path.name} is empty (0 bytes): upload the point cloud file itself.")
+    if head[:4] == b"LASF":
+        return "las"
+    if head[:8] == b"ASTM-E57":
+        return "e57"
+    if head[:3] == b"ply" and head[3:4] in (b"\n", b"\r", b" ", b"\t"):
+        return "ply"
+    from analysis.readers._pcd import looks_like_pcd
+    from analysis.readers._ascii import looks_like_xyz
+
+    if looks_like_pcd(head):
+        return "pcd"
+    if looks_like_xyz(head):
+        return "xyz"
+    raise UnsupportedFormatError(
+        f"{path.name} is not a point cloud format this product reads "
+        "(LAS/LAZ/COPC, E57, PLY, PCD, or XYZ/TXT/CSV/PTS text with x y z columns)."
+    )
+
+
+def read_cloud(path: str | Path, *, chunk_points: int = 2_000_000) -> Cloud:
+    """Read a point cloud file.
+
+    Parameters
+    ----------
+    path : path of the file.
+    chunk_points : points decoded per chunk for the formats read incrementally.
+
+    Returns
+    -------
+    Cloud with ``points`` float64 (N, 3), metres (or the file's units, see metadata),
+    finite only; ``metadata.dropped_nonfinite`` counts the removed ones.
+    """
+    path = Path(path)
+    fmt = sniff_format(path)
+    if fmt == "las":
+        from analysis.readers._las import read_las as reader
+    elif fmt == "e57":
+        from analysis.readers._e57 import read_e57 as reader
+    elif fmt == "ply":
+        from analysis.readers._ply import read_ply as reader
+    elif fmt == "pcd":
+        from analysis.readers._pcd import read_pcd as reader
+    else:
+        from analysis.readers._ascii import read_xyz as reader
+    points, meta = reader(path, chunk_points=chunk_points)
+    cloud = finish(points, meta, path)
+    logger.info("read %s: %d points (%s)", path.name, len(cloud.points), fmt)
+    return cloud

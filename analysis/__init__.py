@@ -1,0 +1,22 @@
+"""HBIM symmetry analysis of polygonal towers from point clouds (numpy/scipy/open3d only).
+
+Public surface: :func:`read_cloud`, :func:`analyze`, :class:`AnalysisParams`,
+:class:`Report` and the errors in :mod:`analysis.errors`.
+"""
+
+__version__ = "0.1.0"
+
+from analysis.errors import HBIMError  # noqa: E402
+from analysis.params import AnalysisParams  # noqa: E402
+from analysis.readers import read_cloud  # noqa: E402
+from analysis.results import Report  # noqa: E402
+
+
+def analyze(*args, **kwargs):
+    """See :func:`analysis.pipeline.analyze`."""
+    from analysis.pipeline import analyze as _analyze
+
+    return _analyze(*args, **kwargs)
+
+
+__all__ = ["__version__", "AnalysisParams", "HBIMError", "Report", "analyze", "read_cloud"]

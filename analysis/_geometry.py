@@ -1,0 +1,120 @@
+"""Small vectorised geometry helpers shared by the pipeline steps (internal)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+EZ = np.array([0.0, 0.0, 1.0])
+
+
+def unit(v: np.ndarray) -> np.ndarray:
+    """Normalise vectors along the last axis."""
+    v = np.asarray(v, dtype=np.float64)
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def rz(angle: float) -> np.ndarray:
+    """Active rotation (3, 3) by ``angle`` radians about +Z (R_Z of spec section 0)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rotation_to_z(v: np.ndarray) -> np.ndarray:
+    """Minimal rotation (3, 3) taking unit vector ``v`` (v_z > 0) to +Z, about ``v x Z``
+    (Rodrigues). Spec section 9."""
+    v = unit(v)
+    axis = np.cross(v, EZ)
+    s = np.linalg.norm(axis)
+    c = float(v @ EZ)
+    if s < 1e-15:
+        return np.eye(3)
+    k = axis / s
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + s * kx + (1 - c) * (kx @ kx)
+
+
+def plane_from_moments(n: float, s1: np.ndarray, s2: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+    """Least-squares (PCA) plane from the count ``n``, the coordinate sums ``s1`` (3,) and the
+    second-moment sums ``s2`` (3, 3). Returns (unit normal, d, centroid) with n.p + d = 0."""
+    c = s1 / n
+    cov = s2 / n - np.outer(c, c)
+    w, v = np.linalg.eigh(cov)
+    normal = v[:, 0]
+    return normal, float(-normal @ c), c
+
+
+def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+    """PCA plane of (M, 3) points: (unit normal, d, centroid). Centred before the product."""
+    c = points.mean(axis=0)
+    q = points - c
+    w, v = np.linalg.eigh(q.T @ q)
+    normal = v[:, 0]
+    return normal, float(-normal @ c), c
+
+
+def group_moments(points: np.ndarray, labels: np.ndarray, n_groups: int, shift: np.ndarray):
+    """Per-label count (G,), sums (G, 3) and second moments (G, 3, 3) of ``points - shift``
+    with bincount (one pass per moment, no loop over points or groups). Labels < 0 ignored."""
+    keep = labels >= 0
+    lab = labels[keep]
+    q = points[keep] - shift
+    count = np.bincount(lab, minlength=n_groups).astype(np.float64)
+    s1 = np.stack([np.bincount(lab, q[:, a], minlength=n_groups) for a in range(3)], axis=1)
+    s2 = np.empty((n_groups, 3, 3))
+    for a in range(3):
+        for b in range(a, 3):
+            s2[:, a, b] = s2[:, b, a] = np.bincount(lab, q[:, a] * q[:, b], minlength=n_groups)
+    return count, s1, s2
+
+
+def fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """PCA line of (K, 3) points: (mean point, unit direction with V_z > 0, RMS of the
+    orthogonal distances in metres)."""
+    c = points.mean(axis=0)
+    q = points - c
+    w, v = np.linalg.eigh(q.T @ q)
+    d = v[:, -1]
+    if d[2] < 0:
+        d = -d
+    perp = q - np.outer(q @ d, d)
+    rms = float(np.sqrt(np.mean(np.sum(perp**2, axis=1))))
+    return c, d, rms
+
+
+def line_at_z(p: np.ndarray, v: np.ndarray, z) -> np.ndarray:
+    """Point(s) of the line(s) (P, V) at height(s) z (Eq. 4). Broadcasts over leading axes."""
+    p = np.asarray(p)
+    v = np.asarray(v)
+    t = (np.asarray(z)[..., None] - p[..., 2:3]) / v[..., 2:3]
+    return p + t * v
+
+
+def line_plane(p: np.ndarray, v: np.ndarray, n: np.ndarray, d: float) -> np.ndarray:
+    """Intersection of the line (P, V) with the plane n.x + d = 0 (Eq. 10)."""
+    t = -(n @ p + d) / (n @ v)
+    return p + t * v
+
+
+def polygon_centroids(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Area centroids (K, 2) and signed areas (K,) of K polygons given as (K, N, 2) vertex
+    arrays in order (shoelace formula, Eq. 5)."""
+    x, y = xy[..., 0], xy[..., 1]
+    xn, yn = np.roll(x, -1, axis=-1), np.roll(y, -1, axis=-1)
+    cross = x * yn - xn * y
+    area = 0.5 * cross.sum(axis=-1)
+    cx = ((x + xn) * cross).sum(axis=-1) / (6 * area)
+    cy = ((y + yn) * cross).sum(axis=-1) / (6 * area)
+    return np.stack([cx, cy], axis=-1), area
+
+
+def wrap_deg(a):
+    """Wrap degrees to (-180, 180]."""
+    a = np.asarray(a, dtype=np.float64)
+    w = -((-a + 180.0) % 360.0 - 180.0)
+    return w if w.ndim else float(w)
+
+
+def circular_mean(angles: np.ndarray, weights: np.ndarray | None = None) -> float:
+    """Circular mean (radians) of angles (radians)."""
+    w = np.ones_like(angles) if weights is None else weights
+    return float(np.arctan2(np.sum(w * np.sin(angles)), np.sum(w * np.cos(angles))))

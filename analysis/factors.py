@@ -1,0 +1,102 @@
+"""The HBIM factors: axial (spec section 12, Eq. 19-23), wall panels' (section 13,
+Eq. 24-25) and wall edges' (section 14, Eq. 26-36)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from analysis._ransac import PlaneFit, ransac_plane
+from analysis._geometry import line_at_z
+
+LEAN_EPS_RAD = 1e-9
+DN_EPS_DEG = 1e-6
+
+
+def axial_factor(v: np.ndarray) -> dict:
+    """hz_deg, dv_deg, dl_mm_per_m of an axis direction ``v`` (3,) already turned by R_Z."""
+    vx, vy, vz = v
+    lean = np.arctan2(np.hypot(vx, vy), vz)
+    hz = None if lean < LEAN_EPS_RAD else float(np.degrees(np.arctan2(vx, vy)) % 360.0)
+    return {
+        "hz_deg": hz,
+        "dv_deg": float(np.degrees(np.arccos(np.clip(vz / np.linalg.norm(v), -1, 1)))),
+        "dl_mm_per_m": float(1000 * np.hypot(vx, vy) / vz),
+    }
+
+
+def panel_angles(normal: np.ndarray) -> tuple[float, float | None]:
+    """(dn_deg, ds_deg) of a PCSE plane normal (3,) oriented with N_z > 0 (Eq. 24-25 as
+    resolved: ds = 0 for a wall leaning inward with height)."""
+    n = normal if normal[2] > 0 else -normal
+    dn = float(np.degrees(np.arccos(np.clip(n[2] / np.linalg.norm(n), -1, 1))))
+    ds = None if dn < DN_EPS_DEG else float(np.degrees(np.arctan2(n[0], n[1])))
+    if ds is not None and ds <= -180.0:
+        ds += 360.0
+    return dn, ds
+
+
+def _facing_pcse(normals: np.ndarray) -> np.ndarray:
+    # a PCSE wall plane is close to z_pcse = const: its normal is near +-z
+    return np.abs(normals[:, 2]) > np.cos(np.radians(30.0))
+
+
+def wall_panel_fit(pts: np.ndarray, threshold: float, rng: np.random.Generator) -> PlaneFit:
+    """RANSAC + LS plane of one wall's PCSE points (M, 3); normal oriented N_z > 0."""
+    fit = ransac_plane(pts, threshold, rng, accept=_facing_pcse, min_inliers=10)
+    if fit and fit.normal[2] < 0:
+        fit = PlaneFit(normal=-fit.normal, d=-fit.d, inliers=fit.inliers, rms_m=fit.rms_m)
+    return fit
+
+
+@dataclass(frozen=True)
+class RefLine:
+    """z_ref(y) = d0 + d1 y (Eq. 26-27, no x term)."""
+
+    d0: float
+    d1: float
+
+    def __call__(self, y):
+        return self.d0 + self.d1 * np.asarray(y)
+
+
+def reference_line(n: float, sy: float, sz: float, syy: float, syz: float) -> RefLine:
+    """Least squares z = d0 + d1 y from the sums over all inliers of a segment."""
+    det = n * syy - sy * sy
+    d1 = (n * syz - sy * sz) / det
+    d0 = (sz - d1 * sy) / n
+    return RefLine(float(d0), float(d1))
+
+
+def edge_factors(p_card: np.ndarray, v_card: np.ndarray, ref: RefLine, y: float, n_sides: int,
+                 a: float, h: float) -> dict[str, np.ndarray]:
+    """Wall edges' factor of every wall at height ``y`` (verticalized frame).
+
+    p_card, v_card (N, 3): the actual edges in the cardinal frame, edge e between walls e and
+    e+1. Returns arrays (N,) keyed dl_m, dl_pct, dm_m, delta_deg, dz_left_m, dz_right_m."""
+    eta = np.arange(n_sides)
+    ang = 2 * np.pi * eta / n_sides
+    nn = np.stack([np.cos(ang), np.sin(ang), np.zeros(n_sides)], axis=1)
+    tt = np.stack([-np.sin(ang), np.cos(ang), np.zeros(n_sides)], axis=1)
+    f = line_at_z(p_card, v_card, np.full(n_sides, y))  # edge points at height y
+    right = f  # edge (eta, eta+1)
+    left = np.roll(f, 1, axis=0)  # edge (eta-1, eta)
+    centre = a * (2 * eta + 1) / 2
+    x_r = np.einsum("ij,ij->i", right, tt) + centre
+    x_l = np.einsum("ij,ij->i", left, tt) + centre
+    z_r = np.einsum("ij,ij->i", right, nn) - h
+    z_l = np.einsum("ij,ij->i", left, nn) - h
+    zr = float(ref(y))
+    g = h + zr
+    w = g * np.tan(np.pi / n_sides)
+    dl = (x_r - x_l) - 2 * w
+    dm = (x_r + x_l) / 2 - centre
+    return {
+        "dl_m": dl,
+        "dl_pct": 100 * np.abs(dl) / (2 * w),
+        "dm_m": dm,
+        "delta_deg": np.degrees(np.arctan(dm / g)),
+        "dz_left_m": z_l - zr,
+        "dz_right_m": z_r - zr,
+    }

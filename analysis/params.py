@@ -1,0 +1,72 @@
+"""Analysis parameters (spec section 1)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Sequence
+
+from analysis.errors import ParameterError
+
+MIN_SIDES, MAX_SIDES = 3, 64
+
+
+@dataclass(frozen=True)
+class AnalysisParams:
+    """Inputs of an analysis; defaults are the spec's (section 1).
+
+    ``segment_bounds`` None means ``auto``; otherwise the heights z_0 < ... < z_S (m, F0).
+    ``reference_radius`` None means auto (Eq. 4, rounded up to 0.5 m);
+    ``ransac_threshold`` None means auto (3x the robust noise, within [0.005, 0.10] m).
+    """
+
+    n_sides: int = 8
+    segment_bounds: tuple[float, ...] | None = None
+    reference_radius: float | None = None
+    cardinal_shift: int = 0
+    voxel_size: float = 0.01
+    ransac_threshold: float | None = None
+    section_spacing: float = 0.25
+    section_thickness: float = 0.05
+    seed: int = 0
+
+    def __post_init__(self):
+        if not isinstance(self.n_sides, int) or isinstance(self.n_sides, bool) or not MIN_SIDES <= self.n_sides <= MAX_SIDES:
+            raise ParameterError(f"n_sides must be an integer from {MIN_SIDES} to {MAX_SIDES}, got {self.n_sides!r}.")
+        if self.segment_bounds is not None:
+            b = tuple(float(z) for z in self.segment_bounds)
+            if len(b) < 2:
+                raise ParameterError("segment_bounds needs at least two heights (bottom and top of one segment), or 'auto'.")
+            if any(b2 <= b1 for b1, b2 in zip(b, b[1:])):
+                raise ParameterError(f"segment_bounds must increase strictly from bottom to top, got {list(b)}.")
+            object.__setattr__(self, "segment_bounds", b)
+        if self.reference_radius is not None and not self.reference_radius > 0:
+            raise ParameterError(f"reference_radius must be positive (metres), got {self.reference_radius!r}.")
+        if not isinstance(self.cardinal_shift, int) or not 0 <= self.cardinal_shift < self.n_sides:
+            raise ParameterError(
+                f"cardinal_shift must be an integer from 0 to n_sides-1 = {self.n_sides - 1}, got {self.cardinal_shift!r}."
+            )
+        if not 0 <= self.voxel_size <= 1.0:
+            raise ParameterError(f"voxel_size must be between 0 (off) and 1 m, got {self.voxel_size!r}.")
+        if self.ransac_threshold is not None and not 0.001 <= self.ransac_threshold <= 0.5:
+            raise ParameterError(f"ransac_threshold must be between 0.001 and 0.5 m, got {self.ransac_threshold!r}.")
+        if not 0.01 <= self.section_spacing <= 10:
+            raise ParameterError(f"section_spacing must be between 0.01 and 10 m, got {self.section_spacing!r}.")
+        if not 0.005 <= self.section_thickness <= 1:
+            raise ParameterError(f"section_thickness must be between 0.005 and 1 m, got {self.section_thickness!r}.")
+
+    def with_(self, **kw) -> "AnalysisParams":
+        return replace(self, **kw)
+
+
+def parse_bounds(text: str | Sequence[float] | None) -> tuple[float, ...] | None:
+    """``"auto"``/None -> None; ``"z0,z1,..."`` or a sequence -> tuple of floats."""
+    if text is None:
+        return None
+    if isinstance(text, str):
+        if text.strip().lower() == "auto":
+            return None
+        try:
+            return tuple(float(t) for t in text.split(",") if t.strip())
+        except ValueError as exc:
+            raise ParameterError(f"segment_bounds must be 'auto' or comma-separated heights in metres, got {text!r}.") from exc
+    return tuple(float(z) for z in text)

@@ -1,0 +1,250 @@
+"""The whole analysis, in the paper's order (spec sections 1-14), as one function.
+
+read cloud -> pre-process -> segment -> wall planes -> edges -> axis -> topology ->
+partition -> verticalize -> orient -> PCSE -> factors -> Report
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from analysis import axis as axis_mod
+from analysis import __version__
+from analysis._geometry import EZ, line_at_z, unit
+from analysis.edges import edges as edge_lines
+from analysis.errors import InputError, NotATowerError, ParameterError, TooFewPointsError
+from analysis.factors import axial_factor, edge_factors, panel_angles, reference_line, wall_panel_fit
+from analysis.orient import cardinal_angle, cardinal_rotation, wall_labels
+from analysis.params import AnalysisParams
+from analysis.partition import partition
+from analysis.pcse import pcse, reference_prism
+from analysis.preprocess import prepare
+from analysis.readers import Cloud
+from analysis.results import (AxisResult, EdgeResult, Report, SegmentResult, TransitionResult, WallResult)
+from analysis.segment import Segmentation, auto_segments, manual_segments
+from analysis.topology import topology
+from analysis.verticalize import segment_rotation
+from analysis.wall_planes import fit_wall_planes
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+MIN_POINTS = 200
+Progress = Callable[[str, float], None]
+
+
+@dataclass
+class Timings:
+    """Seconds per stage (kept out of the report so that it stays byte-for-byte stable)."""
+
+    stages: dict[str, float] = field(default_factory=dict)
+    _t: float = field(default_factory=time.perf_counter)
+
+    def mark(self, name: str) -> None:
+        now = time.perf_counter()
+        self.stages[name] = self.stages.get(name, 0.0) + now - self._t
+        self._t = now
+
+
+def check_points(points: np.ndarray) -> np.ndarray:
+    """The one input check: (N, 3) finite float64, C-contiguous."""
+    pts = np.asarray(points)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise InputError(f"points must be an (N, 3) array, got shape {pts.shape}.")
+    pts = np.ascontiguousarray(pts, dtype=np.float64)
+    if not np.isfinite(pts).all():
+        pts = pts[np.isfinite(pts).all(axis=1)]
+    if len(pts) < MIN_POINTS:
+        raise TooFewPointsError(f"the cloud has {len(pts)} finite points; an analysis needs at least {MIN_POINTS}.")
+    return pts
+
+
+def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
+            progress: Progress | None = None, timings: Timings | None = None) -> Report:
+    """Run the symmetry analysis of one tower cloud and return its :class:`Report`."""
+    params = params or AnalysisParams()
+    timings = timings if timings is not None else Timings()
+    say = progress or (lambda stage, frac: None)
+    meta = cloud.metadata if isinstance(cloud, Cloud) else None
+    if meta is not None and meta.horizontal_unit in ("degree", "foot", "US survey foot"):
+        raise InputError(
+            f"the cloud's coordinates are in {meta.horizontal_unit}s ({meta.crs or 'CRS in the file'}); the analysis "
+            "needs metres: reproject it to a projected CRS in metres first."
+        )
+    raw = cloud.points if isinstance(cloud, Cloud) else cloud
+    pts = check_points(raw)
+    n = params.n_sides
+    rng = np.random.default_rng(params.seed)
+
+    say("preprocess", 0.02)
+    prep = prepare(pts, params.voxel_size)
+    timings.mark("preprocess")
+    points, origin = prep.points, prep.origin
+    if len(points) < MIN_POINTS:
+        raise TooFewPointsError(f"only {len(points)} points remain after subsampling; lower voxel_size.")
+
+    say("segment", 0.10)
+    if params.segment_bounds is not None:
+        seg = manual_segments(points, np.asarray(params.segment_bounds) - origin[2])
+    else:
+        seg = auto_segments(points, n, rng, threshold=params.ransac_threshold)
+    timings.mark("segment")
+    s_count = len(seg.bounds) - 1
+
+    # --- per segment: wall planes, edges, axes (spec 3-5) ---
+    seg_idx = seg.assign(points)
+    walls, edges_pv, axes, sec_axes, heights_k, seg_points = [], [], [], [], [], []
+    for i in range(s_count):
+        say("wall_planes", 0.15 + 0.35 * i / s_count)
+        sel = np.flatnonzero(seg_idx == i)
+        sp = points[sel]
+        what = f"segment {i + 1} ({seg.bounds[i] + origin[2]:.2f}-{seg.bounds[i + 1] + origin[2]:.2f} m)"
+        if len(sp) < 20 * n:
+            raise TooFewPointsError(f"{what} holds {len(sp)} points; check segment_bounds against the cloud's heights.")
+        wp = fit_wall_planes(sp, n, rng, threshold=params.ransac_threshold, what=what)
+        timings.mark("wall_planes")
+        z_lo, z_hi = seg.bounds[i], seg.bounds[i + 1]
+        p, v = edge_lines(wp.normals, wp.d, z_lo)
+        hk = axis_mod.section_heights(z_lo, z_hi, params.section_spacing)
+        ax = axis_mod.planes_axis(p, v, hk)
+        sax = axis_mod.sections_axis(sp, wp.labels, n, hk, params.section_thickness)
+        timings.mark("axis")
+        walls.append(wp)
+        edges_pv.append((p, v))
+        axes.append(ax)
+        sec_axes.append(sax)
+        heights_k.append(hk)
+        seg_points.append(sp)
+
+    # --- topology (spec 7) ---
+    z_min = float(seg_points[0][walls[0].labels >= 0, 2].min())
+    z_max = float(seg_points[-1][walls[-1].labels >= 0, 2].max())
+    topo = topology(np.array([a.point for a in axes]), np.array([a.direction for a in axes]), seg.planes, z_min, z_max)
+
+    # --- orientation (spec 9-10): verticalized wall normals -> theta, numbering ---
+    rots = [segment_rotation(a.direction) for a in axes]
+    phi = []
+    for wp, r in zip(walls, rots):
+        nv = wp.normals @ r.T
+        phi.append(np.arctan2(nv[:, 1], nv[:, 0]))
+    try:
+        theta, numbering = cardinal_angle(phi, n)
+    except ValueError as exc:
+        raise NotATowerError(f"the wall planes do not form a regular {n}-gon in every segment; check n_sides.") from exc
+    c = params.cardinal_shift
+    r_card = cardinal_rotation(theta, c, n)
+    etas = [np.mod(j + c, n) for j in numbering]
+
+    # --- reference prism (spec 1, 11) ---
+    if params.reference_radius is not None:
+        radius = float(params.reference_radius)
+    else:
+        p1, v1 = edges_pv[0]
+        verts = line_at_z(p1, v1, np.full(n, z_min))
+        radius = float(np.ceil(np.max(np.linalg.norm(verts - topo.bot[0], axis=1)) / 0.5 - 1e-9) * 0.5)
+    a_side, h_apo = reference_prism(radius, n)
+    labels = wall_labels(n)
+    timings.mark("topology")
+
+    seg_results, trans_results = [], []
+    for i in range(s_count):
+        say("factors", 0.55 + 0.4 * i / s_count)
+        wp, (p, v), ax, sp = walls[i], edges_pv[i], axes[i], seg_points[i]
+        perm = np.empty(n, dtype=int)
+        perm[etas[i]] = np.arange(n)  # perm[eta] = azimuth-order index of wall eta
+        normals, dplanes = wp.normals[perm], wp.d[perm]
+        p_e, v_e = p[perm], v[perm]  # edge eta = (eta, eta+1)
+        # partition (spec 8) in azimuth order, then relabel to eta
+        lab = partition(sp, p, v, topo.po[i], wp.normals, wp.d)
+        timings.mark("partition")
+        eta_pt = etas[i][lab]
+        # verticalize + cardinal in one rigid map (spec 9-10)
+        rot = r_card @ rots[i]
+        pc = (sp - topo.bot[i]) @ rot.T
+        pc[:, 2] += topo.heights[i]
+        pp = pcse(pc, eta_pt, n, a_side, h_apo)
+        timings.mark("verticalize_pcse")
+        # wall panels (spec 13)
+        order = np.argsort(eta_pt, kind="stable")
+        starts = np.searchsorted(eta_pt[order], np.arange(n + 1))
+        panel, sums = [], np.zeros(5)
+        for eta in range(n):
+            idx = order[starts[eta] : starts[eta + 1]]
+            fit = wall_panel_fit(pp[idx], wp.threshold_m, rng)
+            if not fit:
+                raise TooFewPointsError(f"segment {i + 1}, wall {labels[eta]}: no plane in its PCSE points ({fit.reason}).")
+            q = pp[idx][fit.inliers]
+            y, z = q[:, 1], q[:, 2]
+            sums += [len(q), y.sum(), z.sum(), (y * y).sum(), (y * z).sum()]
+            panel.append((fit, len(idx)))
+        ref = reference_line(*sums)
+        timings.mark("wall_panels")
+        # wall edges (spec 14) in the cardinal frame
+        pe_c = (p_e - topo.bot[i]) @ rot.T
+        pe_c[:, 2] += topo.heights[i]
+        ve_c = v_e @ rot.T
+        y_bot, y_top = topo.heights[i], topo.heights[i + 1]
+        fb = edge_factors(pe_c, ve_c, ref, y_bot, n, a_side, h_apo)
+        ft = edge_factors(pe_c, ve_c, ref, y_top, n, a_side, h_apo)
+        wres = []
+        for eta in range(n):
+            fit, npts = panel[eta]
+            dn, ds = panel_angles(fit.normal)
+            k = perm[eta]
+            nf = normals[eta]
+            dd = dplanes[eta] - nf @ origin
+            wres.append(WallResult(
+                eta=eta, label=labels[eta], plane=[*nf.tolist(), float(dd)], rms_m=float(wp.rms_m[k]),
+                inliers=int(wp.inliers[k]), rms_pcse_m=float(fit.rms_m), dn_deg=dn, ds_deg=ds,
+                dl_bot_m=float(fb["dl_m"][eta]), dl_top_m=float(ft["dl_m"][eta]),
+                dl_bot_pct=float(fb["dl_pct"][eta]), dl_top_pct=float(ft["dl_pct"][eta]),
+                dm_bot_m=float(fb["dm_m"][eta]), dm_top_m=float(ft["dm_m"][eta]),
+                delta_bot_deg=float(fb["delta_deg"][eta]), delta_top_deg=float(ft["delta_deg"][eta]),
+                dz_bot_left_m=float(fb["dz_left_m"][eta]), dz_bot_right_m=float(fb["dz_right_m"][eta]),
+                dz_top_left_m=float(ft["dz_left_m"][eta]), dz_top_right_m=float(ft["dz_right_m"][eta]),
+                pcse_inliers=int(fit.inliers.sum()), points=int(npts),
+            ))
+        # axial factor (spec 12)
+        vr = r_card @ ax.direction
+        af = axial_factor(vr)
+        sax = sec_axes[i]
+        axis_res = AxisResult(
+            bottom=(topo.bot[i] + origin).tolist(), top=(topo.top[i] + origin).tolist(),
+            direction=ax.direction.tolist(), hz_deg=af["hz_deg"], dv_deg=af["dv_deg"],
+            dl_mm_per_m=af["dl_mm_per_m"], rms_m=ax.rms_m,
+            sections_rms_m=None if sax is None else sax.rms_m,
+            sections_angle_deg=None if sax is None else float(np.degrees(np.arccos(np.clip(abs(sax.direction @ ax.direction), -1, 1)))),
+            sections_used=0 if sax is None else sax.used,
+            sections_skipped=len(heights_k[i]) if sax is None else sax.skipped,
+        )
+        edges_res = [EdgeResult(walls=[eta, (eta + 1) % n], point=(p_e[eta] + origin).tolist(), direction=v_e[eta].tolist())
+                     for eta in range(n)]
+        seg_results.append(SegmentResult(
+            index=i + 1, z_bottom_m=float(seg.bounds[i] + origin[2]), z_top_m=float(seg.bounds[i + 1] + origin[2]),
+            axis=axis_res, walls=wres, edges=edges_res, h_bottom_m=float(y_bot), h_top_m=float(y_top),
+            reference_line=[ref.d0, ref.d1], points=int(len(sp)),
+        ))
+        timings.mark("factors")
+    for i, (nrm, d) in enumerate(seg.planes):
+        t = 1000 * (r_card @ topo.t[i])
+        trans_results.append(TransitionResult(lower=i + 1, upper=i + 2, t_mm=t.tolist(),
+                                              plane=[*nrm.tolist(), float(d - nrm @ origin)]))
+    say("done", 1.0)
+    return Report(
+        n_sides=n, reference_radius_m=radius, side_length_m=float(a_side), apothem_m=float(h_apo),
+        cardinal_angle_deg=float(np.degrees(theta)), cardinal_shift=c, point_count=int(len(pts)),
+        segments=seg_results, transitions=trans_results,
+        segmentation={"mode": seg.mode, "bounds_m": (np.asarray(seg.bounds) + origin[2]).tolist(), **seg.info},
+        preprocessing={"origin": origin.tolist(), "points_after_voxel": prep.after_voxel,
+                       "outliers_removed": prep.outliers_removed, "points_used": int(sum(len(s) for s in seg_points)),
+                       "ransac_threshold_m": [w.threshold_m for w in walls], "noise_m": [w.noise_m for w in walls],
+                       "z_min_m": z_min + origin[2], "z_max_m": z_max + origin[2]},
+        input=meta.to_dict() if meta is not None else {"source_format": "array", "point_count": int(len(raw))},
+        parameters={k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(params).items()},
+        software={"name": "hbim-symmetry", "version": __version__},
+    )

@@ -1,0 +1,201 @@
+"""Wall planes of one segment (spec section 3, Eq. 1): RANSAC, then least squares.
+
+Sequential RANSAC runs on a bounded random subsample. Plane hypotheses are drawn from point
+triples that are close in azimuth about a rough centre, so most triples lie on one wall and a
+few hundred hypotheses suffice for any N. The N planes found are then refined on every point
+of the segment: each point goes to its nearest plane, is an inlier when closer than the
+threshold, and each plane is re-fitted by PCA of its inliers (twice).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from analysis._geometry import group_moments, plane_from_moments
+from analysis._ransac import hypotheses, refine, score
+from analysis.errors import NotATowerError, TooFewPointsError
+
+MAX_WALL_TILT_DEG = 30.0  # walls steeper than 60 deg from horizontal are not walls
+THRESHOLD_BOUNDS_M = (0.005, 0.10)
+COARSE_THRESHOLD_M = 0.05
+SUBSAMPLE = 150_000
+CHUNK = 1_000_000
+
+
+@dataclass(frozen=True)
+class WallPlanes:
+    """N planes of one segment, indexed by increasing azimuth of the outward normal.
+
+    normals (N, 3) unit, outward; d (N,) with n.p + d = 0 (centred frame, m);
+    labels (M,) int wall index of each segment point that is an inlier, -1 otherwise;
+    rms_m (N,), inliers (N,); threshold_m the inlier distance used; noise_m the robust
+    noise estimate (m).
+    """
+
+    normals: np.ndarray
+    d: np.ndarray
+    labels: np.ndarray
+    rms_m: np.ndarray
+    inliers: np.ndarray
+    threshold_m: float
+    noise_m: float
+
+
+def rough_centre(points: np.ndarray) -> np.ndarray:
+    """Centre (2,) of the 2-98 % percentile box of x and y: inside the tower for any occlusion
+    that leaves parts of opposite walls."""
+    lo = np.percentile(points[:, :2], 2, axis=0)
+    hi = np.percentile(points[:, :2], 98, axis=0)
+    return (lo + hi) / 2
+
+
+def _vertical_ok(normals: np.ndarray) -> np.ndarray:
+    return np.abs(normals[:, 2]) < np.sin(np.radians(MAX_WALL_TILT_DEG))
+
+
+def candidate_planes(points: np.ndarray, centre: np.ndarray, n_sides: int, threshold: float,
+                     rng: np.random.Generator, max_planes: int, n_hyp: int = 256, eval_max: int = 20000):
+    """Sequential RANSAC of near-vertical planes on ``points`` (a subsample, (M, 3)).
+
+    Returns a list of (normal (3,), d, support) with normals pointing away from ``centre``,
+    largest support first within each extraction round."""
+    az = np.arctan2(points[:, 1] - centre[1], points[:, 0] - centre[0])
+    order = np.argsort(az, kind="stable")
+    alive = np.ones(len(points), dtype=bool)
+    min_support = max(12, int(0.1 * len(points) / n_sides))
+    out = []
+    for _ in range(max_planes):
+        idx = order[alive[order]]
+        m = len(idx)
+        if m < max(3 * min_support, 30):
+            break
+        # triples within a window of ~1/3 wall in azimuth order
+        w = max(3, m // (3 * n_sides))
+        i0 = rng.integers(0, m, size=n_hyp)
+        off = rng.integers(-w, w + 1, size=(n_hyp, 2))
+        tri = np.stack([i0, (i0 + off[:, 0]) % m, (i0 + off[:, 1]) % m], axis=1)
+        normals, d, valid = hypotheses(points, idx[tri])
+        valid &= _vertical_ok(normals)
+        if not valid.any():
+            continue
+        normals, d = normals[valid], d[valid]
+        ev = idx if m <= eval_max else idx[rng.choice(m, eval_max, replace=False)]
+        counts = score(points[ev], normals, d, threshold)
+        best = int(np.argmax(counts))
+        if counts[best] * m / len(ev) < min_support:
+            break
+        pts = points[idx]
+        fit = refine(pts, normals[best], float(d[best]), threshold, iterations=2)
+        if not fit or fit.inliers.sum() < min_support:
+            break
+        alive[idx[fit.inliers]] = False
+        n, dd = fit.normal, fit.d
+        if n[0] * centre[0] + n[1] * centre[1] + n[2] * pts[:, 2].mean() + dd > 0:
+            n, dd = -n, -dd
+        if abs(n[2]) < np.sin(np.radians(MAX_WALL_TILT_DEG)):
+            out.append((n, dd, int(fit.inliers.sum())))
+    return out
+
+
+def orientation(cands, n_sides: int) -> float:
+    """N-fold circular mean (radians, in (-pi/N, pi/N]) of the candidates' normal azimuths,
+    weighted by support."""
+    phi = np.array([np.arctan2(n[1], n[0]) for n, _, _ in cands])
+    w = np.array([s for _, _, s in cands], dtype=float)
+    return float(np.arctan2(np.sum(w * np.sin(n_sides * phi)), np.sum(w * np.cos(n_sides * phi))) / n_sides)
+
+
+def select_walls(cands, n_sides: int, theta0: float, what: str):
+    """One candidate per direction theta0 + 2 pi k / N: the best supported."""
+    step = 2 * np.pi / n_sides
+    best: dict[int, tuple] = {}
+    for n, d, s in cands:
+        phi = np.arctan2(n[1], n[0])
+        k_real = (phi - theta0) / step
+        k = int(np.round(k_real))
+        if abs(k_real - k) > 0.3:  # more than ~0.3 of the angular step off a polygon direction
+            continue
+        k %= n_sides
+        if k not in best or s > best[k][2]:
+            best[k] = (n, d, s)
+    missing = [k for k in range(n_sides) if k not in best]
+    if missing:
+        if len(missing) > n_sides // 2:
+            raise NotATowerError(
+                f"{what}: found wall planes in only {n_sides - len(missing)} of the {n_sides} directions of a regular "
+                f"{n_sides}-gon. Check n_sides, or that the cloud is a polygonal tower."
+            )
+        raise TooFewPointsError(
+            f"{what}: no wall plane was found facing azimuth(s) "
+            f"{', '.join(f'{np.degrees(theta0 + k * step) % 360:.0f} deg' for k in missing)}; that wall has too few points "
+            "(occlusion?) or n_sides is wrong."
+        )
+    return [best[k] for k in range(n_sides)]
+
+
+def assign_nearest(points: np.ndarray, normals: np.ndarray, d: np.ndarray, threshold: float):
+    """Nearest-plane label (M,) (-1 beyond ``threshold``) and that distance (M,), in chunks."""
+    labels = np.empty(len(points), dtype=np.int32)
+    dist = np.empty(len(points))
+    for s in range(0, len(points), CHUNK):
+        q = points[s : s + CHUNK]
+        a = np.abs(q @ normals.T + d)
+        lab = np.argmin(a, axis=1)
+        dd = a[np.arange(len(q)), lab]
+        lab[dd >= threshold] = -1
+        labels[s : s + CHUNK] = lab
+        dist[s : s + CHUNK] = dd
+    return labels, dist
+
+
+def fit_wall_planes(points: np.ndarray, n_sides: int, rng: np.random.Generator, *,
+                    threshold: float | None = None, what: str = "segment") -> WallPlanes:
+    """N wall planes of one segment's centred points (M, 3), spec section 3."""
+    m = len(points)
+    if m < 20 * n_sides:
+        raise TooFewPointsError(f"{what}: only {m} points for {n_sides} walls; at least {20 * n_sides} are needed.")
+    sub = points if m <= SUBSAMPLE else points[np.sort(rng.choice(m, SUBSAMPLE, replace=False))]
+    centre = rough_centre(sub)
+    coarse = threshold if threshold is not None else COARSE_THRESHOLD_M
+    cands = candidate_planes(sub, centre, n_sides, coarse, rng, max_planes=2 * n_sides + 6)
+    if len(cands) < n_sides:
+        raise NotATowerError(
+            f"{what}: only {len(cands)} near-vertical planes found, {n_sides} walls expected. "
+            "The cloud does not look like a polygonal tower with this n_sides."
+        )
+    theta0 = orientation(cands, n_sides)
+    walls = select_walls(cands, n_sides, theta0, what)
+    normals = np.array([w[0] for w in walls])
+    d = np.array([w[1] for w in walls])
+    # order by azimuth of the outward normal
+    phi = np.arctan2(normals[:, 1], normals[:, 0])
+    o = np.argsort(np.mod(phi - theta0 + np.pi / n_sides, 2 * np.pi))
+    normals, d = normals[o], d[o]
+    shift = points.mean(axis=0)
+    thr = coarse
+    noise = float("nan")
+    for it in range(3):
+        labels, dist = assign_nearest(points, normals, d, thr)
+        count, s1, s2 = group_moments(points, labels, n_sides, shift)
+        if (count < 3).any():
+            k = int(np.argmin(count))
+            raise TooFewPointsError(f"{what}: wall {k} has {int(count[k])} inlier points; a plane needs more.")
+        for j in range(n_sides):
+            nj, dj, _ = plane_from_moments(count[j], s1[j], s2[j])
+            if nj @ normals[j] < 0:
+                nj, dj = -nj, -dj
+            normals[j] = nj
+            d[j] = dj - nj @ shift
+        if it == 0:
+            inl = labels >= 0
+            # robust noise: median absolute residual of the inliers, Gaussian-consistent
+            noise = float(1.4826 * np.median(dist[inl])) if inl.any() else float("nan")
+            if threshold is None:
+                thr = float(np.clip(3 * noise, *THRESHOLD_BOUNDS_M))
+    labels, dist = assign_nearest(points, normals, d, thr)
+    counts = np.bincount(labels[labels >= 0], minlength=n_sides)
+    sq = np.bincount(labels[labels >= 0], dist[labels >= 0] ** 2, minlength=n_sides)
+    rms = np.sqrt(sq / np.maximum(counts, 1))
+    return WallPlanes(normals=normals, d=d, labels=labels, rms_m=rms, inliers=counts, threshold_m=thr, noise_m=noise)

@@ -23,6 +23,8 @@ COARSE_DZ = 0.05
 FINE_DZ = 0.01
 MIN_SEGMENT_M = 1.0
 MAX_BREAKS = 8
+MIN_STEP_M = 0.01  # smallest step-in of the walls taken as a segment limit
+MIN_TILT_CHANGE = np.tan(np.radians(0.25))  # smallest change of wall inclination (RMS over walls)
 QUANTILE = 0.9
 
 
@@ -82,6 +84,34 @@ def _profile(points: np.ndarray, centre: np.ndarray, theta0: float, n_sides: int
     return val.reshape(n_sl, n_sides), cnt.reshape(n_sl, n_sides)
 
 
+def _despike(val: np.ndarray, valid: np.ndarray, sigma: float, width: int = 9) -> np.ndarray:
+    """Validity mask without isolated outlier slices: the ground beside the base, the mixed
+    slice at a step, a stray cluster. A running median (which keeps true steps sharp) is the
+    reference; slices farther than max(6 sigma, 5 mm) from it are dropped."""
+    from scipy.ndimage import median_filter
+
+    filled = np.where(valid, val, np.nan)
+    # nan-aware running median via a large sentinel trick is brittle; fill gaps with the
+    # column's median first (they are re-masked below)
+    col_med = np.nanmedian(np.where(valid, val, np.nan), axis=0)
+    filled = np.where(valid, val, np.where(np.isfinite(col_med), col_med, 0.0)[None, :])
+    med = median_filter(filled, size=(width, 1), mode="mirror")
+    limit = max(6 * sigma, 0.005)
+    keep = valid & (np.abs(val - med) <= limit)
+    # The slices that straddle a step mix the lower wall, the ledge and the upper wall: a
+    # monotone ramp that a median keeps. Drop both slices of every jump between neighbours.
+    jump = np.abs(np.diff(filled, axis=0)) > limit
+    keep[:-1] &= ~jump
+    keep[1:] &= ~jump
+    return keep
+
+
+def _noise(val: np.ndarray, valid: np.ndarray) -> float:
+    """Robust noise of a profile from its first differences (a few jumps do not matter)."""
+    dv = np.diff(val, axis=0)[valid[1:] & valid[:-1]]
+    return float(1.4826 * np.median(np.abs(dv - np.median(dv))) / np.sqrt(2)) if dv.size else 0.0
+
+
 def _prefix(z: np.ndarray, val: np.ndarray, valid: np.ndarray):
     w = valid.astype(float)
     v = np.where(valid, val, 0.0)
@@ -101,12 +131,64 @@ def _rss(pre, a, b):
     return np.where(s0 >= 3, np.maximum(r, 0.0), 0.0).sum(axis=-1)
 
 
+def _line(pre, a: int, b: int):
+    """Per-wall least-squares (slope, intercept) (N,), (N,) on slices [a, b); NaN where a
+    wall has fewer than 3 valid slices."""
+    s0, sz, szz, sv, svv, szv = (p[b] - p[a] for p in pre)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        czz = szz - sz * sz / s0
+        slope = (szv - sz * sv / s0) / czz
+        icpt = (sv - slope * sz) / s0
+    bad = (s0 < 3) | ~(czz > 1e-12)
+    return np.where(bad, np.nan, slope), np.where(bad, np.nan, icpt)
+
+
+def _effects(pre, z_edges: np.ndarray, cuts: list[int]) -> list[tuple[float, float]]:
+    """(mean jump of the apothem over the walls (m), RMS change of wall slope) at every
+    interior cut of the slice partition ``cuts`` (first and last included)."""
+    out = []
+    for k in range(1, len(cuts) - 1):
+        a, b, c = cuts[k - 1], cuts[k], cuts[k + 1]
+        s1, i1 = _line(pre, a, b)
+        s2, i2 = _line(pre, b, c)
+        zb = z_edges[b]
+        jump = (s2 * zb + i2) - (s1 * zb + i1)
+        ok = np.isfinite(jump)
+        if not ok.any():
+            out.append((0.0, 0.0))
+            continue
+        out.append((float(np.mean(jump[ok])), float(np.sqrt(np.mean((s2[ok] - s1[ok]) ** 2)))))
+    return out
+
+
 def _best_split(pre, a: int, c: int, lo: int, hi: int) -> int:
     cand = np.arange(max(lo, a + 2), min(hi, c - 2) + 1)
     if len(cand) == 0:
         return (lo + hi) // 2
     cost = _rss(pre, np.full(len(cand), a), cand) + _rss(pre, cand, np.full(len(cand), c))
-    return int(cand[np.argmin(cost)])
+    # Splits inside a gap of dropped slices cost the same: take the middle of the tie.
+    ties = cand[cost <= cost.min() + 1e-12 * max(1.0, abs(cost.min()))]
+    return int(ties[len(ties) // 2])
+
+
+def _extent(zw: np.ndarray, bin_m: float = 0.01, ref_m: float = 1.0) -> tuple[float, float]:
+    """Bottom and top of the walls from the heights (K,) of wall points: where the density
+    of wall points falls to half of its value over the nearest ``ref_m`` of wall. Noise
+    blurs the edge symmetrically, so its half-density height is unbiased, unlike an extreme
+    percentile (pulled out by the noise, the roof and the ground)."""
+    lo, hi = np.percentile(zw, [0.05, 99.95])
+    n_b = max(int(np.ceil((hi - lo) / bin_m)), 1)
+    hist = np.bincount(np.clip(((zw - lo) / bin_m).astype(np.int64), 0, n_b - 1), minlength=n_b).astype(float)
+    k = 5
+    smooth = np.convolve(hist, np.ones(k) / k, mode="same")
+    r = max(int(ref_m / bin_m), 3)
+    ref_bot = np.median(smooth[k : k + r]) if n_b > k + r else smooth.max()
+    ref_top = np.median(smooth[-k - r : -k]) if n_b > k + r else smooth.max()
+    above = np.flatnonzero(smooth >= 0.5 * ref_bot)
+    below = np.flatnonzero(smooth >= 0.5 * ref_top)
+    z0 = lo + (above[0] if above.size else 0) * bin_m
+    z1 = lo + ((below[-1] + 1) if below.size else n_b) * bin_m
+    return float(z0), float(z1)
 
 
 def auto_segments(points: np.ndarray, n_sides: int, rng: np.random.Generator, *, threshold: float | None = None) -> Segmentation:
@@ -135,7 +217,7 @@ def auto_segments(points: np.ndarray, n_sides: int, rng: np.random.Generator, *,
     if on_wall.sum() < 50 * n_sides:
         raise NotATowerError(f"too few points lie on wall planes of a regular {n_sides}-gon to find the tower.")
     zw = sub[on_wall, 2]
-    z_lo, z_hi = np.percentile(zw, [0.1, 99.9])
+    z_lo, z_hi = _extent(zw)
     if z_hi - z_lo < MIN_SEGMENT_M:
         raise NotATowerError(f"the walls found span only {z_hi - z_lo:.2f} m in height: not a tower.")
     prof_pts = points if m <= 2_000_000 else points[np.sort(rng.choice(m, 2_000_000, replace=False))]
@@ -143,6 +225,8 @@ def auto_segments(points: np.ndarray, n_sides: int, rng: np.random.Generator, *,
     n_sl = int(np.ceil((z_hi - z_lo) / COARSE_DZ))
     val, cnt = _profile(prof_pts, centre, theta0, n_sides, z_lo, COARSE_DZ, n_sl)
     valid = (cnt >= 5) & np.isfinite(val)
+    sigma = _noise(val, valid)
+    valid = _despike(val, valid, sigma)
     zc = z_lo + (np.arange(n_sl) + 0.5) * COARSE_DZ
     pre = _prefix(zc, val, valid)
     min_len = max(3, int(round(MIN_SEGMENT_M / COARSE_DZ)))
@@ -159,26 +243,41 @@ def auto_segments(points: np.ndarray, n_sides: int, rng: np.random.Generator, *,
         f.append(tot[arg, np.arange(n_sl + 1)])
         back.append(arg)
     total = [fk[n_sl] for fk in f]
-    # noise of the profile from first differences (robust to the few jumps)
-    dv = np.diff(val, axis=0)[valid[1:] & valid[:-1]]
-    sigma = 1.4826 * np.median(np.abs(dv - np.median(dv))) / np.sqrt(2) if dv.size else 0.0
     n_valid = max(int(valid.sum()), 2)
     walls_eff = max(1, int(valid.any(axis=0).sum()))
     pen = max(sigma**2 * (2 * walls_eff + 1) * np.log(n_valid) * 3.0, 2e-4 * walls_eff)
-    k_best = 0
-    for k in range(1, len(total)):
-        if np.isfinite(total[k]) and total[k_best] - total[k] > pen * (k - k_best):
-            k_best = k
-    breaks = []
-    b = n_sl
-    for k in range(k_best, 0, -1):
-        b = int(back[k - 1][b])
-        breaks.append(b)
-    breaks = sorted(breaks)
+    def solution(k: int) -> list[int]:
+        out, b = [], n_sl
+        for kk in range(k, 0, -1):
+            b = int(back[kk - 1][b])
+            out.append(b)
+        return sorted(out)
+
+    # The largest number of breaks whose every break is a real change of the walls (a step
+    # of at least MIN_STEP_M in the mean apothem, or an inclination change of at least
+    # MIN_TILT_CHANGE), and whose cost gain beats the noise penalty. Smooth departures from
+    # straight walls (uneven coverage, bulges) are not segment limits.
+    z_edges = z_lo + np.arange(n_sl + 1) * COARSE_DZ
+    k_best, breaks = 0, []
+    for k in range(len(total) - 1, 0, -1):
+        if not np.isfinite(total[k]) or total[0] - total[k] <= pen * k:
+            continue
+        cand = solution(k)
+        eff = _effects(pre, z_edges, [0, *cand, n_sl])
+        if all(abs(j) >= MIN_STEP_M or sl >= MIN_TILT_CHANGE for j, sl in eff):
+            k_best, breaks = k, cand
+            break
+    import os
+    if os.environ.get("HBIM_DEBUG_SEG"):
+        print("DEBUG", "sigma", sigma, "pen", pen, "totals", [float(t) for t in total], "k", k_best, "breaks", breaks, "n_sl", n_sl, "valid", valid.sum(), valid.shape)
+        for k in range(1, len(total)):
+            print("DEBUG k", k, solution(k), _effects(pre, z_edges, [0, *solution(k), n_sl]))
+        print("DEBUG invalid rows", np.flatnonzero(~valid.all(axis=1))[:50])
     # refine on 1 cm slices
     n_fs = int(np.ceil((z_hi - z_lo) / FINE_DZ))
     fval, fcnt = _profile(prof_pts, centre, theta0, n_sides, z_lo, FINE_DZ, n_fs)
     fvalid = (fcnt >= 3) & np.isfinite(fval)
+    fvalid = _despike(fval, fvalid, _noise(fval, fvalid), width=15)
     zf = z_lo + (np.arange(n_fs) + 0.5) * FINE_DZ
     fpre = _prefix(zf, fval, fvalid)
     r = int(COARSE_DZ / FINE_DZ)

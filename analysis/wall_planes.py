@@ -150,6 +150,35 @@ def assign_nearest(points: np.ndarray, normals: np.ndarray, d: np.ndarray, thres
     return labels, dist
 
 
+def assign_sectors(points: np.ndarray, normals: np.ndarray, d: np.ndarray, threshold: float):
+    """Wall label (M,) by the wedges of the current edges (the division planes of spec
+    section 8 through the mid-height polygon centroid), -1 where farther than ``threshold``
+    from that wall's plane; and the distance (M,).
+
+    Unlike a nearest-plane rule, a wedge boundary is nearly perpendicular to both walls, so
+    noise across a wall does not move its points to the neighbour near the corners; a
+    nearest-plane split there truncates the noise on one side and biases the edge, more so
+    the larger N."""
+    from analysis.axis import polygon_at
+    from analysis.edges import edges
+    from analysis._geometry import polygon_centroids
+    from analysis.partition import partition
+
+    z_mid = float(np.median(points[:, 2]))
+    p, v = edges(normals, d, z_mid)
+    c2, _ = polygon_centroids(polygon_at(p, v, np.array([z_mid]))[..., :2])
+    po = np.array([c2[0, 0], c2[0, 1], z_mid])
+    labels = partition(points, p, v, po, normals, d)
+    dist = np.empty(len(points))
+    for s in range(0, len(points), CHUNK):
+        q = points[s : s + CHUNK]
+        lab = labels[s : s + CHUNK]
+        dist[s : s + CHUNK] = np.abs(np.einsum("ij,ij->i", q, normals[lab]) + d[lab])
+    labels = labels.copy()
+    labels[dist >= threshold] = -1
+    return labels, dist
+
+
 def fit_wall_planes(points: np.ndarray, n_sides: int, rng: np.random.Generator, *,
                     threshold: float | None = None, what: str = "segment") -> WallPlanes:
     """N wall planes of one segment's centred points (M, 3), spec section 3."""
@@ -177,7 +206,7 @@ def fit_wall_planes(points: np.ndarray, n_sides: int, rng: np.random.Generator, 
     thr = coarse
     noise = float("nan")
     for it in range(3):
-        labels, dist = assign_nearest(points, normals, d, thr)
+        labels, dist = (assign_nearest if it == 0 else assign_sectors)(points, normals, d, thr)
         count, s1, s2 = group_moments(points, labels, n_sides, shift)
         if (count < 3).any():
             k = int(np.argmin(count))
@@ -194,7 +223,7 @@ def fit_wall_planes(points: np.ndarray, n_sides: int, rng: np.random.Generator, 
             noise = float(1.4826 * np.median(dist[inl])) if inl.any() else float("nan")
             if threshold is None:
                 thr = float(np.clip(3 * noise, *THRESHOLD_BOUNDS_M))
-    labels, dist = assign_nearest(points, normals, d, thr)
+    labels, dist = assign_sectors(points, normals, d, thr)
     counts = np.bincount(labels[labels >= 0], minlength=n_sides)
     sq = np.bincount(labels[labels >= 0], dist[labels >= 0] ** 2, minlength=n_sides)
     rms = np.sqrt(sq / np.maximum(counts, 1))

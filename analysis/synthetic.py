@@ -1,0 +1,417 @@
+"""Synthetic towers with known geometry: the test oracle and the demo.
+
+A tower is a stack of segments; each segment is a regular N-gon prism built from exact
+planes: its own axis (bottom point, lean), per-wall azimuth, apothem and inclination
+(taper) with optional per-wall perturbations. Points are sampled on the exact wall panels
+(bounded by the neighbouring planes and the horizontal segment limits), with sensor-like
+density, noise and occlusion, plus clutter: ledges at the steps, window recesses, ground,
+a roof and outliers.
+
+The ground truth of every spec quantity is computed from the exact planes by the spec's own
+definitions (:func:`truth`); only the reference line of section 14 depends on which parts of
+the walls are seen, so it is fitted on the noise-free positions of the sampled wall points.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from analysis._geometry import EZ, fit_line, line_at_z, polygon_centroids, rotation_to_z, rz, unit
+from analysis.axis import section_heights
+from analysis.factors import axial_factor, edge_factors, panel_angles
+from analysis.orient import cardinal_angle, cardinal_rotation, wall_labels
+from analysis.pcse import reference_prism
+
+
+@dataclass(frozen=True)
+class SegmentSpec:
+    """One vertical module. Lengths in metres, angles in degrees.
+
+    apothem_m: horizontal distance from the segment axis to the walls at its bottom;
+    taper_deg: inward inclination of every wall (0 = plumb); tilt_deg / tilt_azimuth_deg:
+    lean of the segment axis and its direction (math angle from +X); offset_m: horizontal
+    shift (dx, dy) of this segment's axis from the top of the one below (its transition)."""
+
+    height_m: float
+    apothem_m: float
+    taper_deg: float = 0.0
+    tilt_deg: float = 0.0
+    tilt_azimuth_deg: float = 0.0
+    offset_m: tuple[float, float] = (0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class TowerSpec:
+    """A whole tower. ``rotation_deg`` is the azimuth of wall 0's normal (math angle);
+    ``origin`` the F0 position of the tower's base centre; ``jitter_*`` the standard
+    deviations of per-wall perturbations (azimuth deg, apothem m, taper deg)."""
+
+    n_sides: int = 8
+    segments: tuple[SegmentSpec, ...] = (SegmentSpec(6.0, 5.0, 0.5), SegmentSpec(5.0, 4.6, 0.8))
+    rotation_deg: float = 12.0
+    origin: tuple[float, float, float] = (582000.0, 6061000.0, 120.0)
+    jitter_azimuth_deg: float = 0.0
+    jitter_apothem_m: float = 0.0
+    jitter_taper_deg: float = 0.0
+    seed: int = 1
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """Segment limits z_0..z_S in F0 (m)."""
+        return self.origin[2] + np.concatenate([[0.0], np.cumsum([s.height_m for s in self.segments])])
+
+
+@dataclass(frozen=True)
+class Sampling:
+    """How the tower is 'scanned'. density in points per m^2 of wall, noise_m the standard
+    deviation of isotropic Gaussian noise."""
+
+    sensor: str = "tls"
+    density: float = 2000.0
+    noise_m: float = 0.003
+    occlusion: bool = True
+    ledges: bool = True
+    windows: bool = True
+    ground: bool = True
+    roof: bool = True
+    outlier_fraction: float = 0.002
+    seed: int = 7
+
+    @classmethod
+    def tls(cls, **kw) -> "Sampling":
+        return replace(cls(), **kw)
+
+    @classmethod
+    def als(cls, **kw) -> "Sampling":
+        return replace(cls(sensor="als", density=400.0, noise_m=0.02, occlusion=False), **kw)
+
+
+@dataclass
+class Geometry:
+    """Exact planes in the tower's local frame (F0 minus origin): per segment normals (N, 3)
+    outward, d (N,), wall order j = 0..N-1 counter-clockwise from wall 0."""
+
+    normals: list[np.ndarray]
+    d: list[np.ndarray]
+    bounds: np.ndarray  # local z of the segment limits (S+1,)
+
+
+@dataclass
+class Synthetic:
+    """Points (M, 3) F0, the exact geometry, and the clean wall samples used for the truth."""
+
+    points: np.ndarray
+    spec: TowerSpec
+    sampling: Sampling
+    geometry: Geometry
+    wall_clean: list[np.ndarray] = field(default_factory=list)  # per segment (K, 3) local
+    wall_index: list[np.ndarray] = field(default_factory=list)  # per segment (K,) wall j
+
+
+def geometry(spec: TowerSpec) -> Geometry:
+    """The exact wall planes of every segment."""
+    n = spec.n_sides
+    rng = np.random.default_rng(spec.seed)
+    step = 2 * np.pi / n
+    bounds = np.concatenate([[0.0], np.cumsum([s.height_m for s in spec.segments])])
+    normals, ds = [], []
+    base = np.zeros(3)
+    for i, seg in enumerate(spec.segments):
+        t, ta = np.radians(seg.tilt_deg), np.radians(seg.tilt_azimuth_deg)
+        u = np.array([np.sin(t) * np.cos(ta), np.sin(t) * np.sin(ta), np.cos(t)])
+        q = rotation_to_z(u).T  # takes +Z to u
+        j = np.arange(n)
+        alpha = np.radians(spec.rotation_deg) + j * step + np.radians(rng.normal(0, 1, n) * spec.jitter_azimuth_deg)
+        beta = np.radians(seg.taper_deg + rng.normal(0, 1, n) * spec.jitter_taper_deg)
+        h = seg.apothem_m + rng.normal(0, 1, n) * spec.jitter_apothem_m
+        b = base + np.array([seg.offset_m[0], seg.offset_m[1], 0.0]) if i else base.copy()
+        b[2] = bounds[i]
+        n_loc = np.stack([np.cos(alpha) * np.cos(beta), np.sin(alpha) * np.cos(beta), np.sin(beta)], axis=1)
+        p_loc = np.stack([h * np.cos(alpha), h * np.sin(alpha), np.zeros(n)], axis=1)
+        nn = n_loc @ q.T
+        pp = b + p_loc @ q.T
+        normals.append(nn)
+        ds.append(-np.einsum("ij,ij->i", nn, pp))
+        base = b + u * (seg.height_m / u[2])  # axis top, bottom of the next
+    return Geometry(normals=normals, d=ds, bounds=bounds)
+
+
+def _edges(nrm: np.ndarray, d: np.ndarray, z: float):
+    from analysis.edges import edges
+
+    return edges(nrm, d, z)
+
+
+def _inside(p: np.ndarray, nrm: np.ndarray, d: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    return (p @ nrm.T + d < -margin).all(axis=1)
+
+
+def generate(spec: TowerSpec | None = None, sampling: Sampling | None = None) -> Synthetic:
+    """Sample a synthetic tower. Deterministic for given specs (seeds inside them)."""
+    spec = spec or TowerSpec()
+    sampling = sampling or Sampling()
+    rng = np.random.default_rng(sampling.seed)
+    geo = geometry(spec)
+    n = spec.n_sides
+    parts, clean_all, idx_all = [], [], []
+    total_h = geo.bounds[-1]
+    stations = None
+    if sampling.occlusion:
+        r_st = 3.0 * max(s.apothem_m for s in spec.segments)
+        ang = np.radians(45.0 + 90.0 * np.arange(4) + spec.rotation_deg)
+        stations = np.stack([r_st * np.cos(ang), r_st * np.sin(ang), np.full(4, 1.6)], axis=1)
+    for i in range(len(spec.segments)):
+        nrm, d = geo.normals[i], geo.d[i]
+        z0, z1 = geo.bounds[i], geo.bounds[i + 1]
+        p, v = _edges(nrm, d, z0)
+        seg_pts, seg_idx = [], []
+        for j in range(n):
+            lp, lv = p[j - 1], v[j - 1]  # left edge (j-1, j)
+            rp, rv = p[j], v[j]  # right edge (j, j+1)
+            wb = np.linalg.norm(line_at_z(rp, rv, z0) - line_at_z(lp, lv, z0))
+            wt = np.linalg.norm(line_at_z(rp, rv, z1) - line_at_z(lp, lv, z1))
+            area = 0.5 * (wb + wt) * (z1 - z0) / max(np.hypot(nrm[j, 0], nrm[j, 1]), 1e-6)
+            k = rng.poisson(sampling.density * area)
+            z = rng.uniform(z0, z1, k)
+            u = rng.uniform(0, 1, k)[:, None]
+            left = line_at_z(lp, lv, z)
+            right = line_at_z(rp, rv, z)
+            pts = left + u * (right - left)
+            keep = np.ones(k, dtype=bool)
+            if stations is not None:
+                to_st = stations[None, :, :] - pts[:, None, :]
+                dist = np.linalg.norm(to_st, axis=2)
+                facing = np.einsum("kij,j->ki", to_st, nrm[j]) > 0.15 * dist
+                dmin = np.where(facing, dist, np.inf).min(axis=1)
+                keep &= np.isfinite(dmin)
+                # density falls with range; far (upper) parts thin out
+                keep &= rng.uniform(0, 1, k) < np.minimum(1.0, (2.0 * max(spec.segments[0].apothem_m, 1.0) / np.maximum(dmin, 1e-9)) ** 2)
+                if i == len(spec.segments) - 1 and j % 3 == 1:
+                    # a patch of the top segment hidden behind an obstacle
+                    keep &= ~((u[:, 0] > 0.55) & (z > z0 + 0.5 * (z1 - z0)))
+            pts, u1, z = pts[keep], u[keep, 0], z[keep]
+            win = np.zeros(len(pts), dtype=bool)
+            if sampling.windows and (j + i) % 3 == 0 and (z1 - z0) > 2.5:
+                zc, hw, hh, depth = z0 + 0.5 * (z1 - z0), 0.35, 0.6, 0.3
+                # window in the middle of the panel: 0.7 m wide, 1.2 m high, 0.3 m deep
+                width_here = np.linalg.norm(line_at_z(rp, rv, zc) - line_at_z(lp, lv, zc))
+                uc, uh = 0.5, hw / max(width_here, 1e-6)
+                win = (np.abs(u1 - uc) < uh) & (np.abs(z - zc) < hh)
+                reveal_k = rng.poisson(sampling.density * 2 * 2 * hh * depth)
+                rz_ = rng.uniform(zc - hh, zc + hh, reveal_k)
+                side = rng.choice([-1.0, 1.0], reveal_k)
+                l2, r2 = line_at_z(lp, lv, rz_), line_at_z(rp, rv, rz_)
+                edge_pt = l2 + (uc + side * uh)[:, None] * (r2 - l2)
+                reveal = edge_pt - rng.uniform(0, depth, reveal_k)[:, None] * nrm[j]
+                parts.append(reveal)
+                recess = pts[win] - depth * nrm[j]
+                parts.append(recess)
+            wall_pts = pts[~win]
+            seg_pts.append(wall_pts)
+            seg_idx.append(np.full(len(wall_pts), j))
+        clean = np.concatenate(seg_pts)
+        clean_all.append(clean)
+        idx_all.append(np.concatenate(seg_idx))
+        parts.append(clean)
+        if sampling.ledges and i + 1 < len(spec.segments):
+            # the horizontal ledge between this segment's top and the next one's bottom
+            pt, vt = _edges(nrm, d, z1)
+            r_out = np.linalg.norm(pt[:, :2] - pt[:, :2].mean(axis=0), axis=1).max()
+            c = pt[:, :2].mean(axis=0)
+            kk = rng.poisson(sampling.density * 4 * r_out**2)
+            xy = c + rng.uniform(-r_out, r_out, (kk, 2))
+            cand = np.column_stack([xy, np.full(kk, z1)])
+            inside_low = _inside(cand, nrm, d)
+            outside_up = ~_inside(cand, geo.normals[i + 1], geo.d[i + 1])
+            parts.append(cand[inside_low & outside_up])
+    top_n, top_d = geo.normals[-1], geo.d[-1]
+    if sampling.ground:
+        p0, _ = _edges(geo.normals[0], geo.d[0], 0.0)
+        c = p0[:, :2].mean(axis=0)
+        r_in = np.linalg.norm(p0[:, :2] - c, axis=1).max()
+        r_out = r_in + 4.0
+        kk = rng.poisson(sampling.density * 0.5 * np.pi * (r_out**2 - r_in**2))
+        rr = np.sqrt(rng.uniform(0, 1, kk) * (r_out**2) )
+        aa = rng.uniform(0, 2 * np.pi, kk)
+        xy = c + np.column_stack([rr * np.cos(aa), rr * np.sin(aa)])
+        gz = -0.03 * np.maximum(rr - r_in, 0)  # terrain falling gently away from the tower
+        g = np.column_stack([xy, gz])
+        parts.append(g[~_inside(g + [0, 0, 0.01], geo.normals[0], geo.d[0])])
+    if sampling.roof:
+        pt, _ = _edges(top_n, top_d, total_h)
+        apex = np.r_[pt[:, :2].mean(axis=0), total_h + 0.6 * spec.segments[-1].apothem_m]
+        for j in range(n):
+            a_, b_ = pt[j - 1], pt[j]
+            area = 0.5 * np.linalg.norm(np.cross(b_ - a_, apex - a_))
+            kk = rng.poisson(0.5 * sampling.density * area)
+            r1, r2 = rng.uniform(0, 1, kk), rng.uniform(0, 1, kk)
+            flip = r1 + r2 > 1
+            r1[flip], r2[flip] = 1 - r1[flip], 1 - r2[flip]
+            parts.append(a_ + r1[:, None] * (b_ - a_) + r2[:, None] * (apex - a_))
+    pts = np.concatenate(parts)
+    pts = pts + rng.normal(0, sampling.noise_m, pts.shape)
+    if sampling.outlier_fraction > 0:
+        lo, hi = pts.min(axis=0) - 2, pts.max(axis=0) + 2
+        k = int(sampling.outlier_fraction * len(pts))
+        pts = np.concatenate([pts, rng.uniform(lo, hi, (k, 3))])
+    pts = pts[rng.permutation(len(pts))]
+    pts = pts + np.asarray(spec.origin)
+    return Synthetic(points=pts, spec=spec, sampling=sampling, geometry=geo, wall_clean=clean_all, wall_index=idx_all)
+
+
+def truth(syn: Synthetic, *, cardinal_shift: int = 0, reference_radius: float | None = None,
+          section_spacing: float = 0.25) -> dict:
+    """Ground truth in the report's layout (spec section 18), from the exact planes."""
+    spec, geo = syn.spec, syn.geometry
+    n = spec.n_sides
+    origin = np.asarray(spec.origin)
+    s_count = len(spec.segments)
+    axes, edges_pv = [], []
+    for i in range(s_count):
+        p, v = _edges(geo.normals[i], geo.d[i], geo.bounds[i])
+        hk = section_heights(geo.bounds[i], geo.bounds[i + 1], section_spacing)
+        w = p[None] + ((hk[:, None] - p[None, :, 2]) / v[None, :, 2])[..., None] * v[None]
+        c2, _ = polygon_centroids(w[..., :2])
+        axes.append(fit_line(np.column_stack([c2, hk])))
+        edges_pv.append((p, v))
+    z_min, z_max = geo.bounds[0], geo.bounds[-1]
+    bot, top, tvec = [], [], []
+    bot.append(line_at_z(axes[0][0], axes[0][1], z_min))
+    for i in range(s_count - 1):
+        zb = geo.bounds[i + 1]
+        lo = line_at_z(axes[i][0], axes[i][1], zb)
+        up = line_at_z(axes[i + 1][0], axes[i + 1][1], zb)
+        top.append(lo)
+        bot.append(up)
+        tvec.append(up - lo)
+    top.append(line_at_z(axes[-1][0], axes[-1][1], z_max))
+    bot, top = np.array(bot), np.array(top)
+    heights = np.concatenate([[0.0], np.cumsum(np.linalg.norm(top - bot, axis=1))])
+    rots = [rotation_to_z(a[1]) for a in axes]
+    phi = [np.arctan2(*(geo.normals[i] @ rots[i].T)[:, [1, 0]].T) for i in range(s_count)]
+    theta, numbering = cardinal_angle(phi, n)
+    r_card = cardinal_rotation(theta, cardinal_shift, n)
+    if reference_radius is None:
+        p1, v1 = edges_pv[0]
+        verts = line_at_z(p1, v1, np.full(n, z_min))
+        reference_radius = float(np.ceil(np.max(np.linalg.norm(verts - bot[0], axis=1)) / 0.5 - 1e-9) * 0.5)
+    a, h = reference_prism(reference_radius, n)
+    labels = wall_labels(n)
+    segs = []
+    for i in range(s_count):
+        eta_of_j = np.mod(numbering[i] + cardinal_shift, n)
+        perm = np.empty(n, dtype=int)
+        perm[eta_of_j] = np.arange(n)
+        rot = r_card @ rots[i]
+        nc = geo.normals[i] @ rot.T  # cardinal-frame normals, j order
+        # reference line from the noise-free sampled wall points
+        q = (syn.wall_clean[i] - bot[i]) @ rot.T
+        q[:, 2] += heights[i]
+        eta_pt = eta_of_j[syn.wall_index[i]]
+        ang = 2 * np.pi * eta_pt / n
+        zp = q[:, 0] * np.cos(ang) + q[:, 1] * np.sin(ang) - h
+        yp = q[:, 2]
+        d1, d0 = np.polyfit(yp, zp, 1)
+        from analysis.factors import RefLine
+
+        ref = RefLine(float(d0), float(d1))
+        p, v = edges_pv[i]
+        pe = (p[perm] - bot[i]) @ rot.T
+        pe[:, 2] += heights[i]
+        ve = v[perm] @ rot.T
+        fb = edge_factors(pe, ve, ref, heights[i], n, a, h)
+        ft = edge_factors(pe, ve, ref, heights[i + 1], n, a, h)
+        walls = []
+        for eta in range(n):
+            nn = nc[perm[eta]]
+            ae = 2 * np.pi * eta / n
+            ne = np.array([np.cos(ae), np.sin(ae), 0.0])
+            te = np.array([-np.sin(ae), np.cos(ae), 0.0])
+            big_n = np.array([nn @ te, nn[2], nn @ ne])
+            dn, ds = panel_angles(big_n)
+            nf = geo.normals[i][perm[eta]]
+            walls.append({
+                "eta": eta, "label": labels[eta],
+                "plane": [*nf.tolist(), float(geo.d[i][perm[eta]] - nf @ origin)],
+                "dn_deg": dn, "ds_deg": ds,
+                **{f"{k[:-2] if k.endswith('_m') else k}".replace("dl", "dl").replace("_deg", "") : None for k in ()},
+                "dl_bot_m": float(fb["dl_m"][eta]), "dl_top_m": float(ft["dl_m"][eta]),
+                "dl_bot_pct": float(fb["dl_pct"][eta]), "dl_top_pct": float(ft["dl_pct"][eta]),
+                "dm_bot_m": float(fb["dm_m"][eta]), "dm_top_m": float(ft["dm_m"][eta]),
+                "delta_bot_deg": float(fb["delta_deg"][eta]), "delta_top_deg": float(ft["delta_deg"][eta]),
+                "dz_bot_left_m": float(fb["dz_left_m"][eta]), "dz_bot_right_m": float(fb["dz_right_m"][eta]),
+                "dz_top_left_m": float(ft["dz_left_m"][eta]), "dz_top_right_m": float(ft["dz_right_m"][eta]),
+            })
+        af = axial_factor(r_card @ axes[i][1])
+        segs.append({
+            "index": i + 1, "z_bottom_m": float(geo.bounds[i] + origin[2]), "z_top_m": float(geo.bounds[i + 1] + origin[2]),
+            "axis": {"bottom": (bot[i] + origin).tolist(), "top": (top[i] + origin).tolist(),
+                     "direction": axes[i][1].tolist(), **af},
+            "walls": walls,
+        })
+    return {
+        "n_sides": n, "reference_radius_m": reference_radius, "side_length_m": float(a), "apothem_m": float(h),
+        "cardinal_angle_deg": float(np.degrees(theta)), "cardinal_shift": cardinal_shift,
+        "segments": segs,
+        "transitions": [{"lower": i + 1, "upper": i + 2, "t_mm": (1000 * (r_card @ t)).tolist()} for i, t in enumerate(tvec)],
+    }
+
+
+def write_cloud(points: np.ndarray, path: str | Path) -> Path:
+    """Write (M, 3) F0 points as LAS/LAZ (by suffix, mm resolution) or binary PLY."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix in (".las", ".laz"):
+        import laspy
+
+        header = laspy.LasHeader(point_format=3, version="1.2")
+        header.scales = np.array([0.001, 0.001, 0.001])
+        header.offsets = np.floor(points.min(axis=0))
+        with laspy.open(str(path), mode="w", header=header) as writer:
+            step = 2_000_000
+            for s in range(0, len(points), step):
+                rec = laspy.ScaleAwarePointRecord.zeros(min(step, len(points) - s), header=header)
+                rec.x, rec.y, rec.z = points[s : s + step, 0], points[s : s + step, 1], points[s : s + step, 2]
+                writer.write_points(rec)
+        return path
+    if suffix == ".ply":
+        head = (f"ply\nformat binary_little_endian 1.0\ncomment hbim-symmetry synthetic tower\n"
+                f"element vertex {len(points)}\nproperty double x\nproperty double y\nproperty double z\nend_header\n")
+        with open(path, "wb") as fh:
+            fh.write(head.encode("ascii"))
+            fh.write(np.ascontiguousarray(points, dtype="<f8").tobytes())
+        return path
+    raise ValueError(f"unknown cloud suffix {suffix!r}: use .las, .laz or .ply")
+
+
+def spec_to_dict(spec: TowerSpec, sampling: Sampling) -> dict:
+    return {"tower": asdict(spec), "sampling": asdict(sampling)}
+
+
+def preset(name: str) -> tuple[TowerSpec, Sampling]:
+    """Named demo towers: 'gediminas' (octagon, 4 segments), 'hexagon', 'dodecagon'."""
+    if name == "gediminas":
+        return TowerSpec(
+            n_sides=8,
+            segments=(SegmentSpec(5.0, 5.2, 0.6, 0.15, 30.0), SegmentSpec(4.5, 4.85, 0.4, 0.25, 75.0, (0.02, -0.01)),
+                      SegmentSpec(4.0, 4.6, 0.9, 0.1, 200.0, (-0.015, 0.01)), SegmentSpec(3.5, 4.3, 0.3, 0.3, 300.0, (0.01, 0.02))),
+            rotation_deg=17.0, jitter_azimuth_deg=0.3, jitter_apothem_m=0.02, jitter_taper_deg=0.2,
+        ), Sampling.tls()
+    if name == "hexagon":
+        return TowerSpec(n_sides=6, segments=(SegmentSpec(6.0, 3.8, 0.3, 0.2, 120.0), SegmentSpec(5.0, 3.4, 0.6, 0.1, 10.0)),
+                         rotation_deg=-8.0, jitter_azimuth_deg=0.3, jitter_apothem_m=0.015), Sampling.tls()
+    if name == "dodecagon":
+        return TowerSpec(n_sides=12, segments=(SegmentSpec(5.0, 6.1, 0.4), SegmentSpec(4.0, 5.7, 0.7, 0.2, 250.0),
+                                               SegmentSpec(3.5, 5.4, 0.2)), rotation_deg=5.0), Sampling.tls()
+    raise ValueError(f"unknown preset {name!r}: gediminas, hexagon or dodecagon")
+
+
+def save_truth(syn: Synthetic, path: str | Path, **kw) -> Path:
+    path = Path(path)
+    data = {"truth": truth(syn, **kw), **spec_to_dict(syn.spec, syn.sampling)}
+    path.write_text(json.dumps(data, indent=2) + "\n")
+    return path

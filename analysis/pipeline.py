@@ -26,7 +26,7 @@ from analysis.pcse import pcse, reference_prism
 from analysis.preprocess import prepare
 from analysis.readers import Cloud
 from analysis.results import (AxisResult, EdgeResult, Report, SegmentResult, TransitionResult, WallResult)
-from analysis.segment import Segmentation, auto_segments, manual_segments
+from analysis.segment import Segmentation, auto_segments, half_density_edge, manual_segments
 from analysis.topology import topology
 from analysis.verticalize import segment_rotation
 from analysis.wall_planes import fit_wall_planes
@@ -62,6 +62,18 @@ def check_points(points: np.ndarray) -> np.ndarray:
     if len(pts) < MIN_POINTS:
         raise TooFewPointsError(f"the cloud has {len(pts)} finite points; an analysis needs at least {MIN_POINTS}.")
     return pts
+
+
+def tower_extent(z_bottom_walls: np.ndarray, z_top_walls: np.ndarray) -> tuple[float, float]:
+    """Heights (m) of the lowest and highest tower point (spec section 7) from the wall
+    inliers of the bottom and top segments: the half-density edges of their heights, so that
+    noise, the ground and a roof do not push them out; the extreme inlier heights bound them."""
+    lo, hi = float(z_bottom_walls.min()), float(z_top_walls.max())
+    r_lo = min(1.0, 0.25 * (np.percentile(z_bottom_walls, 95) - lo))
+    r_hi = min(1.0, 0.25 * (hi - np.percentile(z_top_walls, 5)))
+    a = half_density_edge(z_bottom_walls, (lo + r_lo, lo + 2 * r_lo), lo - 0.05)
+    b = half_density_edge(z_top_walls, (hi - 2 * r_hi, hi - r_hi), hi + 0.05)
+    return (lo if a is None else max(a, lo)), (hi if b is None else min(b, hi))
 
 
 def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
@@ -122,8 +134,7 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
         seg_points.append(sp)
 
     # --- topology (spec 7) ---
-    z_min = float(seg_points[0][walls[0].labels >= 0, 2].min())
-    z_max = float(seg_points[-1][walls[-1].labels >= 0, 2].max())
+    z_min, z_max = tower_extent(seg_points[0][walls[0].labels >= 0, 2], seg_points[-1][walls[-1].labels >= 0, 2])
     topo = topology(np.array([a.point for a in axes]), np.array([a.direction for a in axes]), seg.planes, z_min, z_max)
 
     # --- orientation (spec 9-10): verticalized wall normals -> theta, numbering ---
@@ -239,7 +250,10 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
         n_sides=n, reference_radius_m=radius, side_length_m=float(a_side), apothem_m=float(h_apo),
         cardinal_angle_deg=float(np.degrees(theta)), cardinal_shift=c, point_count=int(len(pts)),
         segments=seg_results, transitions=trans_results,
-        segmentation={"mode": seg.mode, "bounds_m": (np.asarray(seg.bounds) + origin[2]).tolist(), **seg.info},
+        segmentation={"mode": seg.mode, "bounds_m": (np.asarray(seg.bounds) + origin[2]).tolist(),
+                      **{k: v for k, v in seg.info.items() if k != "step_heights_per_wall"},
+                      **({"step_heights_per_wall_m": [[z + origin[2] for z in w] for w in seg.info["step_heights_per_wall"]]}
+                         if "step_heights_per_wall" in seg.info else {})},
         preprocessing={"origin": origin.tolist(), "points_after_voxel": prep.after_voxel,
                        "outliers_removed": prep.outliers_removed, "points_used": int(sum(len(s) for s in seg_points)),
                        "ransac_threshold_m": [w.threshold_m for w in walls], "noise_m": [w.noise_m for w in walls],

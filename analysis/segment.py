@@ -140,24 +140,25 @@ def _line(pre, a: int, b: int):
         slope = (szv - sz * sv / s0) / czz
         icpt = (sv - slope * sz) / s0
     bad = (s0 < 3) | ~(czz > 1e-12)
-    return np.where(bad, np.nan, slope), np.where(bad, np.nan, icpt)
+    return np.where(bad, np.nan, slope), np.where(bad, np.nan, icpt), np.where(bad, np.nan, czz)
 
 
-def _effects(pre, z_edges: np.ndarray, cuts: list[int]) -> list[tuple[float, float]]:
-    """(mean jump of the apothem over the walls (m), RMS change of wall slope) at every
-    interior cut of the slice partition ``cuts`` (first and last included)."""
+def _effects(pre, z_edges: np.ndarray, cuts: list[int], sigma: float) -> list[tuple[float, float, float]]:
+    """(mean jump of the apothem over the walls (m), RMS change of wall slope, the RMS change
+    that profile noise ``sigma`` alone gives) at every interior cut of ``cuts``."""
     out = []
     for k in range(1, len(cuts) - 1):
         a, b, c = cuts[k - 1], cuts[k], cuts[k + 1]
-        s1, i1 = _line(pre, a, b)
-        s2, i2 = _line(pre, b, c)
+        s1, i1, c1 = _line(pre, a, b)
+        s2, i2, c2 = _line(pre, b, c)
         zb = z_edges[b]
         jump = (s2 * zb + i2) - (s1 * zb + i1)
         ok = np.isfinite(jump)
         if not ok.any():
-            out.append((0.0, 0.0))
+            out.append((0.0, 0.0, np.inf))
             continue
-        out.append((float(np.mean(jump[ok])), float(np.sqrt(np.mean((s2[ok] - s1[ok]) ** 2)))))
+        noise = sigma * np.sqrt(np.mean(1 / c1[ok] + 1 / c2[ok]))
+        out.append((float(np.mean(jump[ok])), float(np.sqrt(np.mean((s2[ok] - s1[ok]) ** 2))), float(noise)))
     return out
 
 
@@ -171,24 +172,99 @@ def _best_split(pre, a: int, c: int, lo: int, hi: int) -> int:
     return int(ties[len(ties) // 2])
 
 
-def _extent(zw: np.ndarray, bin_m: float = 0.01, ref_m: float = 1.0) -> tuple[float, float]:
-    """Bottom and top of the walls from the heights (K,) of wall points: where the density
-    of wall points falls to half of its value over the nearest ``ref_m`` of wall. Noise
-    blurs the edge symmetrically, so its half-density height is unbiased, unlike an extreme
-    percentile (pulled out by the noise, the roof and the ground)."""
-    lo, hi = np.percentile(zw, [0.05, 99.95])
+def half_density_edge(z: np.ndarray, inner: tuple[float, float], outer: float, bin_m: float = 0.01) -> float | None:
+    """Height where the density of the heights ``z`` falls to half of its median over the
+    ``inner`` interval, searching from ``inner`` towards ``outer`` (above or below it).
+
+    Noise blurs a surface's edge symmetrically, so its half-density height is unbiased, unlike
+    an extreme value (pulled out by the noise, the roof and the ground). None when the inner
+    interval holds too few points."""
+    up = outer > inner[1]
+    lo = min(inner[0], outer)
+    hi = max(inner[1], outer)
     n_b = max(int(np.ceil((hi - lo) / bin_m)), 1)
-    hist = np.bincount(np.clip(((zw - lo) / bin_m).astype(np.int64), 0, n_b - 1), minlength=n_b).astype(float)
-    k = 5
-    smooth = np.convolve(hist, np.ones(k) / k, mode="same")
-    r = max(int(ref_m / bin_m), 3)
-    ref_bot = np.median(smooth[k : k + r]) if n_b > k + r else smooth.max()
-    ref_top = np.median(smooth[-k - r : -k]) if n_b > k + r else smooth.max()
-    above = np.flatnonzero(smooth >= 0.5 * ref_bot)
-    below = np.flatnonzero(smooth >= 0.5 * ref_top)
-    z0 = lo + (above[0] if above.size else 0) * bin_m
-    z1 = lo + ((below[-1] + 1) if below.size else n_b) * bin_m
-    return float(z0), float(z1)
+    sel = (z >= lo) & (z < hi)
+    hist = np.bincount(((z[sel] - lo) / bin_m).astype(np.int64).clip(0, n_b - 1), minlength=n_b).astype(float)
+    smooth = np.convolve(hist, np.ones(5) / 5, mode="same")
+    i0, i1 = int((inner[0] - lo) / bin_m), int(np.ceil((inner[1] - lo) / bin_m))
+    ref = float(np.median(smooth[i0:i1])) if i1 > i0 else 0.0
+    if ref * (i1 - i0) < 20:
+        return None
+    # The wall ends where its density halves, or where it doubles: a roof or the ground meeting
+    # the wall adds a band of points that are not wall.
+    off = (smooth < 0.5 * ref) | (smooth > 2.0 * ref)
+    if up:
+        beyond = np.flatnonzero(off[i1:])
+        return lo + (i1 + (beyond[0] if beyond.size else n_b - i1)) * bin_m
+    beyond = np.flatnonzero(off[:i0])
+    return lo + ((beyond[-1] + 1) if beyond.size else 0) * bin_m
+
+
+def _extent(zw: np.ndarray) -> tuple[float, float]:
+    """Bottom and top (m) of the walls from the heights (K,) of wall points."""
+    lo, hi = np.percentile(zw, [0.05, 99.95])
+    mid_lo, mid_hi = np.percentile(zw, [5, 95])
+    r = min(1.0, 0.25 * (mid_hi - mid_lo))
+    z0 = half_density_edge(zw, (mid_lo, mid_lo + r), lo - 0.05)
+    z1 = half_density_edge(zw, (mid_hi - r, mid_hi), hi + 0.05)
+    return (float(lo) if z0 is None else z0), (float(hi) if z1 is None else z1)
+
+
+def _refine_transition(sub: np.ndarray, zb: float, z_below: float, z_above: float, n_sides: int,
+                       rng: np.random.Generator, threshold: float | None):
+    """Per-wall step points (K, 3) of one transition from the wall planes on both sides.
+
+    A step (the upper wall set in by more than twice the inlier threshold): the mean of the
+    half-density top of the lower wall's inliers and bottom of the upper wall's. An
+    inclination change (the planes meet): the height of their intersection line at the wall
+    centre. None when either side cannot be fitted."""
+    from analysis.wall_planes import fit_wall_planes
+
+    margin = 0.15
+    lo_sel = (sub[:, 2] > max(z_below, zb - 3.0)) & (sub[:, 2] < zb - margin)
+    up_sel = (sub[:, 2] > zb + margin) & (sub[:, 2] < min(z_above, zb + 3.0))
+    try:
+        low = fit_wall_planes(sub[lo_sel], n_sides, rng, threshold=threshold, what="transition")
+        upp = fit_wall_planes(sub[up_sel], n_sides, rng, threshold=threshold, what="transition")
+    except Exception:  # too few points near a short segment: keep the profile's estimate
+        return None
+    thr = max(low.threshold_m, upp.threshold_m)
+    centre = rough_centre(sub[lo_sel | up_sel])
+    win = (sub[:, 2] > zb - 1.2) & (sub[:, 2] < zb + 1.2)
+    near = sub[win]
+    pts = []
+    az_up = np.arctan2(upp.normals[:, 1], upp.normals[:, 0])
+    for j in range(n_sides):
+        nl, dl = low.normals[j], low.d[j]
+        k = int(np.argmin(np.abs(np.angle(np.exp(1j * (az_up - np.arctan2(nl[1], nl[0])))))))
+        nu, du = upp.normals[k], upp.d[k]
+        # the wall centre at height zb: from the rough centre along the wall's normal
+        nh = nl[:2] / np.linalg.norm(nl[:2])
+        s = -(nl[:2] @ centre + nl[2] * zb + dl) / (nl[:2] @ nh)
+        q = np.array([*(centre + s * nh), zb])
+        gap = nu @ q + du
+        if abs(gap) > 2 * thr:
+            dist_l = np.abs(near @ nl + dl)
+            dist_u = np.abs(near @ nu + du)
+            side = (near[:, :2] - centre) @ nh > 0.5 * s
+            zl = near[(dist_l < thr) & side, 2]
+            zu = near[(dist_u < thr) & side, 2]
+            top = half_density_edge(zl, (zb - 1.0, zb - 0.25), zb + 0.5)
+            bot = half_density_edge(zu, (zb + 0.25, zb + 1.0), zb - 0.5)
+            if top is None or bot is None:
+                continue
+            zj = 0.5 * (top + bot)
+        else:
+            w = np.cross(nl, nu)
+            if np.linalg.norm(w[:2]) < 1e-9 or np.linalg.norm(w) < np.sin(np.radians(0.05)):
+                continue
+            a = np.array([nl, nu, w])
+            p0 = np.linalg.solve(a, np.array([-dl, -du, w @ q]))
+            t = ((q[:2] - p0[:2]) @ w[:2]) / (w[:2] @ w[:2])
+            zj = p0[2] + t * w[2]
+        if abs(zj - zb) < 0.3:
+            pts.append([q[0], q[1], zj])
+    return np.array(pts) if len(pts) >= 3 else None
 
 
 def auto_segments(points: np.ndarray, n_sides: int, rng: np.random.Generator, *, threshold: float | None = None) -> Segmentation:
@@ -263,16 +339,10 @@ def auto_segments(points: np.ndarray, n_sides: int, rng: np.random.Generator, *,
         if not np.isfinite(total[k]) or total[0] - total[k] <= pen * k:
             continue
         cand = solution(k)
-        eff = _effects(pre, z_edges, [0, *cand, n_sl])
-        if all(abs(j) >= MIN_STEP_M or sl >= MIN_TILT_CHANGE for j, sl in eff):
+        eff = _effects(pre, z_edges, [0, *cand, n_sl], sigma)
+        if all(abs(j) >= max(MIN_STEP_M, 4 * sigma) or sl >= max(MIN_TILT_CHANGE, 3 * nz) for j, sl, nz in eff):
             k_best, breaks = k, cand
             break
-    import os
-    if os.environ.get("HBIM_DEBUG_SEG"):
-        print("DEBUG", "sigma", sigma, "pen", pen, "totals", [float(t) for t in total], "k", k_best, "breaks", breaks, "n_sl", n_sl, "valid", valid.sum(), valid.shape)
-        for k in range(1, len(total)):
-            print("DEBUG k", k, solution(k), _effects(pre, z_edges, [0, *solution(k), n_sl]))
-        print("DEBUG invalid rows", np.flatnonzero(~valid.all(axis=1))[:50])
     # refine on 1 cm slices
     n_fs = int(np.ceil((z_hi - z_lo) / FINE_DZ))
     fval, fcnt = _profile(prof_pts, centre, theta0, n_sides, z_lo, FINE_DZ, n_fs)
@@ -287,30 +357,23 @@ def auto_segments(points: np.ndarray, n_sides: int, rng: np.random.Generator, *,
         a, c = edges_c[k] * r, edges_c[k + 2] * r
         fine_breaks.append(_best_split(fpre, a, min(c, n_fs), bc * r - 2 * r, bc * r + 2 * r))
     planes, bounds_mid, per_wall = [], [], []
-    for k, fb in enumerate(fine_breaks):
-        a = fine_breaks[k - 1] if k > 0 else 0
-        c = fine_breaks[k + 1] if k + 1 < len(fine_breaks) else n_fs
-        zb_glob = z_lo + fb * FINE_DZ
-        pts3 = []
-        for j in range(n_sides):
-            pj = [p[:, j : j + 1] for p in fpre]
-            if fvalid[max(a, fb - 50) : fb, j].sum() < 5 or fvalid[fb : min(c, fb + 50), j].sum() < 5:
-                continue
-            bj = _best_split(pj, a, c, fb - 10, fb + 10)
-            zb = z_lo + bj * FINE_DZ
-            lo_vals = fval[max(a, bj - 30) : bj, j]
-            rad = float(np.nanmedian(lo_vals)) if np.isfinite(lo_vals).any() else 0.0
-            ang = theta0 + j * step
-            pts3.append([centre[0] + rad * np.cos(ang), centre[1] + rad * np.sin(ang), zb])
-        per_wall.append([p[2] for p in pts3])
-        n_up = np.array([0.0, 0.0, 1.0])
-        d = -zb_glob
-        if len(pts3) >= 3:
-            nn, d_fit, _ = fit_plane(np.array(pts3))
+    glob = [z_lo + fb * FINE_DZ for fb in fine_breaks]
+    for k, zb in enumerate(glob):
+        z_below = glob[k - 1] if k > 0 else z_lo
+        z_above = glob[k + 1] if k + 1 < len(glob) else z_hi
+        pts3 = _refine_transition(sub, zb, z_below, z_above, n_sides, rng, threshold)
+        n_up, d = np.array([0.0, 0.0, 1.0]), -zb
+        if pts3 is not None:
+            per_wall.append(pts3[:, 2].tolist())
+            nn, d_fit, _ = fit_plane(pts3)
             if nn[2] < 0:
                 nn, d_fit = -nn, -d_fit
             if nn[2] > np.cos(np.radians(10.0)):
                 n_up, d = nn, d_fit
+            else:
+                d = -float(np.mean(pts3[:, 2]))
+        else:
+            per_wall.append([])
         planes.append((n_up, float(d)))
         bounds_mid.append(float(-(n_up[0] * centre[0] + n_up[1] * centre[1] + d) / n_up[2]))
     bounds = np.array([z_lo, *bounds_mid, z_hi])

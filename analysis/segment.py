@@ -273,7 +273,7 @@ def auto_segments(points: np.ndarray, n_sides: int, rng: np.random.Generator, *,
     sub = points if m <= 300_000 else points[np.sort(rng.choice(m, 300_000, replace=False))]
     centre = rough_centre(sub)
     thr = threshold if threshold is not None else COARSE_THRESHOLD_M
-    cands = candidate_planes(sub, centre, n_sides, thr, rng, max_planes=4 * n_sides + 8)
+    cands = candidate_planes(sub, centre, n_sides, thr, rng, max_planes=6 * n_sides + 8, min_share=0.015)
     if len(cands) < n_sides:
         raise NotATowerError(
             f"found {len(cands)} near-vertical planes, fewer than the {n_sides} walls of one segment: "

@@ -56,15 +56,17 @@ def _vertical_ok(normals: np.ndarray) -> np.ndarray:
 
 
 def candidate_planes(points: np.ndarray, centre: np.ndarray, n_sides: int, threshold: float,
-                     rng: np.random.Generator, max_planes: int, n_hyp: int = 256, eval_max: int = 20000):
+                     rng: np.random.Generator, max_planes: int, n_hyp: int = 256, eval_max: int = 20000,
+                     min_share: float = 0.1):
     """Sequential RANSAC of near-vertical planes on ``points`` (a subsample, (M, 3)).
 
     Returns a list of (normal (3,), d, support) with normals pointing away from ``centre``,
-    largest support first within each extraction round."""
+    largest support first within each extraction round. Extraction stops when the best plane
+    holds fewer than ``min_share`` of the points one wall would hold (M / N)."""
     az = np.arctan2(points[:, 1] - centre[1], points[:, 0] - centre[0])
     order = np.argsort(az, kind="stable")
     alive = np.ones(len(points), dtype=bool)
-    min_support = max(12, int(0.1 * len(points) / n_sides))
+    min_support = max(12, int(min_share * len(points) / n_sides))
     out = []
     for _ in range(max_planes):
         idx = order[alive[order]]

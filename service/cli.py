@@ -1,0 +1,198 @@
+"""``hbim-symmetry``: command-line interface.
+
+Exit status: 0 success; 2 bad input or a cloud that is not a polygonal tower (one-line
+reason on stderr); 1 internal error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+
+EXIT_OK, EXIT_INTERNAL, EXIT_INPUT = 0, 1, 2
+
+
+class _Progress:
+    """tqdm bar on stderr fed by the pipeline's (stage, fraction) callbacks."""
+
+    def __init__(self, enabled: bool):
+        self.bar = None
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=100, file=sys.stderr, unit="%", bar_format="{desc:<14} |{bar}| {n:.0f}% {elapsed}")
+
+    def __call__(self, stage: str, frac: float) -> None:
+        if self.bar is not None:
+            self.bar.set_description_str(stage)
+            self.bar.n = round(100 * frac)
+            self.bar.refresh()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _add_analysis_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--n-sides", type=int, default=8, help="sides N of the regular polygon (3-64, default 8)")
+    p.add_argument("--segment-bounds", default="auto", help="z0,z1,...,zS in the cloud's heights (m), or 'auto' (default)")
+    p.add_argument("--cardinal-shift", type=int, default=0, help="cardinal shift c, 0..N-1 (default 0)")
+    p.add_argument("--reference-radius", type=float, default=None, help="circumradius r of the reference prism (m); default auto")
+    p.add_argument("--voxel-size", type=float, default=0.01, help="voxel subsampling cell (m), 0 = off (default 0.01)")
+    p.add_argument("--ransac-threshold", type=float, default=None, help="wall inlier distance (m); default auto")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random step (default 0)")
+
+
+def _params(args):
+    from analysis.params import AnalysisParams, parse_bounds
+
+    return AnalysisParams(
+        n_sides=args.n_sides, segment_bounds=parse_bounds(args.segment_bounds), cardinal_shift=args.cardinal_shift,
+        reference_radius=args.reference_radius, voxel_size=args.voxel_size, ransac_threshold=args.ransac_threshold,
+        seed=args.seed,
+    )
+
+
+def run_analysis(cloud_path: Path, out: Path, params, *, progress=None) -> dict:
+    """Read, analyse and write ``out/report.json``; returns {"report": path, "timings": ...}."""
+    from analysis.pipeline import Timings, analyze
+    from analysis.readers import read_cloud
+
+    timings = Timings()
+    cloud = read_cloud(cloud_path)
+    timings.mark("read")
+    report = analyze(cloud, params, progress=progress, timings=timings)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "report.json"
+    path.write_text(report.to_json())
+    timings.mark("write")
+    return {"report": path, "timings": timings.stages, "result": report}
+
+
+def cmd_analyze(args) -> int:
+    params = _params(args)
+    bar = _Progress(not args.quiet)
+    try:
+        res = run_analysis(Path(args.cloud), Path(args.out), params, progress=bar)
+    finally:
+        bar.close()
+    rep = res["result"]
+    if not args.quiet:
+        print(f"report: {res['report']}")
+        print(f"{len(rep.segments)} segment(s), N = {rep.n_sides}, cardinal angle {rep.cardinal_angle_deg:.4f} deg, "
+              f"{sum(res['timings'].values()):.1f} s")
+    return EXIT_OK
+
+
+def cmd_synth(args) -> int:
+    from analysis import synthetic as sy
+
+    spec, sampling = sy.preset(args.preset)
+    if args.sensor == "als":
+        sampling = sy.Sampling.als()
+    from dataclasses import replace
+
+    if args.n_sides is not None and args.n_sides != spec.n_sides:
+        spec = replace(spec, n_sides=args.n_sides)
+    if args.density is not None:
+        sampling = replace(sampling, density=args.density)
+    sampling = replace(sampling, seed=args.seed)
+    syn = sy.generate(spec, sampling)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cloud = sy.write_cloud(syn.points, out / f"tower.{args.format}")
+    truth = sy.save_truth(syn, out / "truth.json")
+    print(f"cloud: {cloud} ({len(syn.points)} points)")
+    print(f"truth: {truth}")
+    print(f"segment bounds: {','.join(f'{z:.3f}' for z in spec.bounds)}")
+    return EXIT_OK
+
+
+def cmd_demo(args) -> int:
+    """Generate the demo tower, analyse it, compare with its truth, print where things are."""
+    from analysis import synthetic as sy
+    from analysis.params import AnalysisParams
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    spec, sampling = sy.preset("gediminas")
+    print(f"1/3 generating a synthetic octagonal tower (4 segments, TLS-like) ...", flush=True)
+    syn = sy.generate(spec, sampling)
+    cloud = sy.write_cloud(syn.points, out / "tower.laz")
+    truth = sy.truth(syn)
+    (out / "truth.json").write_text(json.dumps({"truth": truth, **sy.spec_to_dict(spec, sampling)}, indent=2))
+    print(f"2/3 analysing {cloud} ({len(syn.points)} points, segmentation auto) ...", flush=True)
+    bar = _Progress(True)
+    try:
+        res = run_analysis(cloud, out, AnalysisParams(n_sides=spec.n_sides), progress=bar)
+    finally:
+        bar.close()
+    rep = res["result"].to_dict()
+    print("3/3 comparison with the known geometry:")
+    print(f"   segment bounds found {[round(z, 3) for z in rep['segmentation']['bounds_m']]}  true {spec.bounds.tolist()}")
+    print(f"   cardinal angle       {rep['cardinal_angle_deg']:.4f} deg  true {truth['cardinal_angle_deg']:.4f} deg")
+    for se, st in zip(rep["segments"], truth["segments"]):
+        print(f"   segment {se['index']}: dv {se['axis']['dv_deg']:.4f} deg (true {st['axis']['dv_deg']:.4f}), "
+              f"mean dn {sum(w['dn_deg'] for w in se['walls']) / len(se['walls']):.3f} deg "
+              f"(true {sum(w['dn_deg'] for w in st['walls']) / len(st['walls']):.3f})")
+    print(f"outputs in {out.resolve()}: tower.laz, truth.json, report.json")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from analysis import __version__
+
+    p = argparse.ArgumentParser(prog="hbim-symmetry", description="Symmetry parameters of polygonal towers from point clouds.")
+    p.add_argument("--version", action="version", version=f"hbim-symmetry {__version__}")
+    p.add_argument("-v", "--verbose", action="store_true", help="log what the pipeline does")
+    sub = p.add_subparsers(dest="command", required=True)
+    a = sub.add_parser("analyze", help="analyse a cloud and write DIR/report.json")
+    a.add_argument("cloud", help="LAS/LAZ/COPC, E57, PLY, PCD or XYZ/TXT/CSV/PTS file")
+    a.add_argument("--out", required=True, help="output directory")
+    a.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
+    _add_analysis_args(a)
+    a.set_defaults(func=cmd_analyze)
+    s = sub.add_parser("synth", help="write a synthetic tower cloud and its ground truth")
+    s.add_argument("--preset", default="gediminas", choices=["gediminas", "hexagon", "dodecagon"])
+    s.add_argument("--sensor", default="tls", choices=["tls", "als"])
+    s.add_argument("--n-sides", type=int, default=None)
+    s.add_argument("--density", type=float, default=None, help="points per m^2 of wall")
+    s.add_argument("--format", default="laz", choices=["laz", "las", "ply"])
+    s.add_argument("--seed", type=int, default=7)
+    s.add_argument("--out", required=True)
+    s.set_defaults(func=cmd_synth)
+    d = sub.add_parser("demo", help="synthetic tower -> analysis -> comparison with the truth")
+    d.add_argument("--out", default="demo-output")
+    d.set_defaults(func=cmd_demo)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    from analysis.errors import HBIMError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return args.func(args)
+    except HBIMError as exc:
+        print(f"hbim-symmetry: error: {exc.message}", file=sys.stderr)
+        return EXIT_INPUT
+    except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+        print(f"hbim-symmetry: error: {exc.strerror}: {exc.filename}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        return 130
+    except Exception as exc:  # an internal error: say so, keep the trace for -v
+        if args.verbose:
+            raise
+        print(f"hbim-symmetry: internal error ({type(exc).__name__}: {exc}); rerun with -v and report it.", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -45,13 +45,22 @@ def score(points: np.ndarray, normals: np.ndarray, d: np.ndarray, threshold: flo
     return (np.abs(points @ normals.T + d) < threshold).sum(axis=0)
 
 
-def refine(points: np.ndarray, normal: np.ndarray, d: float, threshold: float, iterations: int = 3) -> PlaneFit:
-    """Least squares (PCA) on the inliers, re-selecting the inliers each time."""
-    for _ in range(iterations):
-        inl = np.abs(points @ normal + d) < threshold
+REFINE_MAX = 200_000
+
+
+def refine(points: np.ndarray, normal: np.ndarray, d: float, threshold: float, iterations: int = 3,
+           rng: np.random.Generator | None = None) -> PlaneFit:
+    """Least squares (PCA) on the inliers, re-selecting the inliers each time. With ``rng``
+    and many points, the first rounds run on a subsample and the last on every point."""
+    for it in range(iterations):
+        last = it == iterations - 1
+        pts = points
+        if rng is not None and not last and len(points) > REFINE_MAX:
+            pts = points[np.sort(rng.choice(len(points), REFINE_MAX, replace=False))]
+        inl = np.abs(pts @ normal + d) < threshold
         if inl.sum() < 3:
             return PlaneFit(reason="fewer than 3 inliers")
-        n_new, d_new, _ = fit_plane(points[inl])
+        n_new, d_new, _ = fit_plane(pts[inl])
         if n_new @ normal < 0:
             n_new, d_new = -n_new, -d_new
         normal, d = n_new, d_new
@@ -89,7 +98,7 @@ def ransac_plane(
     normals, d = normals[valid], d[valid]
     ev = points if m <= eval_max else points[rng.choice(m, eval_max, replace=False)]
     best = int(np.argmax(score(ev, normals, d, threshold)))
-    fit = refine(points, normals[best], float(d[best]), threshold)
+    fit = refine(points, normals[best], float(d[best]), threshold, rng=rng)
     if fit and fit.inliers.sum() < min_inliers:
         return PlaneFit(reason=f"best plane has {int(fit.inliers.sum())} inliers, {min_inliers} needed")
     return fit

@@ -24,62 +24,119 @@ class Prepared:
     outliers_removed: int
 
 
-def local_origin(points: np.ndarray) -> np.ndarray:
+CHUNK = 1 << 16
+
+
+def _columns(points: np.ndarray):
+    """Row chunks of (N, 3) points as contiguous (3, C) copies: reductions and arithmetic on
+    contiguous rows vectorise; on the strided columns of (N, 3) they are ~5x slower."""
+    for s in range(0, len(points), CHUNK):
+        yield s, np.ascontiguousarray(points[s : s + CHUNK].T)
+
+
+def bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(min (3,), max (3,)) of (N, 3) points."""
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    for _, c in _columns(points):
+        np.minimum(lo, c.min(axis=1), out=lo)
+        np.maximum(hi, c.max(axis=1), out=hi)
+    return lo, hi
+
+
+def local_origin(points: np.ndarray, box: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Whole-metre centre of the bounding box: exact in float64, so adding it back is lossless,
     and a shift of the cloud by whole metres shifts the origin by the same amount."""
-    lo = points.min(axis=0)
-    hi = points.max(axis=0)
+    lo, hi = box if box is not None else bounds(points)
     return np.floor((lo + hi) / 2.0)
 
 
-def voxel_centroids(points: np.ndarray, size: float) -> np.ndarray:
-    """One point per occupied cubic cell of edge ``size`` (m): the centroid of its points.
-
-    Cells are keyed by one int64 per point and grouped with a single sort; the centroids are
-    bincount sums. Output order is by cell key (deterministic)."""
-    if size <= 0 or len(points) == 0:
-        return points
-    lo = points.min(axis=0)
-    ijk = np.floor((points - lo) / size).astype(np.int64)
-    dims = ijk.max(axis=0) + 1
+def _cell_keys(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, size: float) -> tuple[np.ndarray, int]:
+    """One int64 cell key per point and the number of possible keys, computed in row chunks
+    (no full-size temporaries)."""
+    inv = 1.0 / size
+    dims = np.floor((hi - lo) * inv).astype(np.int64) + 1
     if np.prod(dims.astype(np.float64)) >= 2.0**62:
         raise TooFewPointsError("the cloud is too large for this voxel size; raise voxel_size.")
-    key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
-    del ijk
-    order = np.argsort(key, kind="stable")
-    sk = key[order]
-    del key
+    key = np.empty(len(points), dtype=np.int64)
+    top = (dims - 1)[:, None]
+    for s, c in _columns(points):
+        c -= lo[:, None]
+        c *= inv
+        ijk = c.astype(np.int64)  # truncation = floor (all >= 0)
+        np.minimum(ijk, top, out=ijk)
+        key[s : s + c.shape[1]] = (ijk[2] * dims[1] + ijk[1]) * dims[0] + ijk[0]
+    return key, int(np.prod(dims))
+
+
+def _sorted_groups(key: np.ndarray, n_keys: int) -> tuple[np.ndarray, np.ndarray]:
+    """Stable order of ``key`` and the start of each run of equal keys.
+
+    When key and point index fit together in 63 bits they are packed into one integer and
+    sorted by value (several times faster than an argsort, and stable by construction)."""
+    n = len(key)
+    idx_bits = max(int(n - 1).bit_length(), 1)
+    key_bits = max(int(n_keys - 1).bit_length(), 1)
+    if idx_bits + key_bits <= 63:
+        packed = key << idx_bits
+        packed |= np.arange(n, dtype=np.int64)
+        packed.sort()
+        order = packed & ((1 << idx_bits) - 1)
+        packed >>= idx_bits
+        sk = packed
+    else:
+        order = np.argsort(key, kind="stable")
+        sk = key[order]
     starts = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]])
-    del sk
+    return order, starts
+
+
+def voxel_centroids(points: np.ndarray, size: float, shift: np.ndarray | None = None) -> np.ndarray:
+    """One point per occupied cubic cell of edge ``size`` (m): the centroid of its points,
+    returned minus ``shift`` (the local origin). Output order is by cell key (deterministic).
+
+    Cells are grouped with a single integer sort; centroids are sums per run of equal keys,
+    accumulated relative to the cell grid's corner, so georeferenced coordinates keep their
+    precision."""
+    shift = np.zeros(3) if shift is None else shift
+    if size <= 0 or len(points) == 0:
+        return points - shift
+    lo, hi = bounds(points)
+    key, n_keys = _cell_keys(points, lo, hi, size)
+    order, starts = _sorted_groups(key, n_keys)
+    del key
     counts = np.diff(np.r_[starts, len(order)]).astype(np.float64)
     out = np.empty((len(starts), 3))
     for a in range(3):
-        col = points[order, a] - lo[a]
-        out[:, a] = np.add.reduceat(col, starts) / counts + lo[a]
+        col = points[order, a]
+        col -= lo[a]
+        out[:, a] = np.add.reduceat(col, starts) / counts + (lo[a] - shift[a])
     return out
 
 
 def remove_gross_outliers(points: np.ndarray, cell: float = 0.25, min_fraction: float = 0.02) -> np.ndarray:
     """Mask (M,) of points kept: points in coarse cells (edge ``cell`` m) holding fewer than
     ``min_fraction`` of the median occupied-cell count (isolated returns: birds, multipath,
-    stray noise) are gross outliers. Surfaces keep their cells dense; isolated points do not."""
-    lo = points.min(axis=0)
-    ijk = np.floor((points - lo) / cell).astype(np.int64)
-    dims = ijk.max(axis=0) + 1
-    key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
-    del ijk
-    uniq, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
-    limit = max(2.0, min_fraction * float(np.median(counts)))
-    return counts[inv] >= limit
+    stray noise) are gross outliers. Surfaces keep their cells dense; isolated points do not.
+    Counted with one bincount over the coarse grid (no sort)."""
+    lo, hi = bounds(points)
+    key, n_keys = _cell_keys(points, lo, hi, cell)
+    if n_keys <= 50_000_000:
+        counts = np.bincount(key, minlength=n_keys)
+        per_point = counts[key]
+        occupied = counts[counts > 0]
+    else:  # a huge, sparse extent: group by sorting instead
+        uniq, inv, occupied = np.unique(key, return_inverse=True, return_counts=True)
+        per_point = occupied[inv]
+    limit = max(2.0, min_fraction * float(np.median(occupied)))
+    return per_point >= limit
 
 
 def prepare(points: np.ndarray, voxel_size: float) -> Prepared:
     """Centre, voxel-subsample and remove gross outliers. ``points`` (N, 3) F0, finite."""
     n_in = len(points)
-    origin = local_origin(points)
-    centred = points - origin
-    vox = voxel_centroids(centred, voxel_size)
-    del centred
+    origin = local_origin(points, bounds(points))
+    vox = voxel_centroids(points, voxel_size, shift=origin)
     keep = remove_gross_outliers(vox)
     kept = vox[keep] if not keep.all() else vox
     return Prepared(points=np.ascontiguousarray(kept), origin=origin, input_count=n_in,

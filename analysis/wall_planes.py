@@ -21,6 +21,7 @@ MAX_WALL_TILT_DEG = 30.0  # walls steeper than 60 deg from horizontal are not wa
 THRESHOLD_BOUNDS_M = (0.005, 0.10)
 COARSE_THRESHOLD_M = 0.05
 SUBSAMPLE = 150_000
+REFINE_SUBSAMPLE = 400_000
 CHUNK = 1_000_000
 
 
@@ -204,12 +205,15 @@ def fit_wall_planes(points: np.ndarray, n_sides: int, rng: np.random.Generator, 
     phi = np.arctan2(normals[:, 1], normals[:, 0])
     o = np.argsort(np.mod(phi - theta0 + np.pi / n_sides, 2 * np.pi))
     normals, d = normals[o], d[o]
-    shift = points.mean(axis=0)
     thr = coarse
     noise = float("nan")
-    for it in range(3):
-        labels, dist = (assign_nearest if it == 0 else assign_sectors)(points, normals, d, thr)
-        count, s1, s2 = group_moments(points, labels, n_sides, shift)
+    # Two re-weighting rounds on a bounded subsample, then the final least squares on every
+    # point: the subsample only has to find the inliers, the precision comes from all of them.
+    ref = points if m <= REFINE_SUBSAMPLE else points[np.sort(rng.choice(m, REFINE_SUBSAMPLE, replace=False))]
+    for it, pts in enumerate((ref, ref, points)):
+        labels, dist = (assign_nearest if it == 0 else assign_sectors)(pts, normals, d, thr)
+        shift = pts[:: max(1, len(pts) // 1000)].mean(axis=0)
+        count, s1, s2 = group_moments(pts, labels, n_sides, shift)
         if (count < 3).any():
             k = int(np.argmin(count))
             raise TooFewPointsError(f"{what}: wall {k} has {int(count[k])} inlier points; a plane needs more.")
@@ -225,8 +229,13 @@ def fit_wall_planes(points: np.ndarray, n_sides: int, rng: np.random.Generator, 
             noise = float(1.4826 * np.median(dist[inl])) if inl.any() else float("nan")
             if threshold is None:
                 thr = float(np.clip(3 * noise, *THRESHOLD_BOUNDS_M))
-    labels, dist = assign_sectors(points, normals, d, thr)
-    counts = np.bincount(labels[labels >= 0], minlength=n_sides)
-    sq = np.bincount(labels[labels >= 0], dist[labels >= 0] ** 2, minlength=n_sides)
+    # inliers of the final planes: the wedges barely move in the last step, the distances do
+    has = labels >= 0
+    dist = np.full(m, np.inf)
+    dist[has] = np.abs(np.einsum("ij,ij->i", points[has], normals[labels[has]]) + d[labels[has]])
+    labels[dist >= thr] = -1
+    has = labels >= 0
+    counts = np.bincount(labels[has], minlength=n_sides)
+    sq = np.bincount(labels[has], dist[has] ** 2, minlength=n_sides)
     rms = np.sqrt(sq / np.maximum(counts, 1))
     return WallPlanes(normals=normals, d=d, labels=labels, rms_m=rms, inliers=counts, threshold_m=thr, noise_m=noise)

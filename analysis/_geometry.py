@@ -118,3 +118,8 @@ def circular_mean(angles: np.ndarray, weights: np.ndarray | None = None) -> floa
     """Circular mean (radians) of angles (radians)."""
     w = np.ones_like(angles) if weights is None else weights
     return float(np.arctan2(np.sum(w * np.sin(angles)), np.sum(w * np.cos(angles))))
+
+
+def angle_between_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """Angle (deg) between two lines' directions, via atan2 (exact for small angles)."""
+    return float(np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b)), abs(float(a @ b)))))

@@ -21,7 +21,8 @@ def axial_factor(v: np.ndarray) -> dict:
     hz = None if lean < LEAN_EPS_RAD else float(np.degrees(np.arctan2(vx, vy)) % 360.0)
     return {
         "hz_deg": hz,
-        "dv_deg": float(np.degrees(np.arccos(np.clip(vz / np.linalg.norm(v), -1, 1)))),
+        # arccos(V_z/|V|) written as atan2: well conditioned for the small angles of towers
+        "dv_deg": float(np.degrees(lean)),
         "dl_mm_per_m": float(1000 * np.hypot(vx, vy) / vz),
     }
 
@@ -30,7 +31,7 @@ def panel_angles(normal: np.ndarray) -> tuple[float, float | None]:
     """(dn_deg, ds_deg) of a PCSE plane normal (3,) oriented with N_z > 0 (Eq. 24-25 as
     resolved: ds = 0 for a wall leaning inward with height)."""
     n = normal if normal[2] > 0 else -normal
-    dn = float(np.degrees(np.arccos(np.clip(n[2] / np.linalg.norm(n), -1, 1))))
+    dn = float(np.degrees(np.arctan2(np.hypot(n[0], n[1]), n[2])))  # = arccos(N_z/|N|), well conditioned
     ds = None if dn < DN_EPS_DEG else float(np.degrees(np.arctan2(n[0], n[1])))
     if ds is not None and ds <= -180.0:
         ds += 360.0

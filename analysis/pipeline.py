@@ -15,7 +15,7 @@ import numpy as np
 
 from analysis import axis as axis_mod
 from analysis import __version__
-from analysis._geometry import EZ, line_at_z, unit
+from analysis._geometry import angle_between_deg, line_at_z
 from analysis.edges import edges as edge_lines
 from analysis.errors import InputError, NotATowerError, ParameterError, TooFewPointsError
 from analysis.factors import axial_factor, edge_factors, panel_angles, reference_line, wall_panel_fit
@@ -229,7 +229,7 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
             direction=ax.direction.tolist(), hz_deg=af["hz_deg"], dv_deg=af["dv_deg"],
             dl_mm_per_m=af["dl_mm_per_m"], rms_m=ax.rms_m,
             sections_rms_m=None if sax is None else sax.rms_m,
-            sections_angle_deg=None if sax is None else float(np.degrees(np.arccos(np.clip(abs(sax.direction @ ax.direction), -1, 1)))),
+            sections_angle_deg=None if sax is None else angle_between_deg(sax.direction, ax.direction),
             sections_used=0 if sax is None else sax.used,
             sections_skipped=len(heights_k[i]) if sax is None else sax.skipped,
         )

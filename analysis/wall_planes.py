@@ -114,11 +114,13 @@ def select_walls(cands, n_sides: int, theta0: float, what: str):
     """One candidate per direction theta0 + 2 pi k / N: the best supported."""
     step = 2 * np.pi / n_sides
     best: dict[int, tuple] = {}
+    stray = []
     for n, d, s in cands:
         phi = np.arctan2(n[1], n[0])
         k_real = (phi - theta0) / step
         k = int(np.round(k_real))
         if abs(k_real - k) > 0.3:  # more than ~0.3 of the angular step off a polygon direction
+            stray.append((phi, s))
             continue
         k %= n_sides
         if k not in best or s > best[k][2]:
@@ -134,6 +136,13 @@ def select_walls(cands, n_sides: int, theta0: float, what: str):
             f"{what}: no wall plane was found facing azimuth(s) "
             f"{', '.join(f'{np.degrees(theta0 + k * step) % 360:.0f} deg' for k in missing)}; that wall has too few points "
             "(occlusion?) or n_sides is wrong."
+        )
+    support = np.median([best[k][2] for k in range(n_sides)])
+    big = [phi for phi, sup in stray if sup >= 0.5 * support]
+    if big:
+        raise NotATowerError(
+            f"{what}: a large plane facing {np.degrees(big[0]) % 360:.0f} deg does not fit a regular {n_sides}-gon "
+            f"oriented like the other walls; check n_sides."
         )
     return [best[k] for k in range(n_sides)]
 
@@ -180,6 +189,42 @@ def assign_sectors(points: np.ndarray, normals: np.ndarray, d: np.ndarray, thres
     labels = labels.copy()
     labels[dist >= threshold] = -1
     return labels, dist
+
+
+MIN_COVERAGE = 0.25
+MIN_SPAN = 0.6
+
+
+def _check_planar_walls(points, labels, normals, d, counts, what: str) -> None:
+    """A wall plane must hold a fair share of the segment and span its wall from edge to
+    edge: tangent planes of a cylinder or a sphere hold narrow bands only."""
+    from analysis.edges import edges
+
+    share = counts.sum() / len(points)
+    if share < MIN_COVERAGE:
+        raise NotATowerError(
+            f"{what}: only {100 * share:.0f}% of the points lie on the {len(d)} wall planes: "
+            "the surface is not made of plane walls (a cylinder? heavy vegetation or scaffolding?)."
+        )
+    z_mid = float(np.median(points[labels >= 0, 2]))
+    p, v = edges(normals, d, z_mid)
+    spans = []
+    for j in range(len(d)):
+        sel = labels == j
+        if sel.sum() < 10:
+            spans.append(0.0)
+            continue
+        t = np.cross([0.0, 0.0, 1.0], normals[j])
+        t /= np.linalg.norm(t)
+        u = points[sel] @ t
+        lo, hi = np.percentile(u, [2, 98])
+        width = abs((p[j] - p[j - 1]) @ t)
+        spans.append((hi - lo) / width if width > 0 else 0.0)
+    if np.median(spans) < MIN_SPAN:
+        raise NotATowerError(
+            f"{what}: the wall planes' points cover only {100 * np.median(spans):.0f}% of the walls' widths "
+            "(median): the surface is curved, not a polygonal prism; check n_sides."
+        )
 
 
 def fit_wall_planes(points: np.ndarray, n_sides: int, rng: np.random.Generator, *,
@@ -238,4 +283,5 @@ def fit_wall_planes(points: np.ndarray, n_sides: int, rng: np.random.Generator, 
     counts = np.bincount(labels[has], minlength=n_sides)
     sq = np.bincount(labels[has], dist[has] ** 2, minlength=n_sides)
     rms = np.sqrt(sq / np.maximum(counts, 1))
+    _check_planar_walls(points, labels, normals, d, counts, what)
     return WallPlanes(normals=normals, d=d, labels=labels, rms_m=rms, inliers=counts, threshold_m=thr, noise_m=noise)

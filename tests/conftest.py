@@ -1,0 +1,44 @@
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+REAL_CLOUDS = ROOT.parent / "shared" / "data" / "real-clouds"
+
+
+@pytest.fixture(scope="session")
+def real_clouds() -> Path:
+    if not REAL_CLOUDS.is_dir():
+        pytest.skip(f"shared sample clouds not found at {REAL_CLOUDS}")
+    return REAL_CLOUDS
+
+
+@functools.lru_cache(maxsize=None)
+def tower(preset: str, sensor: str = "tls", seed: int = 7, **kw):
+    """A synthetic tower (cached per session): (Synthetic, truth dict)."""
+    from analysis import synthetic as sy
+
+    spec, sampling = sy.preset(preset)
+    sampling = (sy.Sampling.als if sensor == "als" else sy.Sampling.tls)(seed=seed, **kw)
+    syn = sy.generate(spec, sampling)
+    return syn, sy.truth(syn)
+
+
+@functools.lru_cache(maxsize=None)
+def analysed(preset: str, sensor: str = "tls", seed: int = 7, auto: bool = False):
+    """(Synthetic, truth, report dict) for a preset tower, manual or auto bounds."""
+    from analysis.params import AnalysisParams
+    from analysis.pipeline import analyze
+
+    syn, tr = tower(preset, sensor, seed)
+    params = AnalysisParams(n_sides=syn.spec.n_sides, segment_bounds=None if auto else tuple(syn.spec.bounds))
+    return syn, tr, analyze(syn.points, params).to_dict()
+
+
+def angle_diff(a: float, b: float) -> float:
+    """|a - b| for angles in degrees, wrapped."""
+    return abs((a - b + 180.0) % 360.0 - 180.0)

@@ -1,0 +1,90 @@
+"""Every spec quantity against the exact-plane truth of synthetic towers (issue table).
+
+Towers: octagon (4 segments), hexagon (2), dodecagon (3); coordinates near (582000, 6061000);
+ledges, windows, ground, roof and outliers; TLS-like towers are occluded (scanner stations,
+range thinning, a hidden patch on the top segment)."""
+
+from __future__ import annotations
+
+import pytest
+
+from conftest import analysed, angle_diff
+
+# quantity: (TLS tolerance, ALS tolerance), units as in the report
+TOL = {
+    "cardinal_angle_deg": (0.01, 0.05),
+    "dv_deg": (0.005, 0.03),
+    "hz_deg": (2.0, 15.0),
+    "dl_mm_per_m": (0.1, 0.5),
+    "t_mm": (1.0, 5.0),
+    "dn_deg": (0.02, 0.1),
+    "ds_deg": (3.0, 20.0),
+    "dl_m": (0.003, 0.01),
+    "dm_m": (0.002, 0.008),
+    "delta_deg": (0.02, 0.08),
+    "dz_m": (0.002, 0.008),
+}
+
+CASES = [("gediminas", "tls"), ("gediminas", "als"), ("hexagon", "tls"), ("hexagon", "als"), ("dodecagon", "tls")]
+
+
+def errors(rep: dict, tr: dict) -> dict[str, float]:
+    """Largest error of every quantity over all segments, walls and transitions."""
+    worst: dict[str, float] = {}
+
+    def put(k, v):
+        worst[k] = max(worst.get(k, 0.0), v)
+
+    put("cardinal_angle_deg", angle_diff(rep["cardinal_angle_deg"], tr["cardinal_angle_deg"]))
+    assert len(rep["segments"]) == len(tr["segments"])
+    for se, st in zip(rep["segments"], tr["segments"]):
+        ae, at = se["axis"], st["axis"]
+        put("dv_deg", abs(ae["dv_deg"] - at["dv_deg"]))
+        put("dl_mm_per_m", abs(ae["dl_mm_per_m"] - at["dl_mm_per_m"]))
+        if at["dv_deg"] >= 0.05:
+            put("hz_deg", angle_diff(ae["hz_deg"], at["hz_deg"]))
+        assert [w["eta"] for w in se["walls"]] == list(range(len(st["walls"])))
+        for we, wt in zip(se["walls"], st["walls"]):
+            assert we["label"] == wt["label"]
+            put("dn_deg", abs(we["dn_deg"] - wt["dn_deg"]))
+            if wt["dn_deg"] >= 0.2:
+                put("ds_deg", angle_diff(we["ds_deg"], wt["ds_deg"]))
+            for pos in ("bot", "top"):
+                put("dl_m", abs(we[f"dl_{pos}_m"] - wt[f"dl_{pos}_m"]))
+                put("dm_m", abs(we[f"dm_{pos}_m"] - wt[f"dm_{pos}_m"]))
+                put("delta_deg", abs(we[f"delta_{pos}_deg"] - wt[f"delta_{pos}_deg"]))
+                for side in ("left", "right"):
+                    put("dz_m", abs(we[f"dz_{pos}_{side}_m"] - wt[f"dz_{pos}_{side}_m"]))
+    assert len(rep["transitions"]) == len(tr["transitions"])
+    for te, tt in zip(rep["transitions"], tr["transitions"]):
+        put("t_mm", max(abs(a - b) for a, b in zip(te["t_mm"], tt["t_mm"])))
+    return worst
+
+
+@pytest.mark.parametrize("preset,sensor", CASES)
+def test_every_quantity_within_tolerance(preset, sensor):
+    syn, tr, rep = analysed(preset, sensor)
+    assert rep["n_sides"] == syn.spec.n_sides
+    assert rep["reference_radius_m"] == tr["reference_radius_m"]
+    assert rep["side_length_m"] == pytest.approx(tr["side_length_m"], abs=1e-12)
+    assert rep["apothem_m"] == pytest.approx(tr["apothem_m"], abs=1e-12)
+    col = 0 if sensor == "tls" else 1
+    worst = errors(rep, tr)
+    failed = {k: (v, TOL[k][col]) for k, v in worst.items() if v > TOL[k][col]}
+    assert not failed, f"{preset}/{sensor}: error > tolerance: {failed}"
+    assert set(worst) >= set(TOL) - ({"hz_deg"} if all(s["axis"]["dv_deg"] < 0.05 for s in tr["segments"]) else set())
+
+
+@pytest.mark.parametrize("preset,sensor", [("gediminas", "tls"), ("hexagon", "als"), ("dodecagon", "tls")])
+def test_auto_segmentation_finds_the_steps(preset, sensor):
+    syn, tr, rep = analysed(preset, sensor, auto=True)
+    found = rep["segmentation"]["bounds_m"]
+    true = syn.spec.bounds.tolist()
+    assert rep["segmentation"]["mode"] == "auto"
+    assert len(found) == len(true), (found, true)
+    for zf, zt in zip(found[1:-1], true[1:-1]):
+        assert abs(zf - zt) <= 0.05, (found, true)
+    # the analysis on the found segments is still right where the bounds do not matter much
+    assert angle_diff(rep["cardinal_angle_deg"], tr["cardinal_angle_deg"]) <= TOL["cardinal_angle_deg"][sensor == "als"]
+    for se, st in zip(rep["segments"], tr["segments"]):
+        assert abs(se["axis"]["dv_deg"] - st["axis"]["dv_deg"]) <= 2 * TOL["dv_deg"][sensor == "als"]

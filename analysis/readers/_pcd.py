@@ -107,7 +107,10 @@ def _read_compressed(path: Path, start: int, n: int, fields, dtypes, counts) -> 
         raise CorruptFileError(
             f"{path.name}: the compressed PCD block is truncated or its size ({raw}) disagrees with the header ({expected})."
         )
-    buf = lzf_decompress(payload, raw, name=path.name)
+    fast = _open3d_xyz(path, n)
+    if fast is not None:
+        return fast
+    buf = lzf_decompress(payload, raw, name=path.name)  # names the damage when open3d fails
     out = np.empty((n, 3), dtype=np.float64)
     offset = 0
     for f, dt, c in zip(fields, dtypes, counts):
@@ -118,11 +121,26 @@ def _read_compressed(path: Path, start: int, n: int, fields, dtypes, counts) -> 
     return out
 
 
+def _open3d_xyz(path: Path, n: int) -> np.ndarray | None:
+    """open3d's C++ PCD reader (LZF included), NaNs kept; None when it fails or disagrees."""
+    try:
+        import open3d as o3d
+
+        o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
+        pc = o3d.io.read_point_cloud(str(path), format="pcd", remove_nan_points=False, remove_infinite_points=False)
+        pts = np.asarray(pc.points, dtype=np.float64)
+    except Exception:  # open3d missing or refusing: the pure-Python decoder follows
+        return None
+    return pts if pts.shape == (n, 3) else None
+
+
 def lzf_decompress(data: bytes, out_size: int, *, name: str = "file") -> bytes:
     """Decode an LZF stream (liblzf format, as PCL writes it) into ``out_size`` bytes.
 
     LZF is a byte-sequential format, so this loops over tokens (not points): a literal run
-    copies up to 32 bytes, a back-reference copies from earlier output.
+    copies up to 32 bytes, a back-reference copies from earlier output. The fast path is
+    open3d's reader; this is its reference (the tests compare both) and the fallback that
+    names the damage in a corrupt file.
     """
     out = bytearray(out_size)
     ip = op = 0

@@ -1,0 +1,250 @@
+"""Readers on the shared real files (their quirks) and on files written here."""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+import pytest
+
+from analysis.errors import CorruptFileError, EmptyCloudError, UnsupportedFormatError
+from analysis.readers import read_cloud, sniff_format
+from analysis.synthetic import write_cloud
+
+# file -> (format, points returned, points in the file)
+REAL = {
+    "laspy_simple.laz": ("laz", 1065, 1065),
+    "laspy_simple1_4.las": ("las", 22600, 22600),
+    "laspy_1_4_w_evlr.laz": ("laz", 1000, 1000),
+    "laspy_fullwave.laz": ("laz", 10750, 10750),
+    "laspy_simple.copc.laz": ("laz", 1065, 1065),
+    "pdal_data.xyz": ("xyz", 400, 400),
+    "pdal_test.pts": ("pts", 19, 19),
+    "pdal_simple_text.ply": ("ply", 3, 3),
+    "pyransac3d_caixa.ply": ("ply", 46370, 46370),
+    "pcl_lamppost.pcd": ("pcd", 1771, 1771),
+    "pcl_milk.pcd": ("pcd", 13704, 13704),
+    "pcl_table_scene_mug_stereo_textured.pcd": ("pcd", 209280, 307200),
+    "pye57_pumpAVisualReferenceImage.e57": ("e57", 155201, 155201),
+    "libe57td_ColourRepresentation.e57": ("e57", 153, 153),
+    "e57rs_tiny_spherical.e57": ("e57", 180, 360),
+}
+
+
+@pytest.mark.parametrize("name", sorted(REAL))
+def test_real_files(real_clouds, name):
+    fmt, n, total = REAL[name]
+    c = read_cloud(real_clouds / name)
+    assert c.metadata.source_format == fmt
+    assert len(c.points) == n
+    assert c.metadata.point_count == total
+    assert c.metadata.point_count == n + c.metadata.dropped_nonfinite + c.metadata.dropped_invalid
+    assert c.points.dtype == np.float64 and c.points.shape == (n, 3) and c.points.flags.c_contiguous
+    assert np.isfinite(c.points).all()
+
+
+def test_real_crs(real_clouds):
+    assert read_cloud(real_clouds / "laspy_simple1_4.las").metadata.horizontal_unit == "degree"
+    m = read_cloud(real_clouds / "laspy_1_4_w_evlr.laz").metadata
+    assert m.crs == "EPSG:2903" and m.horizontal_unit == "US survey foot"
+    assert read_cloud(real_clouds / "laspy_simple.copc.laz").metadata.crs == "EPSG:2991"
+
+
+def test_spherical_e57_is_converted(real_clouds):
+    c = read_cloud(real_clouds / "e57rs_tiny_spherical.e57")
+    # every range in that file is 1 m
+    assert np.allclose(np.linalg.norm(c.points, axis=1), 1.0)
+
+
+@pytest.mark.parametrize("name,error,words", [
+    ("pdal_no-points.las", EmptyCloudError, "0 points"),
+    ("libe57td_bad-crc.e57", CorruptFileError, "checksum"),
+])
+def test_real_bad_files(real_clouds, name, error, words):
+    with pytest.raises(error, match=words) as exc:
+        read_cloud(real_clouds / name)
+    assert "\n" not in str(exc.value)
+
+
+def test_degrees_are_refused_by_the_analysis(real_clouds):
+    from analysis.errors import InputError
+    from analysis.pipeline import analyze
+
+    with pytest.raises(InputError, match="metres"):
+        analyze(read_cloud(real_clouds / "laspy_simple1_4.las"))
+
+
+@pytest.fixture
+def pts():
+    return np.random.default_rng(1).uniform(-5, 5, (1000, 3)) + [582000.123, 6061000.456, 120.0]
+
+
+@pytest.mark.parametrize("suffix", [".las", ".laz", ".ply"])
+def test_roundtrip(tmp_path, pts, suffix):
+    path = write_cloud(pts, tmp_path / f"c{suffix}")
+    c = read_cloud(path)
+    assert len(c.points) == 1000
+    assert np.allclose(c.points, pts, atol=0.0006 if suffix != ".ply" else 0)
+
+
+def _ply(tmp_path, fmt, body: bytes, props=("double x", "double y", "double z"), n=4, extra_header=""):
+    head = f"ply \nformat {fmt} 1.0\n{extra_header}element vertex {n}\n" + "".join(f"property {p}\n" for p in props) + "end_header\n"
+    path = tmp_path / "t.ply"
+    path.write_bytes(head.encode() + body)
+    return path
+
+
+def test_ply_types_and_endianness(tmp_path):
+    rec = np.zeros(4, dtype=[("x", ">f4"), ("y", ">f4"), ("z", ">f4"), ("i", ">u2")])
+    rec["x"], rec["y"], rec["z"] = [1, 2, 3, 4], [5, 6, 7, 8], [9, 10, 11, 12]
+    path = _ply(tmp_path, "binary_big_endian", rec.tobytes(), ("float x", "float y", "float z", "ushort i"))
+    c = read_cloud(path)
+    assert np.allclose(c.points[:, 0], [1, 2, 3, 4]) and np.allclose(c.points[:, 2], [9, 10, 11, 12])
+
+
+def test_ply_ascii_with_faces(tmp_path):
+    body = b"0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 1 2\n"
+    path = _ply(tmp_path, "ascii", body, extra_header="comment made by hand \n")
+    path.write_bytes(path.read_bytes().replace(b"end_header", b"element face 1\nproperty list uchar int vertex_indices\nend_header"))
+    assert len(read_cloud(path).points) == 4
+
+
+def test_ply_header_claiming_1e12_points(tmp_path):
+    path = _ply(tmp_path, "binary_little_endian", np.zeros(12).tobytes(), n=10**12)
+    with pytest.raises(CorruptFileError, match="truncated"):
+        read_cloud(path)
+
+
+def test_ply_truncated(tmp_path):
+    path = _ply(tmp_path, "binary_little_endian", np.zeros(9).tobytes(), n=4)
+    with pytest.raises(CorruptFileError, match="truncated"):
+        read_cloud(path)
+
+
+def test_ply_truncated_ascii(tmp_path):
+    path = _ply(tmp_path, "ascii", b"0 0 0\n1 1 1\n", n=4)
+    with pytest.raises(CorruptFileError, match="truncated"):
+        read_cloud(path)
+
+
+def test_ply_without_xyz(tmp_path):
+    path = _ply(tmp_path, "ascii", b"1\n2\n", props=("float a",), n=2)
+    with pytest.raises(UnsupportedFormatError, match="x/y/z"):
+        read_cloud(path)
+
+
+def _pcd(tmp_path, data: str, body: bytes, n: int, organised=False):
+    w, h = (n // 2, 2) if organised else (n, 1)
+    head = (f"# .PCD v0.7\nVERSION 0.7\nFIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F U\nCOUNT 1 1 1 1\n"
+            f"WIDTH {w}\nHEIGHT {h}\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA {data}\n")
+    path = tmp_path / "t.pcd"
+    path.write_bytes(head.encode() + body)
+    return path
+
+
+def test_pcd_ascii_and_binary_with_nans(tmp_path):
+    p = _pcd(tmp_path, "ascii", b"1 2 3 0\nnan nan nan 0\n4 5 6 7\n7 8 9 1\n", 4, organised=True)
+    c = read_cloud(p)
+    assert len(c.points) == 3 and c.metadata.dropped_nonfinite == 1 and c.metadata.point_count == 4
+    rec = np.zeros(4, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgb", "<u4")])
+    rec["x"] = [1, np.nan, 3, 4]
+    p = _pcd(tmp_path, "binary", rec.tobytes(), 4)
+    c = read_cloud(p)
+    assert len(c.points) == 3 and c.metadata.dropped_nonfinite == 1
+
+
+def test_pcd_compressed_corrupt(tmp_path):
+    p = _pcd(tmp_path, "binary_compressed", struct.pack("<II", 10, 64) + b"\x1f" * 10, 4)
+    with pytest.raises(CorruptFileError):
+        read_cloud(p)
+
+
+@pytest.mark.parametrize("text,n", [
+    ("x,y,z,intensity\n1,2,3,4\n4,5,6,7\n", 2),
+    ("3\n1 2 3 10 20 30 40\n4 5 6 1 2 3 4\n7 8 9 1 2 3 4\n", 3),
+    ("1;2;3\n4;5;6\n", 2),
+    ("# comment\n1\t2\t3\n4\t5\t6\n", 2),
+])
+def test_text_dialects(tmp_path, text, n):
+    p = tmp_path / "c.txt"
+    p.write_text(text)
+    assert sniff_format(p) == "xyz"
+    assert len(read_cloud(p).points) == n
+
+
+def test_format_sniffed_from_content_not_extension(tmp_path, pts):
+    p = write_cloud(pts, tmp_path / "c.laz")
+    renamed = tmp_path / "scan.xyz"
+    p.rename(renamed)
+    assert sniff_format(renamed) == "las"
+    assert len(read_cloud(renamed).points) == 1000
+
+
+def test_random_bytes_named_las(tmp_path):
+    p = tmp_path / "x.las"
+    p.write_bytes(np.random.default_rng(0).bytes(5000))
+    with pytest.raises(UnsupportedFormatError, match="not a point cloud format"):
+        read_cloud(p)
+
+
+def test_empty_file(tmp_path):
+    p = tmp_path / "e.ply"
+    p.write_bytes(b"")
+    with pytest.raises(EmptyCloudError, match="empty"):
+        read_cloud(p)
+
+
+def test_nan_filled_cloud(tmp_path):
+    p = tmp_path / "n.xyz"
+    p.write_text("nan nan nan\nnan nan nan\n")
+    with pytest.raises(EmptyCloudError, match="finite"):
+        read_cloud(p)
+
+
+def test_truncated_laz(tmp_path, pts):
+    p = write_cloud(np.repeat(pts, 100, axis=0), tmp_path / "c.laz")
+    data = p.read_bytes()
+    p.write_bytes(data[: len(data) // 2])
+    with pytest.raises(CorruptFileError):
+        read_cloud(p)
+
+
+def test_truncated_las(tmp_path, pts):
+    p = write_cloud(pts, tmp_path / "c.las")
+    data = p.read_bytes()
+    p.write_bytes(data[: len(data) - 500])
+    with pytest.raises(CorruptFileError, match="truncated"):
+        read_cloud(p)
+
+
+def test_chunked_read_equals_whole(tmp_path, pts):
+    p = write_cloud(pts, tmp_path / "c.laz")
+    assert np.array_equal(read_cloud(p, chunk_points=77).points, read_cloud(p).points)
+    q = write_cloud(pts, tmp_path / "c.ply")
+    assert np.array_equal(read_cloud(q, chunk_points=77).points, read_cloud(q).points)
+
+
+@pytest.mark.parametrize("name", ["pcl_milk.pcd", "pcl_table_scene_mug_stereo_textured.pcd"])
+def test_compressed_pcd_fast_path_equals_reference_decoder(real_clouds, name):
+    from analysis.readers import _pcd
+
+    path = real_clouds / name
+    hdr, start = _pcd._header(path)
+    fields = hdr["FIELDS"]
+    dtypes = [np.dtype(f"<{ {'F': 'f', 'I': 'i', 'U': 'u'}[t]}{s}") for t, s in zip(hdr["TYPE"], hdr["SIZE"])]
+    counts = [int(c) for c in hdr["COUNT"]]
+    n = int(hdr["POINTS"][0])
+    fast = _pcd._open3d_xyz(path, n)
+    with open(path, "rb") as fh:
+        fh.seek(start)
+        comp, raw = struct.unpack("<II", fh.read(8))
+        buf = _pcd.lzf_decompress(fh.read(comp), raw)
+    ref = np.empty((n, 3))
+    off = 0
+    for f, dt, c in zip(fields, dtypes, counts):
+        if f in "xyz":
+            ref[:, "xyz".index(f)] = np.frombuffer(buf, dtype=dt, count=n, offset=off)
+        off += n * dt.itemsize * c
+    assert fast is not None
+    assert np.array_equal(np.isnan(fast), np.isnan(ref))
+    assert np.array_equal(fast[np.isfinite(fast)], ref[np.isfinite(ref)])

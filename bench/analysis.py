@@ -61,9 +61,17 @@ def child(path: str, bounds: str) -> None:
     t = time.perf_counter()
     cloud = read_cloud(path)
     tm.mark("read")
-    analyze(cloud, AnalysisParams(segment_bounds=parse_bounds(bounds)), timings=tm)
+    report = analyze(cloud, AnalysisParams(segment_bounds=parse_bounds(bounds)), timings=tm)
     total = time.perf_counter() - t
-    print(json.dumps({"points": n, "decode_s": decode, "total_s": total, "stages": tm.stages,
+    import tempfile
+
+    from service.export import export_all
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t = time.perf_counter()
+        export_all(report, tmp, points=cloud.points)
+        export_s = time.perf_counter() - t
+    print(json.dumps({"points": n, "decode_s": decode, "total_s": total, "stages": tm.stages, "export_s": export_s,
                       "rss_decode": rss_decode, "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
 
 
@@ -92,12 +100,13 @@ def main() -> None:
         rows.append(r)
         st = " ".join(f"{k}={v:.2f}" for k, v in r["stages"].items())
         print(f"{r['points'] / 1e6:6.2f} M  total {r['total_s']:6.2f} s  decode {r['decode_s']:5.2f} s  "
-              f"ratio {r['total_s'] / r['decode_s']:4.1f}x  peak RSS {r['rss'] / r['points']:6.1f} B/pt  | {st}", flush=True)
-    print("\n| points (M) | total (s) | laspy decode (s) | ratio | peak RSS (B/pt) | s per M points |")
-    print("|---|---|---|---|---|---|")
+              f"ratio {r['total_s'] / r['decode_s']:4.1f}x  peak RSS {r['rss'] / r['points']:6.1f} B/pt  "
+              f"export {r['export_s']:.2f} s | {st}", flush=True)
+    print("\n| points (M) | total (s) | laspy decode (s) | ratio | peak RSS (B/pt) | s per M points | export (s) |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['points'] / 1e6:.2f} | {r['total_s']:.2f} | {r['decode_s']:.2f} | {r['total_s'] / r['decode_s']:.2f} | "
-              f"{r['rss'] / r['points']:.0f} | {r['total_s'] / (r['points'] / 1e6):.2f} |")
+              f"{r['rss'] / r['points']:.0f} | {r['total_s'] / (r['points'] / 1e6):.2f} | {r['export_s']:.2f} |")
 
 
 if __name__ == "__main__":

@@ -57,34 +57,55 @@ def _params(args):
     )
 
 
-def run_analysis(cloud_path: Path, out: Path, params, *, progress=None) -> dict:
-    """Read, analyse and write ``out/report.json``; returns {"report": path, "timings": ...}."""
+def _export_options(args):
+    from service.ifc_export import ExportOptions
+
+    return ExportOptions(pset_name=args.pset_name, wall_thickness_m=args.wall_thickness, crs=args.crs, sensor=args.sensor)
+
+
+def run_analysis(cloud_path: Path, out: Path, params, *, progress=None, export=None) -> dict:
+    """Read, analyse and write ``out/report.json`` and, unless ``export`` is False, the IFC,
+    IDS and USD files beside it (``export``: ExportOptions or None for the defaults)."""
     from analysis.pipeline import Timings, analyze
     from analysis.readers import read_cloud
+    from service.export import export_all
 
     timings = Timings()
     cloud = read_cloud(cloud_path)
     timings.mark("read")
     report = analyze(cloud, params, progress=progress, timings=timings)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / "report.json"
-    path.write_text(report.to_json())
-    timings.mark("write")
-    return {"report": path, "timings": timings.stages, "result": report}
+    if export is False:
+        paths = {"report.json": out / "report.json"}
+        paths["report.json"].write_text(report.to_json())
+    else:
+        paths = export_all(report, out, export, points=cloud.points)
+    timings.mark("export")
+    return {"paths": paths, "report": paths["report.json"], "timings": timings.stages, "result": report}
 
 
 def cmd_analyze(args) -> int:
     params = _params(args)
+    export = False if args.report_only else _export_options(args)
     bar = _Progress(not args.quiet)
     try:
-        res = run_analysis(Path(args.cloud), Path(args.out), params, progress=bar)
+        res = run_analysis(Path(args.cloud), Path(args.out), params, progress=bar, export=export)
     finally:
         bar.close()
     rep = res["result"]
     if not args.quiet:
-        print(f"report: {res['report']}")
+        for name, path in res["paths"].items():
+            print(f"{name:>20}: {path}")
         print(f"{len(rep.segments)} segment(s), N = {rep.n_sides}, cardinal angle {rep.cardinal_angle_deg:.4f} deg, "
               f"{sum(res['timings'].values()):.1f} s")
+    return EXIT_OK
+
+
+def cmd_templates(args) -> int:
+    from service.ifc_templates import write_templates
+
+    for path in write_templates(args.out, args.pset_name):
+        print(path)
     return EXIT_OK
 
 
@@ -139,7 +160,7 @@ def cmd_demo(args) -> int:
         print(f"   segment {se['index']}: dv {se['axis']['dv_deg']:.4f} deg (true {st['axis']['dv_deg']:.4f}), "
               f"mean dn {sum(w['dn_deg'] for w in se['walls']) / len(se['walls']):.3f} deg "
               f"(true {sum(w['dn_deg'] for w in st['walls']) / len(st['walls']):.3f})")
-    print(f"outputs in {out.resolve()}: tower.laz, truth.json, report.json")
+    print(f"outputs in {out.resolve()}: tower.laz, truth.json, " + ", ".join(res["paths"]))
     return EXIT_OK
 
 
@@ -155,7 +176,17 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--out", required=True, help="output directory")
     a.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
     _add_analysis_args(a)
+    a.add_argument("--crs", default=None, help="EPSG:NNNN of the cloud's coordinates, for IFC georeferencing")
+    a.add_argument("--pset-name", default="Pset_HBIMSymmetry",
+                   help="name of the IFC property set (e.g. HBIM_Symmetry: buildingSMART reserves 'Pset_')")
+    a.add_argument("--wall-thickness", type=float, default=0.5, help="nominal inward wall thickness in the IFC (m)")
+    a.add_argument("--sensor", default=None, help="sensor label for the IFC (TLS, ALS, ...)")
+    a.add_argument("--report-only", action="store_true", help="write report.json only (no IFC/USD)")
     a.set_defaults(func=cmd_analyze)
+    t = sub.add_parser("templates", help="write the property-set templates (IFC) and the IDS for a set name")
+    t.add_argument("--pset-name", default="Pset_HBIMSymmetry")
+    t.add_argument("--out", default="ifc_templates")
+    t.set_defaults(func=cmd_templates)
     s = sub.add_parser("synth", help="write a synthetic tower cloud and its ground truth")
     s.add_argument("--preset", default="gediminas", choices=["gediminas", "hexagon", "dodecagon"])
     s.add_argument("--sensor", default="tls", choices=["tls", "als"])

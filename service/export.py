@@ -1,0 +1,38 @@
+"""All outputs of one analysis, as the CLI and the worker write them."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from service.ifc_export import ExportOptions, write_ifc
+from service.ifc_templates import build_ids
+from service.usd_export import write_usd
+
+ARTIFACTS = ("report.json", "model.ifc", "scene.usda", "scene.usdz")
+
+
+def export_all(report, out_dir: str | Path, opts: ExportOptions | None = None, *,
+               points: np.ndarray | None = None, timings: dict | None = None) -> dict[str, Path]:
+    """Write report.json, model.ifc, NAME.ids, scene.usda and scene.usdz into ``out_dir``.
+
+    ``report`` is an :class:`analysis.results.Report`; ``points`` (M, 3) F0 feeds the USD
+    cloud subsample."""
+    opts = opts or ExportOptions()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t = time.perf_counter()
+    paths = {"report.json": out / "report.json"}
+    paths["report.json"].write_text(report.to_json())
+    data = report.to_dict()
+    paths["model.ifc"] = write_ifc(data, out / "model.ifc", opts)
+    ids_path = out / f"{opts.pset_name}.ids"
+    build_ids(opts.pset_name).to_xml(str(ids_path))
+    paths[ids_path.name] = ids_path
+    usda, usdz = write_usd(data, out / "scene.usda", points=points)
+    paths["scene.usda"], paths["scene.usdz"] = usda, usdz
+    if timings is not None:
+        timings["export"] = timings.get("export", 0.0) + time.perf_counter() - t
+    return paths

@@ -10,6 +10,9 @@ have libGL.so.1 || need+=(libgl1)
 have libEGL.so.1 || need+=(libegl1)
 have libX11.so.6 || need+=(libx11-6)
 have libudev.so.1 || need+=(libudev1)
+# node and npm run web-ifc, the second IFC reader of the tests
+command -v node >/dev/null || need+=(nodejs)
+command -v npm >/dev/null || need+=(npm)
 ((${#need[@]})) || exit 0
 echo "installing Debian packages: ${need[*]}"
 SUDO=""

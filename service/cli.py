@@ -101,6 +101,88 @@ def cmd_analyze(args) -> int:
     return EXIT_OK
 
 
+def cmd_serve(args) -> int:
+    import os
+
+    import uvicorn
+
+    from service.app import create_app
+    from service.settings import Settings
+
+    if args.data_dir:
+        os.environ["HBIM_DATA_DIR"] = str(Path(args.data_dir).resolve())
+    os.environ["HBIM_HOST"], os.environ["HBIM_PORT"] = args.host, str(args.port)
+    settings = Settings()
+    settings.check_open_mode()
+    if not settings.api_keys:
+        print(f"hbim-symmetry: no HBIM_API_KEYS: serving OPEN (no authentication) on {args.host} only", file=sys.stderr)
+    mode = f"{settings.worker_count} local worker process(es)" if settings.QUEUE == "local" else "Celery workers"
+    print(f"hbim-symmetry: http://{args.host}:{args.port}/v1  data in {settings.DATA_DIR}  jobs on {mode}", file=sys.stderr)
+    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="warning", timeout_graceful_shutdown=5)
+    return EXIT_OK
+
+
+def cmd_submit(args) -> int:
+    import httpx
+
+    from analysis.params import parse_bounds
+
+    params = {"n_sides": args.n_sides, "cardinal_shift": args.cardinal_shift, "voxel_size": args.voxel_size,
+              "seed": args.seed, "pset_name": args.pset_name, "wall_thickness": args.wall_thickness}
+    bounds = parse_bounds(args.segment_bounds)
+    params["segment_bounds"] = "auto" if bounds is None else list(bounds)
+    for k in ("reference_radius", "ransac_threshold", "crs", "sensor"):
+        if getattr(args, k) is not None:
+            params[k] = getattr(args, k)
+    headers = {"Authorization": f"Bearer {args.api_key}"} if args.api_key else {}
+    server = args.server.rstrip("/")
+    path = Path(args.cloud)
+    size = path.stat().st_size
+    from tqdm import tqdm
+
+    with httpx.Client(base_url=server, headers=headers, timeout=httpx.Timeout(60.0, read=600.0)) as client:
+        with open(path, "rb") as fh, tqdm(total=size, unit="B", unit_scale=True, desc="upload", file=sys.stderr,
+                                           disable=args.quiet) as bar:
+            class _Reader:
+                def read(self, n=-1):
+                    data = fh.read(1 << 20 if n is None or n < 0 else n)
+                    bar.update(len(data))
+                    return data
+
+            r = client.post("/v1/jobs", files={"file": (path.name, _Reader(), "application/octet-stream")},
+                            data={"params": json.dumps(params)})
+        if r.status_code != 202:
+            print(f"hbim-symmetry: error: {r.status_code} {r.json().get('detail', r.text) if r.headers.get('content-type', '').endswith('json') else r.text}", file=sys.stderr)
+            return EXIT_INPUT if 400 <= r.status_code < 500 else EXIT_INTERNAL
+        job = r.json()
+        print(f"job {job['id']} queued ({server}{r.headers.get('location', '')})")
+        if not args.wait:
+            return EXIT_OK
+        with tqdm(total=100, unit="%", desc="analysis", file=sys.stderr, disable=args.quiet,
+                  bar_format="{desc:<14} |{bar}| {n:.0f}% {elapsed}") as bar:
+            while job["status"] in ("queued", "running"):
+                time.sleep(0.5)
+                job = client.get(f"/v1/jobs/{job['id']}").json()
+                bar.set_description_str(job.get("stage") or job["status"])
+                bar.n = round(100 * job["progress"])
+                bar.refresh()
+        if job["status"] != "succeeded":
+            err = job.get("error") or {}
+            print(f"hbim-symmetry: job {job['status']}: {err.get('code')}: {err.get('message')}", file=sys.stderr)
+            return EXIT_INPUT if job["status"] == "failed" and err.get("code") != "internal_error" else EXIT_INTERNAL
+        out = Path(args.out) if args.out else None
+        if out:
+            out.mkdir(parents=True, exist_ok=True)
+            for name in job["artifacts"]:
+                with client.stream("GET", f"/v1/jobs/{job['id']}/artifacts/{name}") as resp:
+                    resp.raise_for_status()
+                    with open(out / name, "wb") as fh:
+                        for chunk in resp.iter_bytes():
+                            fh.write(chunk)
+                print(f"{name:>20}: {out / name}")
+    return EXIT_OK
+
+
 def cmd_templates(args) -> int:
     from service.ifc_templates import write_templates
 
@@ -183,6 +265,24 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--sensor", default=None, help="sensor label for the IFC (TLS, ALS, ...)")
     a.add_argument("--report-only", action="store_true", help="write report.json only (no IFC/USD)")
     a.set_defaults(func=cmd_analyze)
+    v = sub.add_parser("serve", help="run the HTTP service (embedded job store and workers)")
+    v.add_argument("--host", default="127.0.0.1")
+    v.add_argument("--port", type=int, default=8000)
+    v.add_argument("--data-dir", default=None, help="uploads, artifacts and the job store (default: HBIM_DATA_DIR or ./data)")
+    v.set_defaults(func=cmd_serve)
+    u = sub.add_parser("submit", help="upload a cloud to a server, wait, download the outputs")
+    u.add_argument("cloud")
+    u.add_argument("--server", default="http://127.0.0.1:8000")
+    u.add_argument("--api-key", default=None, help="bearer secret (or none for an open server)")
+    u.add_argument("--wait", action="store_true", help="wait for the job to end")
+    u.add_argument("--out", default=None, help="download the artifacts here (with --wait)")
+    u.add_argument("-q", "--quiet", action="store_true")
+    _add_analysis_args(u)
+    u.add_argument("--crs", default=None)
+    u.add_argument("--pset-name", default="Pset_HBIMSymmetry")
+    u.add_argument("--wall-thickness", type=float, default=0.5)
+    u.add_argument("--sensor", default=None)
+    u.set_defaults(func=cmd_submit)
     t = sub.add_parser("templates", help="write the property-set templates (IFC) and the IDS for a set name")
     t.add_argument("--pset-name", default="Pset_HBIMSymmetry")
     t.add_argument("--out", default="ifc_templates")

@@ -1,0 +1,328 @@
+"""The job store: SQLite (embedded default) or PostgreSQL, the same SQL for both.
+
+A job is queued, running, succeeded, failed or cancelled. A worker claims a queued job
+atomically and holds a lease it renews while it works (heartbeat); a job whose lease expires
+(its worker was killed or ran out of memory) goes back to the queue until MAX_ATTEMPTS runs,
+then fails with a reason. Nothing is lost: the row is written, with its upload on disk,
+before the API answers 202.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+import time
+import uuid
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+STATUSES = ("queued", "running", "succeeded", "failed", "cancelled")
+FINAL = ("succeeded", "failed", "cancelled")
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS jobs (
+    id TEXT PRIMARY KEY,
+    owner TEXT NOT NULL,
+    status TEXT NOT NULL,
+    progress DOUBLE PRECISION NOT NULL DEFAULT 0,
+    stage TEXT,
+    params TEXT NOT NULL,
+    filename TEXT NOT NULL,
+    input_path TEXT NOT NULL,
+    input_size BIGINT NOT NULL,
+    input_sha256 TEXT NOT NULL,
+    input_format TEXT NOT NULL,
+    attempts INTEGER NOT NULL DEFAULT 0,
+    worker TEXT,
+    lease_until DOUBLE PRECISION,
+    error_code TEXT,
+    error_message TEXT,
+    artifacts TEXT NOT NULL DEFAULT '[]',
+    created_at DOUBLE PRECISION NOT NULL,
+    started_at DOUBLE PRECISION,
+    finished_at DOUBLE PRECISION,
+    updated_at DOUBLE PRECISION NOT NULL
+)
+"""
+_INDEX = "CREATE INDEX IF NOT EXISTS jobs_status_created ON jobs (status, created_at)"
+_INDEX2 = "CREATE INDEX IF NOT EXISTS jobs_owner_created ON jobs (owner, created_at)"
+
+
+@dataclass
+class Job:
+    id: str
+    owner: str
+    status: str
+    params: dict
+    filename: str
+    input_path: str
+    input_size: int
+    input_sha256: str
+    input_format: str
+    progress: float = 0.0
+    stage: str | None = None
+    attempts: int = 0
+    worker: str | None = None
+    lease_until: float | None = None
+    error_code: str | None = None
+    error_message: str | None = None
+    artifacts: list = field(default_factory=list)
+    created_at: float = 0.0
+    started_at: float | None = None
+    finished_at: float | None = None
+    updated_at: float = 0.0
+
+    @classmethod
+    def from_row(cls, row: dict) -> "Job":
+        d = dict(row)
+        d["params"] = json.loads(d["params"])
+        d["artifacts"] = json.loads(d["artifacts"])
+        return cls(**d)
+
+
+def new_id() -> str:
+    return uuid.uuid4().hex
+
+
+class Store:
+    """Job store over a DB-API connection; ``?`` placeholders are rewritten for psycopg."""
+
+    def __init__(self, url: str):
+        self.url = url
+        self.pg = url.startswith(("postgresql://", "postgres://"))
+        self._local = threading.local()
+        with self._tx() as cur:
+            cur.execute(_SCHEMA)
+            cur.execute(_INDEX)
+            cur.execute(_INDEX2)
+
+    # --- connections ------------------------------------------------------------------------
+    def _connect(self):
+        if self.pg:
+            import psycopg
+            from psycopg.rows import dict_row
+
+            return psycopg.connect(self.url, autocommit=False, row_factory=dict_row)
+        path = self.url.removeprefix("sqlite:///")
+        conn = sqlite3.connect(path, timeout=30, isolation_level=None, check_same_thread=False)
+        conn.row_factory = sqlite3.Row
+        conn.execute("PRAGMA journal_mode=WAL")
+        conn.execute("PRAGMA synchronous=FULL")  # an accepted job survives a power cut
+        conn.execute("PRAGMA busy_timeout=30000")
+        return conn
+
+    def _conn(self):
+        conn = getattr(self._local, "conn", None)
+        if conn is None:
+            conn = self._local.conn = self._connect()
+        return conn
+
+    @contextmanager
+    def _tx(self):
+        conn = self._conn()
+        if self.pg:
+            try:
+                with conn.cursor() as cur:
+                    yield _Cursor(cur, True)
+                conn.commit()
+            except BaseException:
+                conn.rollback()
+                raise
+        else:
+            cur = conn.cursor()
+            cur.execute("BEGIN IMMEDIATE")  # one writer at a time: claims are atomic
+            try:
+                yield _Cursor(cur, False)
+                cur.execute("COMMIT")
+            except BaseException:
+                cur.execute("ROLLBACK")
+                raise
+
+    def ping(self) -> bool:
+        with self._tx() as cur:
+            cur.execute("SELECT 1")
+            return cur.fetchone() is not None
+
+    def close(self) -> None:
+        conn = getattr(self._local, "conn", None)
+        if conn is not None:
+            conn.close()
+            self._local.conn = None
+
+    # --- jobs -----------------------------------------------------------------------------
+    def create(self, job: Job) -> Job:
+        now = time.time()
+        job.created_at = job.updated_at = now
+        d = asdict(job)
+        d["params"] = json.dumps(job.params)
+        d["artifacts"] = json.dumps(job.artifacts)
+        cols = ", ".join(d)
+        with self._tx() as cur:
+            cur.execute(f"INSERT INTO jobs ({cols}) VALUES ({', '.join('?' for _ in d)})", tuple(d.values()))
+        return job
+
+    def get(self, job_id: str, owner: str | None = None) -> Job | None:
+        with self._tx() as cur:
+            if owner is None:
+                cur.execute("SELECT * FROM jobs WHERE id = ?", (job_id,))
+            else:
+                cur.execute("SELECT * FROM jobs WHERE id = ? AND owner = ?", (job_id, owner))
+            row = cur.fetchone()
+        return Job.from_row(row) if row else None
+
+    def list(self, owner: str, limit: int, offset: int, status: str | None = None) -> tuple[list[Job], int]:
+        where, args = "owner = ?", [owner]
+        if status:
+            where += " AND status = ?"
+            args.append(status)
+        with self._tx() as cur:
+            cur.execute(f"SELECT COUNT(*) AS n FROM jobs WHERE {where}", tuple(args))
+            total = cur.fetchone()["n"]
+            cur.execute(f"SELECT * FROM jobs WHERE {where} ORDER BY created_at DESC, id LIMIT ? OFFSET ?",
+                        (*args, limit, offset))
+            rows = cur.fetchall()
+        return [Job.from_row(r) for r in rows], int(total)
+
+    def claim(self, worker: str, lease_s: float, job_id: str | None = None) -> Job | None:
+        """Atomically take the oldest queued job (or ``job_id`` if queued) for ``worker``."""
+        now = time.time()
+        with self._tx() as cur:
+            lock = " FOR UPDATE SKIP LOCKED" if self.pg else ""
+            if job_id is None:
+                cur.execute(f"SELECT id FROM jobs WHERE status = 'queued' ORDER BY created_at, id LIMIT 1{lock}")
+            else:
+                cur.execute(f"SELECT id FROM jobs WHERE status = 'queued' AND id = ?{lock}", (job_id,))
+            row = cur.fetchone()
+            if row is None:
+                return None
+            cur.execute(
+                "UPDATE jobs SET status = 'running', worker = ?, lease_until = ?, attempts = attempts + 1, "
+                "started_at = ?, updated_at = ?, stage = 'starting', progress = 0 WHERE id = ? AND status = 'queued'",
+                (worker, now + lease_s, now, now, row["id"]),
+            )
+            if cur.rowcount != 1:
+                return None
+            cur.execute("SELECT * FROM jobs WHERE id = ?", (row["id"],))
+            return Job.from_row(cur.fetchone())
+
+    def heartbeat(self, job_id: str, worker: str, lease_s: float, progress: float | None = None,
+                  stage: str | None = None) -> str | None:
+        """Renew the lease (and record progress); returns the job's status, so a worker learns
+        of a cancellation, or None when the job is no longer this worker's."""
+        now = time.time()
+        with self._tx() as cur:
+            sets, args = ["lease_until = ?", "updated_at = ?"], [now + lease_s, now]
+            if progress is not None:
+                sets.append("progress = ?")
+                args.append(float(progress))
+            if stage is not None:
+                sets.append("stage = ?")
+                args.append(stage)
+            cur.execute(f"UPDATE jobs SET {', '.join(sets)} WHERE id = ? AND worker = ? AND status = 'running'",
+                        (*args, job_id, worker))
+            cur.execute("SELECT status, worker FROM jobs WHERE id = ?", (job_id,))
+            row = cur.fetchone()
+        if row is None or row["worker"] != worker:
+            return None
+        return row["status"]
+
+    def finish(self, job_id: str, worker: str | None, status: str, *, error_code: str | None = None,
+               error_message: str | None = None, artifacts: list | None = None) -> bool:
+        """Record the end of a run (only the worker holding the job, or anyone when None)."""
+        assert status in FINAL
+        now = time.time()
+        with self._tx() as cur:
+            cond, args = "id = ? AND status = 'running'", [job_id]
+            if worker is not None:
+                cond += " AND worker = ?"
+                args.append(worker)
+            cur.execute(
+                f"UPDATE jobs SET status = ?, error_code = ?, error_message = ?, artifacts = ?, finished_at = ?, "
+                f"updated_at = ?, lease_until = NULL, progress = CASE WHEN ? = 'succeeded' THEN 1 ELSE progress END, "
+                f"stage = ? WHERE {cond}",
+                (status, error_code, error_message, json.dumps(artifacts or []), now, now, status, status, *args),
+            )
+            return cur.rowcount == 1
+
+    def cancel(self, job_id: str, owner: str) -> Job | None:
+        """Queued or running -> cancelled (a running worker sees it at its next heartbeat)."""
+        now = time.time()
+        with self._tx() as cur:
+            cur.execute("UPDATE jobs SET status = 'cancelled', finished_at = ?, updated_at = ?, stage = 'cancelled', "
+                        "error_code = 'cancelled', error_message = 'cancelled by the client', lease_until = NULL "
+                        "WHERE id = ? AND owner = ? AND status IN ('queued', 'running')", (now, now, job_id, owner))
+        return self.get(job_id, owner)
+
+    def delete(self, job_id: str, owner: str) -> bool:
+        with self._tx() as cur:
+            cur.execute("DELETE FROM jobs WHERE id = ? AND owner = ? AND status IN ('succeeded', 'failed', 'cancelled')",
+                        (job_id, owner))
+            return cur.rowcount == 1
+
+    def reap(self, max_attempts: int) -> tuple[list[str], list[str]]:
+        """Jobs whose lease expired: requeued (attempts left) or failed. Returns both id lists."""
+        now = time.time()
+        with self._tx() as cur:
+            cur.execute("SELECT id, attempts FROM jobs WHERE status = 'running' AND lease_until < ?", (now,))
+            rows = cur.fetchall()
+            requeued, failed = [], []
+            for r in rows:
+                if r["attempts"] < max_attempts:
+                    cur.execute("UPDATE jobs SET status = 'queued', worker = NULL, lease_until = NULL, stage = 'requeued', "
+                                "progress = 0, updated_at = ? WHERE id = ? AND status = 'running'", (now, r["id"]))
+                    requeued.append(r["id"])
+                else:
+                    cur.execute(
+                        "UPDATE jobs SET status = 'failed', error_code = 'worker_lost', error_message = ?, finished_at = ?, "
+                        "updated_at = ?, lease_until = NULL, stage = 'failed' WHERE id = ? AND status = 'running'",
+                        (f"the worker stopped (killed or out of memory) in each of {r['attempts']} attempts; the cloud "
+                         "may be too large for a worker's memory: raise voxel_size or split the cloud", now, now, r["id"]),
+                    )
+                    failed.append(r["id"])
+        return requeued, failed
+
+    def expire_running(self, job_id: str) -> None:
+        """Make a running job's lease expire now (its worker was stopped on purpose)."""
+        with self._tx() as cur:
+            cur.execute("UPDATE jobs SET lease_until = 0 WHERE id = ? AND status = 'running'", (job_id,))
+
+    def running(self) -> list[Job]:
+        with self._tx() as cur:
+            cur.execute("SELECT * FROM jobs WHERE status = 'running'")
+            return [Job.from_row(r) for r in cur.fetchall()]
+
+    def counts(self) -> dict[str, int]:
+        with self._tx() as cur:
+            cur.execute("SELECT status, COUNT(*) AS n FROM jobs GROUP BY status")
+            got = {r["status"]: int(r["n"]) for r in cur.fetchall()}
+        return {s: got.get(s, 0) for s in STATUSES}
+
+    def durations(self) -> list[float]:
+        with self._tx() as cur:
+            cur.execute("SELECT finished_at - started_at AS d FROM jobs WHERE status = 'succeeded' AND started_at IS NOT NULL")
+            return [float(r["d"]) for r in cur.fetchall()]
+
+
+class _Cursor:
+    """Placeholder translation and dict rows for both drivers."""
+
+    def __init__(self, cur, pg: bool):
+        self.cur, self.pg = cur, pg
+
+    def execute(self, sql: str, args: tuple = ()):
+        if self.pg:
+            sql = sql.replace("?", "%s")
+        self.cur.execute(sql, args)
+
+    def fetchone(self) -> dict[str, Any] | None:
+        r = self.cur.fetchone()
+        return None if r is None else dict(r)
+
+    def fetchall(self) -> list[dict[str, Any]]:
+        return [dict(r) for r in self.cur.fetchall()]
+
+    @property
+    def rowcount(self) -> int:
+        return self.cur.rowcount

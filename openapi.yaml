@@ -12,15 +12,8 @@ paths:
 
         hashed and its format sniffed; the job exists (durably) before this answers 202.'
       operationId: submit_v1_jobs_post
-      parameters:
-      - name: authorization
-        in: header
-        required: false
-        schema:
-          anyOf:
-          - type: string
-          - type: 'null'
-          title: Authorization
+      security:
+      - HTTPBearer: []
       responses:
         '202':
           description: Successful Response
@@ -90,6 +83,8 @@ paths:
       summary: List Jobs
       description: The caller's jobs, newest first.
       operationId: list_jobs_v1_jobs_get
+      security:
+      - HTTPBearer: []
       parameters:
       - name: limit
         in: query
@@ -123,14 +118,6 @@ paths:
             type: string
           - type: 'null'
           title: Status
-      - name: authorization
-        in: header
-        required: false
-        schema:
-          anyOf:
-          - type: string
-          - type: 'null'
-          title: Authorization
       responses:
         '200':
           description: Successful Response
@@ -184,6 +171,8 @@ paths:
     get:
       summary: Get Job
       operationId: get_job_v1_jobs__job_id__get
+      security:
+      - HTTPBearer: []
       parameters:
       - name: job_id
         in: path
@@ -191,14 +180,6 @@ paths:
         schema:
           type: string
           title: Job Id
-      - name: authorization
-        in: header
-        required: false
-        schema:
-          anyOf:
-          - type: string
-          - type: 'null'
-          title: Authorization
       responses:
         '200':
           description: Successful Response
@@ -252,6 +233,8 @@ paths:
       summary: Delete Job
       description: Cancel the job (stopping its worker) and delete it with its files.
       operationId: delete_job_v1_jobs__job_id__delete
+      security:
+      - HTTPBearer: []
       parameters:
       - name: job_id
         in: path
@@ -259,14 +242,6 @@ paths:
         schema:
           type: string
           title: Job Id
-      - name: authorization
-        in: header
-        required: false
-        schema:
-          anyOf:
-          - type: string
-          - type: 'null'
-          title: Authorization
       responses:
         '204':
           description: Successful Response
@@ -317,6 +292,8 @@ paths:
       summary: Events
       description: 'The job''s status as server-sent events (event: status), until it ends.'
       operationId: events_v1_jobs__job_id__events_get
+      security:
+      - HTTPBearer: []
       parameters:
       - name: job_id
         in: path
@@ -324,14 +301,6 @@ paths:
         schema:
           type: string
           title: Job Id
-      - name: authorization
-        in: header
-        required: false
-        schema:
-          anyOf:
-          - type: string
-          - type: 'null'
-          title: Authorization
       responses:
         '200':
           description: Successful Response
@@ -385,6 +354,8 @@ paths:
     get:
       summary: Artifacts
       operationId: artifacts_v1_jobs__job_id__artifacts_get
+      security:
+      - HTTPBearer: []
       parameters:
       - name: job_id
         in: path
@@ -392,14 +363,6 @@ paths:
         schema:
           type: string
           title: Job Id
-      - name: authorization
-        in: header
-        required: false
-        schema:
-          anyOf:
-          - type: string
-          - type: 'null'
-          title: Authorization
       responses:
         '200':
           description: Successful Response
@@ -452,8 +415,10 @@ paths:
   /v1/jobs/{job_id}/artifacts/{name}:
     get:
       summary: Artifact
-      description: One artifact; ETag and Range requests supported.
+      description: One artifact; ETag (If-None-Match gives 304) and Range requests supported.
       operationId: artifact_v1_jobs__job_id__artifacts__name__get
+      security:
+      - HTTPBearer: []
       parameters:
       - name: job_id
         in: path
@@ -467,14 +432,6 @@ paths:
         schema:
           type: string
           title: Name
-      - name: authorization
-        in: header
-        required: false
-        schema:
-          anyOf:
-          - type: string
-          - type: 'null'
-          title: Authorization
       responses:
         '200':
           description: Successful Response
@@ -526,6 +483,10 @@ paths:
           description: Unprocessable Entity
         '206':
           description: Partial Content
+        '304':
+          description: Not Modified
+        '416':
+          description: Range Not Satisfiable
   /v1/health:
     get:
       summary: Health
@@ -745,3 +706,8 @@ components:
       - detail
       - code
       title: ProblemOut
+  securitySchemes:
+    HTTPBearer:
+      type: http
+      description: API key from HBIM_API_KEYS (none when the server runs open)
+      scheme: bearer

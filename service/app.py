@@ -16,7 +16,8 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from fastapi import Depends, FastAPI, Header, Query, Request
+from fastapi import Depends, FastAPI, Query, Request
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, Response, StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
@@ -170,14 +171,12 @@ def get_store(request: Request) -> Store:
     return request.app.state.store
 
 
-def get_owner(request: Request, authorization: Annotated[str | None, Header()] = None) -> str:
+_bearer = HTTPBearer(auto_error=False, description="API key from HBIM_API_KEYS (none when the server runs open)")
+
+
+def get_owner(request: Request, cred: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)] = None) -> str:
     """The API key's name for the bearer secret; 401 when keys are configured and it is unknown."""
-    secret = None
-    if authorization:
-        scheme, _, value = authorization.partition(" ")
-        if scheme.lower() == "bearer":
-            secret = value.strip()
-    who = request.app.state.settings.owner_of(secret)
+    who = request.app.state.settings.owner_of(cred.credentials if cred else None)
     if who is None:
         raise Problem(401, "unauthorized", "send an API key as 'Authorization: Bearer <secret>'",
                       headers={"WWW-Authenticate": "Bearer"})
@@ -347,9 +346,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return ArtifactList(items=items)
 
     @app.get("/v1/jobs/{job_id}/artifacts/{name}", responses={**ERRORS, 200: {"content": {"application/octet-stream": {}}},
-                                                              206: {"description": "Partial Content"}})
-    def artifact(job_id: str, name: str, who: Owner, st: St):
-        """One artifact; ETag and Range requests supported."""
+                                                              206: {"description": "Partial Content"},
+                                                              304: {"description": "Not Modified"},
+                                                              416: {"description": "Range Not Satisfiable"}})
+    def artifact(job_id: str, name: str, who: Owner, st: St, request: Request):
+        """One artifact; ETag (If-None-Match gives 304) and Range requests supported."""
         job = the_job(job_id, who, st)
         if name not in job.artifacts:
             raise Problem(404, "not_found", f"job {job_id} has no artifact {name!r}" +
@@ -357,7 +358,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         path = artifacts_dir(settings, job_id) / name
         if not path.is_file():
             raise Problem(404, "not_found", f"artifact {name!r} is gone")
-        return FileResponse(path, media_type=_media(name), filename=name)
+        resp = FileResponse(path, media_type=_media(name), filename=name, stat_result=path.stat())
+        etag = resp.headers.get("etag")
+        inm = request.headers.get("if-none-match")
+        if etag and inm and etag in [t.strip() for t in inm.split(",")]:
+            return Response(status_code=304, headers={"etag": etag})
+        return resp
 
     @app.get("/v1/health", responses={200: {"content": {"application/json": {}}}})
     def health() -> dict:

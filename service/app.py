@@ -168,7 +168,11 @@ def _validate_params(raw: str | None) -> dict:
 
 # --- dependencies (module level: annotations are resolved in this module's globals) ----------
 def get_store(request: Request) -> Store:
-    return request.app.state.store
+    st = getattr(request.app.state, "store", None)
+    if st is None:  # an app used without its lifespan (in-process tests): no workers, same store
+        st = request.app.state.store = Store(request.app.state.settings.database_url)
+        request.app.state.pool = None
+    return st
 
 
 _bearer = HTTPBearer(auto_error=False, description="API key from HBIM_API_KEYS (none when the server runs open)")
@@ -229,8 +233,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException):
+        if exc.status_code == 405:
+            # Allow must list every method of the path, across the routes that share it
+            from starlette.routing import Match
+
+            allowed = set()
+            for route in request.app.routes:
+                for m in getattr(route, "methods", None) or ():
+                    if route.matches({**request.scope, "method": m})[0] == Match.FULL:
+                        allowed.add(m)
+            return problem_response(405, "method_not_allowed", f"{request.method} is not allowed here",
+                                    str(request.url.path), headers={"Allow": ", ".join(sorted(allowed))})
         return problem_response(exc.status_code, {404: "not_found", 405: "method_not_allowed"}.get(exc.status_code, "http_error"),
-                                str(exc.detail), str(request.url.path))
+                                str(exc.detail), str(request.url.path), headers=getattr(exc, "headers", None))
 
     @app.exception_handler(Exception)
     async def _internal(request: Request, exc: Exception):
@@ -325,7 +340,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         job = the_job(job_id, who, st)
         if job.status in ("queued", "running"):
             st.cancel(job_id, who)
-            pool = request.app.state.pool
+            pool = getattr(request.app.state, "pool", None)
             if pool is not None and job.status == "running":
                 pool.kill_worker_of(job.worker)
         shutil.rmtree(artifacts_dir(settings, job_id), ignore_errors=True)
@@ -386,7 +401,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             except Exception:
                 checks["queue"] = False
         else:
-            pool = request.app.state.pool
+            pool = getattr(request.app.state, "pool", None)
             checks["queue"] = bool(pool and any(p.is_alive() for p in pool.procs.values()))
         if all(checks.values()):
             return {"status": "ready", **checks}

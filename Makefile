@@ -1,11 +1,11 @@
-# make run   - set up .venv (Debian packages included) and run the demo
+# make run   - set up .venv (Debian packages included) and serve on 127.0.0.1:8000
 # make test  - set up, then the whole test suite
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup run test bench clean
+.PHONY: setup run demo test bench clean
 
 setup: $(STAMP)
 
@@ -19,6 +19,9 @@ $(STAMP): requirements.txt requirements-dev.txt pyproject.toml scripts/system-de
 	touch $@
 
 run: setup
+	$(BIN)/hbim-symmetry serve --host 127.0.0.1 --port 8000 --data-dir data
+
+demo: setup
 	$(BIN)/hbim-symmetry demo --out demo-output
 
 test: setup
@@ -28,4 +31,4 @@ bench: setup
 	$(BIN)/python bench/analysis.py
 
 clean:
-	rm -rf $(VENV) demo-output bench/out .pytest_cache
+	rm -rf $(VENV) demo-output bench/out .pytest_cache data

@@ -161,8 +161,6 @@ def _validate_params(raw: str | None) -> dict:
                       input_sha256="", input_format=""))
     except ParameterError as exc:
         raise Problem(422, "bad_params", exc.message) from exc
-    if out["cardinal_shift"] >= out["n_sides"]:
-        raise Problem(422, "bad_params", f"cardinal_shift must be below n_sides ({out['n_sides']})")
     return out
 
 

@@ -183,6 +183,26 @@ def cmd_submit(args) -> int:
     return EXIT_OK
 
 
+def cmd_compare(args) -> int:
+    from analysis.compare import cloud_distances, compare_reports
+
+    a = json.loads(Path(args.report_a).read_text())
+    b = json.loads(Path(args.report_b).read_text())
+    out = compare_reports(a, b)
+    if args.clouds:
+        from analysis.readers import read_cloud
+
+        pa, pb = (read_cloud(p).points for p in args.clouds)
+        out["cloud_to_cloud"] = cloud_distances(pa, a, pb, b, threshold_m=args.threshold)
+    text = json.dumps(out, indent=2) + "\n"
+    if args.out:
+        Path(args.out).write_text(text)
+        print(f"comparison: {args.out}")
+    else:
+        sys.stdout.write(text)
+    return EXIT_OK
+
+
 def cmd_templates(args) -> int:
     from service.ifc_templates import write_templates
 
@@ -283,6 +303,13 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--wall-thickness", type=float, default=0.5)
     u.add_argument("--sensor", default=None)
     u.set_defaults(func=cmd_submit)
+    c = sub.add_parser("compare", help="compare two analyses (TLS vs ALS, two epochs): differences B - A")
+    c.add_argument("report_a")
+    c.add_argument("report_b")
+    c.add_argument("--clouds", nargs=2, metavar=("CLOUD_A", "CLOUD_B"), help="also cloud-to-cloud distances")
+    c.add_argument("--threshold", type=float, default=0.05, help="distance truncation (m)")
+    c.add_argument("--out", default=None, help="write JSON here (default stdout)")
+    c.set_defaults(func=cmd_compare)
     t = sub.add_parser("templates", help="write the property-set templates (IFC) and the IDS for a set name")
     t.add_argument("--pset-name", default="Pset_HBIMSymmetry")
     t.add_argument("--out", default="ifc_templates")

@@ -53,7 +53,6 @@ class LocalPool:
         self.env = {k: v for k, v in os.environ.items() if k.startswith("HBIM_")}
         self.env["HBIM_DATA_DIR"] = str(settings.DATA_DIR)
         self.env["HBIM_DATABASE_URL"] = settings.database_url
-        self._cancel_seen: dict[str, float] = {}
 
     def start(self) -> None:
         store = Store(self.settings.database_url)
@@ -101,8 +100,6 @@ class LocalPool:
                 self._kill(pid)
                 store.finish(job.id, None, "failed", error_code="timeout",
                              error_message=f"the analysis ran longer than the job timeout ({self.settings.JOB_TIMEOUT_S} s)")
-        for job_id in [j for j in self._cancel_seen if now - self._cancel_seen[j] > 600]:
-            del self._cancel_seen[job_id]
         store.reap(self.settings.MAX_ATTEMPTS)
 
     def kill_worker_of(self, worker: str | None) -> None:

@@ -41,8 +41,14 @@ def hypotheses(points: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 
 def score(points: np.ndarray, normals: np.ndarray, d: np.ndarray, threshold: float) -> np.ndarray:
-    """Inlier counts (H,) of H planes on (E, 3) points, one matrix product."""
-    return (np.abs(points @ normals.T + d) < threshold).sum(axis=0)
+    """Inlier counts (H,) of H planes on (E, 3) centred points, one matrix product.
+
+    In float32: ranking hypotheses needs ~1e-6 m on centred coordinates, and the product is
+    memory bound. The refinement that follows is float64."""
+    r = points.astype(np.float32) @ normals.T.astype(np.float32)
+    r += d.astype(np.float32)
+    np.abs(r, out=r)
+    return np.count_nonzero(r < threshold, axis=0)
 
 
 REFINE_MAX = 200_000
@@ -77,7 +83,7 @@ def ransac_plane(
     rng: np.random.Generator,
     *,
     n_hypotheses: int = 256,
-    eval_max: int = 20000,
+    eval_max: int = 10000,
     accept=None,
     min_inliers: int = 3,
 ) -> PlaneFit:

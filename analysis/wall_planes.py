@@ -57,7 +57,7 @@ def _vertical_ok(normals: np.ndarray) -> np.ndarray:
 
 
 def candidate_planes(points: np.ndarray, centre: np.ndarray, n_sides: int, threshold: float,
-                     rng: np.random.Generator, max_planes: int, n_hyp: int = 256, eval_max: int = 20000,
+                     rng: np.random.Generator, max_planes: int, n_hyp: int = 256, eval_max: int = 10000,
                      min_share: float = 0.1):
     """Sequential RANSAC of near-vertical planes on ``points`` (a subsample, (M, 3)).
 

@@ -32,7 +32,6 @@ def partition(points: np.ndarray, p: np.ndarray, v: np.ndarray, po: np.ndarray,
     A point belongs to wall j when q_{j-1}(x) > 0 and q_j(x) <= 0. The few points that fall
     in no wedge or in two (far above or below the segment, where the planes cross) go to the
     nearest wall plane (``normals``, ``d``), so every point gets exactly one wall."""
-    n = len(p)
     m, e = division_planes(p, v, po)
     out = np.empty(len(points), dtype=np.int32)
     for s in range(0, len(points), CHUNK):

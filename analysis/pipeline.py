@@ -17,7 +17,7 @@ from analysis import axis as axis_mod
 from analysis import __version__
 from analysis._geometry import angle_between_deg, line_at_z
 from analysis.edges import edges as edge_lines
-from analysis.errors import InputError, NotATowerError, ParameterError, TooFewPointsError
+from analysis.errors import InputError, NotATowerError, TooFewPointsError
 from analysis.factors import axial_factor, edge_factors, panel_angles, reference_line, wall_panel_fit
 from analysis.orient import cardinal_angle, cardinal_rotation, wall_labels
 from analysis.params import AnalysisParams
@@ -26,7 +26,7 @@ from analysis.pcse import pcse, reference_prism
 from analysis.preprocess import prepare
 from analysis.readers import Cloud
 from analysis.results import (AxisResult, EdgeResult, Report, SegmentResult, TransitionResult, WallResult)
-from analysis.segment import Segmentation, auto_segments, half_density_edge, manual_segments
+from analysis.segment import auto_segments, half_density_edge, manual_segments
 from analysis.topology import topology
 from analysis.verticalize import segment_rotation
 from analysis.wall_planes import fit_wall_planes

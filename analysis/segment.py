@@ -334,14 +334,14 @@ def auto_segments(points: np.ndarray, n_sides: int, rng: np.random.Generator, *,
     # MIN_TILT_CHANGE), and whose cost gain beats the noise penalty. Smooth departures from
     # straight walls (uneven coverage, bulges) are not segment limits.
     z_edges = z_lo + np.arange(n_sl + 1) * COARSE_DZ
-    k_best, breaks = 0, []
+    breaks: list[int] = []
     for k in range(len(total) - 1, 0, -1):
         if not np.isfinite(total[k]) or total[0] - total[k] <= pen * k:
             continue
         cand = solution(k)
         eff = _effects(pre, z_edges, [0, *cand, n_sl], sigma)
         if all(abs(j) >= max(MIN_STEP_M, 4 * sigma) or sl >= max(MIN_TILT_CHANGE, 3 * nz) for j, sl, nz in eff):
-            k_best, breaks = k, cand
+            breaks = cand
             break
     # refine on 1 cm slices
     n_fs = int(np.ceil((z_hi - z_lo) / FINE_DZ))

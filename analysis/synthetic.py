@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis._geometry import EZ, fit_line, line_at_z, polygon_centroids, rotation_to_z, rz, unit
+from analysis._geometry import fit_line, line_at_z, polygon_centroids, rotation_to_z
 from analysis.axis import section_heights
 from analysis.factors import axial_factor, edge_factors, panel_angles
 from analysis.orient import cardinal_angle, cardinal_rotation, wall_labels
@@ -338,7 +338,6 @@ def truth(syn: Synthetic, *, cardinal_shift: int = 0, reference_radius: float | 
                 "eta": eta, "label": labels[eta],
                 "plane": [*nf.tolist(), float(geo.d[i][perm[eta]] - nf @ origin)],
                 "dn_deg": dn, "ds_deg": ds,
-                **{f"{k[:-2] if k.endswith('_m') else k}".replace("dl", "dl").replace("_deg", "") : None for k in ()},
                 "dl_bot_m": float(fb["dl_m"][eta]), "dl_top_m": float(ft["dl_m"][eta]),
                 "dl_bot_pct": float(fb["dl_pct"][eta]), "dl_top_pct": float(ft["dl_pct"][eta]),
                 "dm_bot_m": float(fb["dm_m"][eta]), "dm_top_m": float(ft["dm_m"][eta]),

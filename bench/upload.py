@@ -7,21 +7,19 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
 
-import httpx
 import psutil
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from service_helpers import Server, submit, wait  # noqa: E402
+from service_helpers import Server, submit  # noqa: E402
 
 
 def body(boundary: str, mb: int, chunk: bytes):

@@ -11,7 +11,6 @@ import asyncio
 import json
 import logging
 import shutil
-import time
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -26,7 +25,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from analysis import __version__
 from service.jobs import artifacts_dir, upload_dir
 from service.settings import Settings
-from service.store import FINAL, STATUSES, Job, Store, new_id
+from service.store import FINAL, Job, Store, new_id
 from service.uploads import UploadError, receive
 
 logger = logging.getLogger("hbim.api")

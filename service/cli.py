@@ -243,7 +243,7 @@ def cmd_demo(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     spec, sampling = sy.preset("gediminas")
-    print(f"1/3 generating a synthetic octagonal tower (4 segments, TLS-like) ...", flush=True)
+    print("1/3 generating a synthetic octagonal tower (4 segments, TLS-like) ...", flush=True)
     syn = sy.generate(spec, sampling)
     cloud = sy.write_cloud(syn.points, out / "tower.laz")
     truth = sy.truth(syn)

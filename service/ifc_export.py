@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from service.ifc_templates import add_templates, load_templates, stable_guid, templates_by_variant, _fix_header
+from service.ifc_templates import load_templates, stable_guid, templates_by_variant, _fix_header
 from service.pset import AXIS_OBJECT_TYPE, DEFAULT_PSET_NAME, check_pset_name, values
 
 AXIS_RADIUS_M = 0.05

@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis import synthetic as sy
 from analysis.params import AnalysisParams
 from analysis.pipeline import analyze
 from conftest import angle_diff, tower

@@ -4,7 +4,6 @@ workers and, the same tests, with Celery (Redis broker) and PostgreSQL."""
 from __future__ import annotations
 
 import json
-import os
 import signal
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -14,7 +13,7 @@ import numpy as np
 import pytest
 
 from analysis import synthetic as sy
-from service_helpers import KEYS, CeleryWorker, Server, postgres_database, submit, wait
+from service_helpers import CeleryWorker, Server, postgres_database, submit, wait
 
 PARAMS = {"n_sides": 6, "segment_bounds": [120.0, 126.0, 131.0], "sensor": "ALS"}
 
@@ -179,7 +178,6 @@ def _worker_pid(server, job: dict) -> int:
 
 def test_killed_worker_job_still_ends(server, tower_file):
     """SIGKILL the process running a job: the job is retried (or failed with a reason)."""
-    import psutil
 
     with server.client() as c:
         job = submit(c, tower_file, PARAMS).json()

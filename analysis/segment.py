@@ -17,7 +17,7 @@ import numpy as np
 
 from analysis._geometry import fit_plane
 from analysis.errors import NotATowerError, ParameterError, TooFewPointsError
-from analysis.wall_planes import COARSE_THRESHOLD_M, candidate_planes, orientation, rough_centre
+from analysis.wall_planes import candidate_planes, coarse_threshold, orientation, rough_centre
 
 COARSE_DZ = 0.05
 FINE_DZ = 0.01
@@ -272,7 +272,7 @@ def auto_segments(points: np.ndarray, n_sides: int, rng: np.random.Generator, *,
     m = len(points)
     sub = points if m <= 300_000 else points[np.sort(rng.choice(m, 300_000, replace=False))]
     centre = rough_centre(sub)
-    thr = threshold if threshold is not None else COARSE_THRESHOLD_M
+    thr = threshold if threshold is not None else coarse_threshold(sub, centre, n_sides)
     cands = candidate_planes(sub, centre, n_sides, thr, rng, max_planes=6 * n_sides + 8, min_share=0.015)
     if len(cands) < n_sides:
         raise NotATowerError(

@@ -196,9 +196,9 @@ def generate(spec: TowerSpec | None = None, sampling: Sampling | None = None) ->
             pts, u1, z = pts[keep], u[keep, 0], z[keep]
             win = np.zeros(len(pts), dtype=bool)
             if sampling.windows and (j + i) % 3 == 0 and (z1 - z0) > 2.5:
-                zc, hw, hh, depth = z0 + 0.5 * (z1 - z0), 0.35, 0.6, 0.3
-                # window in the middle of the panel: 0.7 m wide, 1.2 m high, 0.3 m deep
-                width_here = np.linalg.norm(line_at_z(rp, rv, zc) - line_at_z(lp, lv, zc))
+                width_here = np.linalg.norm(line_at_z(rp, rv, z0 + 0.5 * (z1 - z0)) - line_at_z(lp, lv, z0 + 0.5 * (z1 - z0)))
+                # window in the middle of the panel: 0.7 m wide (at most 40 % of the panel), 1.2 m high, 0.3 m deep
+                zc, hw, hh, depth = z0 + 0.5 * (z1 - z0), min(0.35, 0.2 * width_here), 0.6, 0.3
                 uc, uh = 0.5, hw / max(width_here, 1e-6)
                 win = (np.abs(u1 - uc) < uh) & (np.abs(z - zc) < hh)
                 reveal_k = rng.poisson(sampling.density * 2 * 2 * hh * depth)

@@ -56,6 +56,16 @@ def _vertical_ok(normals: np.ndarray) -> np.ndarray:
     return np.abs(normals[:, 2]) < np.sin(np.radians(MAX_WALL_TILT_DEG))
 
 
+def coarse_threshold(points: np.ndarray, centre: np.ndarray, n_sides: int) -> float:
+    """Inlier distance (m) for finding the planes, before the noise is known: 5 cm, but for
+    many sides less. A neighbouring wall turns away by 2 pi / N; within this distance of a
+    wall's plane it may lie over no more than ~15 % of its side, or planes that straddle two
+    walls outscore the walls themselves."""
+    r = float(np.median(np.hypot(points[:, 0] - centre[0], points[:, 1] - centre[1])))
+    side = 2 * r * np.tan(np.pi / n_sides)
+    return float(np.clip(0.15 * side * np.sin(2 * np.pi / n_sides), 0.01, COARSE_THRESHOLD_M))
+
+
 def candidate_planes(points: np.ndarray, centre: np.ndarray, n_sides: int, threshold: float,
                      rng: np.random.Generator, max_planes: int, n_hyp: int = 256, eval_max: int = 10000,
                      min_share: float = 0.1):
@@ -110,8 +120,80 @@ def orientation(cands, n_sides: int) -> float:
     return float(np.arctan2(np.sum(w * np.sin(n_sides * phi)), np.sum(w * np.cos(n_sides * phi))) / n_sides)
 
 
-def select_walls(cands, n_sides: int, theta0: float, what: str):
-    """One candidate per direction theta0 + 2 pi k / N: the best supported."""
+def sector_plane(points: np.ndarray, centre: np.ndarray, direction: float, step: float, threshold: float,
+                 rng: np.random.Generator, min_support: int, half_width: float = 0.5):
+    """The wall facing ``direction`` (radians) from the points in its own azimuth sector: a
+    RANSAC restricted to normals within 0.3 step of it. (normal, d, support) or None.
+
+    The sequential search can miss narrow walls of many-sided towers (neighbours nearly
+    coplanar, or a wall mostly hidden); looking only where the wall must be finds them."""
+    az = np.arctan2(points[:, 1] - centre[1], points[:, 0] - centre[0])
+    sel = np.abs(np.angle(np.exp(1j * (az - direction)))) < half_width * step
+    pts = points[sel]
+    if len(pts) < max(min_support, 10):
+        return None
+
+    def accept(normals):
+        phi = np.arctan2(normals[:, 1], normals[:, 0])
+        off = np.abs(np.angle(np.exp(1j * (phi - direction))))
+        off = np.minimum(off, np.pi - off)  # the normal's sign is not fixed yet
+        return _vertical_ok(normals) & (off < 0.3 * step)
+
+    from analysis._ransac import ransac_plane
+
+    fit = ransac_plane(pts, threshold, rng, accept=accept, min_inliers=min_support)
+    if not fit:
+        return None
+    n, d = fit.normal, fit.d
+    if n[0] * centre[0] + n[1] * centre[1] + n[2] * pts[:, 2].mean() + d > 0:
+        n, d = -n, -d
+    return n, d, int(fit.inliers.sum())
+
+
+MANY_SIDES = 16
+
+
+def _walls_by_sector(sub, centre, cands, n_sides: int, thr: float, rng, min_support: int, what: str):
+    """Walls of a many-sided tower, one RANSAC per wall on the middle 60 % of its azimuth
+    sector. Neighbouring walls of a 16- to 64-gon are nearly coplanar: a free search finds
+    planes straddling two walls about as well supported as the walls, while a wall's middle
+    holds no neighbour. The orientation comes from the best supported candidates, then from
+    the walls themselves, and the centre from their polygon (twice)."""
+    from analysis.axis import polygon_at
+    from analysis.edges import edges
+    from analysis._geometry import polygon_centroids
+
+    step = 2 * np.pi / n_sides
+    top = sorted(cands, key=lambda c: -c[2])[: max(4, n_sides // 2)]
+    theta0 = orientation(top, n_sides)
+    walls = None
+    for _ in range(2):
+        found = [sector_plane(sub, centre, theta0 + k * step, step, thr, rng, min_support, half_width=0.3)
+                 for k in range(n_sides)]
+        missing = [k for k, w in enumerate(found) if w is None]
+        if missing:
+            raise TooFewPointsError(
+                f"{what}: no wall plane was found facing azimuth(s) "
+                f"{', '.join(f'{np.degrees(theta0 + k * step) % 360:.0f} deg' for k in missing)}; that wall has too "
+                "few points (occlusion?) or n_sides is wrong.")
+        walls = found
+        normals = np.array([w[0] for w in walls])
+        d = np.array([w[1] for w in walls])
+        phi = np.arctan2(normals[:, 1], normals[:, 0])
+        dev = np.angle(np.exp(1j * (phi - theta0 - np.arange(n_sides) * step)))
+        # (a wall a few degrees off here is set right by the least squares on its wedge that
+        # follows; regularity is checked after it)
+        theta0 = theta0 + float(np.median(dev))
+        z = float(np.median(sub[:, 2]))
+        p, v = edges(normals, d, z)
+        c2, _ = polygon_centroids(polygon_at(p, v, np.array([z]))[..., :2])
+        centre = c2[0]
+    return walls, theta0
+
+
+def select_walls(cands, n_sides: int, theta0: float, what: str, fallback=None):
+    """One candidate per direction theta0 + 2 pi k / N: the best supported; ``fallback(k)``
+    is asked for the directions the candidates miss."""
     step = 2 * np.pi / n_sides
     best: dict[int, tuple] = {}
     stray = []
@@ -126,6 +208,12 @@ def select_walls(cands, n_sides: int, theta0: float, what: str):
         if k not in best or s > best[k][2]:
             best[k] = (n, d, s)
     missing = [k for k in range(n_sides) if k not in best]
+    if missing and fallback is not None and len(missing) <= n_sides // 2:
+        for k in missing:
+            found = fallback(k)
+            if found is not None:
+                best[k] = found
+        missing = [k for k in range(n_sides) if k not in best]
     if missing:
         if len(missing) > n_sides // 2:
             raise NotATowerError(
@@ -138,7 +226,9 @@ def select_walls(cands, n_sides: int, theta0: float, what: str):
             "(occlusion?) or n_sides is wrong."
         )
     support = np.median([best[k][2] for k in range(n_sides)])
-    big = [phi for phi, sup in stray if sup >= 0.5 * support]
+    # a wall the N-gon has no place for (wrong N) holds as many points as a wall; a plane that
+    # straddles two narrow walls of a many-sided tower holds fewer
+    big = [phi for phi, sup in stray if sup >= 0.8 * support]
     if big:
         raise NotATowerError(
             f"{what}: a large plane facing {np.degrees(big[0]) % 360:.0f} deg does not fit a regular {n_sides}-gon "
@@ -235,15 +325,21 @@ def fit_wall_planes(points: np.ndarray, n_sides: int, rng: np.random.Generator, 
         raise TooFewPointsError(f"{what}: only {m} points for {n_sides} walls; at least {20 * n_sides} are needed.")
     sub = points if m <= SUBSAMPLE else points[np.sort(rng.choice(m, SUBSAMPLE, replace=False))]
     centre = rough_centre(sub)
-    coarse = threshold if threshold is not None else COARSE_THRESHOLD_M
+    coarse = threshold if threshold is not None else coarse_threshold(sub, centre, n_sides)
     cands = candidate_planes(sub, centre, n_sides, coarse, rng, max_planes=2 * n_sides + 6)
     if len(cands) < n_sides:
         raise NotATowerError(
             f"{what}: only {len(cands)} near-vertical planes found, {n_sides} walls expected. "
             "The cloud does not look like a polygonal tower with this n_sides."
         )
-    theta0 = orientation(cands, n_sides)
-    walls = select_walls(cands, n_sides, theta0, what)
+    step = 2 * np.pi / n_sides
+    min_support = max(12, int(0.1 * len(sub) / n_sides))
+    if n_sides >= MANY_SIDES:
+        walls, theta0 = _walls_by_sector(sub, centre, cands, n_sides, coarse, rng, min_support, what)
+    else:
+        theta0 = orientation(cands, n_sides)
+        walls = select_walls(cands, n_sides, theta0, what, fallback=lambda k: sector_plane(
+            sub, centre, theta0 + k * step, step, coarse, rng, min_support))
     normals = np.array([w[0] for w in walls])
     d = np.array([w[1] for w in walls])
     # order by azimuth of the outward normal
@@ -274,6 +370,14 @@ def fit_wall_planes(points: np.ndarray, n_sides: int, rng: np.random.Generator, 
             noise = float(1.4826 * np.median(dist[inl])) if inl.any() else float("nan")
             if threshold is None:
                 thr = float(np.clip(3 * noise, *THRESHOLD_BOUNDS_M))
+    if n_sides >= MANY_SIDES:
+        phi = np.arctan2(normals[:, 1], normals[:, 0])
+        dev = np.angle(np.exp(1j * (phi - phi[0] - np.arange(n_sides) * step)))
+        dev -= np.median(dev)
+        if np.abs(dev).max() > 0.3 * step:
+            k = int(np.argmax(np.abs(dev)))
+            raise NotATowerError(f"{what}: wall {k} faces {np.degrees(dev[k]):.1f} deg off the direction of a regular "
+                                 f"{n_sides}-gon; check n_sides.")
     # inliers of the final planes: the wedges barely move in the last step, the distances do
     has = labels >= 0
     dist = np.full(m, np.inf)

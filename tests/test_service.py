@@ -241,3 +241,20 @@ def test_cancel_stops_the_job(server, tower_file):
         # the service goes on
         assert wait(c, submit(c, tower_file, PARAMS).json()["id"])["status"] == "succeeded"
         assert not (server.data_dir / "jobs" / job["id"]).exists()
+
+
+def test_job_timeout_fails_the_job_with_a_reason(tmp_path):
+    """A run longer than HBIM_JOB_TIMEOUT_S ends as failed/timeout; the worker goes on."""
+    spec, sampling = sy.preset("gediminas")
+    from dataclasses import replace
+
+    big = sy.write_cloud(sy.generate(spec, replace(sampling, density=6000.0)).points, tmp_path / "big.laz")
+    srv = Server(tmp_path / "timeout", {"HBIM_JOB_TIMEOUT_S": "5", "HBIM_WORKERS": "1"}).start()
+    try:
+        with srv.client() as c:
+            job = wait(c, submit(c, big, {"segment_bounds": "auto"}).json()["id"], timeout=120)
+            assert job["status"] == "failed" and job["error"]["code"] == "timeout", job
+            assert "timeout" in job["error"]["message"]
+            assert c.get("/v1/ready").status_code == 200
+    finally:
+        srv.stop()

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -29,12 +29,13 @@ from analysis.results import (AxisResult, EdgeResult, Report, SegmentResult, Tra
 from analysis.segment import auto_segments, half_density_edge, manual_segments
 from analysis.topology import topology
 from analysis.verticalize import segment_rotation
-from analysis.wall_planes import fit_wall_planes
+from analysis.wall_planes import fit_wall_planes, restrict
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
 MIN_POINTS = 200
+AUTO_MARGIN_M = 1.0
 Progress = Callable[[str, float], None]
 
 
@@ -109,32 +110,44 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
     s_count = len(seg.bounds) - 1
 
     # --- per segment: wall planes, edges, axes (spec 3-5) ---
-    seg_idx = seg.assign(points)
-    walls, edges_pv, axes, sec_axes, heights_k, seg_points = [], [], [], [], [], []
+    # With auto bounds the end segments take points a little beyond the found extent: their
+    # own wall planes then say where the walls end (roof and ground are not wall inliers).
+    auto = seg.mode == "auto"
+    seg_idx = seg.assign(points, margin=AUTO_MARGIN_M if auto else 0.0)
+    walls, seg_points = [], []
     for i in range(s_count):
         say("wall_planes", 0.15 + 0.35 * i / s_count)
-        sel = np.flatnonzero(seg_idx == i)
-        sp = points[sel]
+        sp = points[seg_idx == i]
         what = f"segment {i + 1} ({seg.bounds[i] + origin[2]:.2f}-{seg.bounds[i + 1] + origin[2]:.2f} m)"
         if len(sp) < 20 * n:
             raise TooFewPointsError(f"{what} holds {len(sp)} points; check segment_bounds against the cloud's heights.")
-        wp = fit_wall_planes(sp, n, rng, threshold=params.ransac_threshold, what=what)
+        walls.append(fit_wall_planes(sp, n, rng, threshold=params.ransac_threshold, what=what))
+        seg_points.append(sp)
         timings.mark("wall_planes")
+    z_min, z_max = tower_extent(seg_points[0][walls[0].labels >= 0, 2], seg_points[-1][walls[-1].labels >= 0, 2])
+    if auto:
+        bounds = seg.bounds.copy()
+        bounds[0], bounds[-1] = z_min, z_max
+        seg = replace(seg, bounds=bounds)
+        for k in sorted({0, s_count - 1}):
+            keep = (seg_points[k][:, 2] >= z_min) & (seg_points[k][:, 2] <= z_max)
+            walls[k] = restrict(walls[k], seg_points[k], keep)
+            seg_points[k] = seg_points[k][keep]
+
+    # --- edges and axes (spec 4-5) ---
+    edges_pv, axes, sec_axes, heights_k = [], [], [], []
+    for i in range(s_count):
+        wp, sp = walls[i], seg_points[i]
         z_lo, z_hi = seg.bounds[i], seg.bounds[i + 1]
         p, v = edge_lines(wp.normals, wp.d, z_lo)
         hk = axis_mod.section_heights(z_lo, z_hi, params.section_spacing)
-        ax = axis_mod.planes_axis(p, v, hk)
-        sax = axis_mod.sections_axis(sp, wp.labels, n, hk, params.section_thickness)
-        timings.mark("axis")
-        walls.append(wp)
+        axes.append(axis_mod.planes_axis(p, v, hk))
+        sec_axes.append(axis_mod.sections_axis(sp, wp.labels, n, hk, params.section_thickness))
         edges_pv.append((p, v))
-        axes.append(ax)
-        sec_axes.append(sax)
         heights_k.append(hk)
-        seg_points.append(sp)
+        timings.mark("axis")
 
     # --- topology (spec 7) ---
-    z_min, z_max = tower_extent(seg_points[0][walls[0].labels >= 0, 2], seg_points[-1][walls[-1].labels >= 0, 2])
     topo = topology(np.array([a.point for a in axes]), np.array([a.direction for a in axes]), seg.planes, z_min, z_max)
 
     # --- orientation (spec 9-10): verticalized wall normals -> theta, numbering ---

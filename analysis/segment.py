@@ -38,13 +38,13 @@ class Segmentation:
     mode: str
     info: dict = field(default_factory=dict)
 
-    def assign(self, points: np.ndarray) -> np.ndarray:
-        """Segment index (M,) of each point, -1 outside [z_0, z_S]."""
+    def assign(self, points: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """Segment index (M,) of each point, -1 outside [z_0 - margin, z_S + margin]."""
         z = points[:, 2]
         idx = np.zeros(len(points), dtype=np.int32)
         for n, d in self.planes:
             idx += (points @ n + d >= 0).astype(np.int32)
-        idx[(z < self.bounds[0]) | (z > self.bounds[-1])] = -1
+        idx[(z < self.bounds[0] - margin) | (z > self.bounds[-1] + margin)] = -1
         return idx
 
 

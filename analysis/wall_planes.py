@@ -9,7 +9,7 @@ threshold, and each plane is re-fitted by PCA of its inliers (twice).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -389,3 +389,16 @@ def fit_wall_planes(points: np.ndarray, n_sides: int, rng: np.random.Generator, 
     rms = np.sqrt(sq / np.maximum(counts, 1))
     _check_planar_walls(points, labels, normals, d, counts, what)
     return WallPlanes(normals=normals, d=d, labels=labels, rms_m=rms, inliers=counts, threshold_m=thr, noise_m=noise)
+
+
+def restrict(wp: WallPlanes, points: np.ndarray, keep: np.ndarray) -> WallPlanes:
+    """The same planes over a subset ``keep`` (M,) bool of the segment's ``points``: labels,
+    inlier counts and RMS recomputed for the kept points."""
+    labels = wp.labels[keep]
+    pts = points[keep]
+    has = labels >= 0
+    dist = np.abs(np.einsum("ij,ij->i", pts[has], wp.normals[labels[has]]) + wp.d[labels[has]])
+    n = len(wp.d)
+    counts = np.bincount(labels[has], minlength=n)
+    rms = np.sqrt(np.bincount(labels[has], dist**2, minlength=n) / np.maximum(counts, 1))
+    return replace(wp, labels=labels, inliers=counts, rms_m=rms)

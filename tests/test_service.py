@@ -176,22 +176,34 @@ def _worker_pid(server, job: dict) -> int:
     return int(job["worker"].split(":")[1]) if job.get("worker") else None
 
 
-def test_killed_worker_job_still_ends(server, tower_file):
-    """SIGKILL the process running a job: the job is retried (or failed with a reason)."""
+@pytest.fixture(scope="session")
+def slow_tower_file(tmp_path_factory) -> Path:
+    """A denser tower, so that a job runs long enough to be killed in the middle."""
+    spec, sampling = sy.preset("gediminas")
+    from dataclasses import replace
 
+    syn = sy.generate(spec, replace(sampling, density=3000.0))
+    return sy.write_cloud(syn.points, tmp_path_factory.mktemp("slow") / "gediminas.laz")
+
+
+def test_killed_worker_job_still_ends(server, slow_tower_file, tower_file):
+    """SIGKILL the process running a job: the job is retried (or failed with a reason)."""
+    params = {"segment_bounds": [120.0, 125.0, 129.5, 133.5, 137.0]}
     with server.client() as c:
-        job = submit(c, tower_file, PARAMS).json()
-        other = submit(c, tower_file, PARAMS).json()
-        end = time.time() + 60
-        while time.time() < end:
-            j = c.get(f"/v1/jobs/{job['id']}").json()
-            if j["status"] == "running" and j["progress"] > 0.1:
+        for _ in range(3):  # if the job ends before the kill lands, try again with a new one
+            job = submit(c, slow_tower_file, params).json()
+            end = time.time() + 60
+            while time.time() < end:
+                j = c.get(f"/v1/jobs/{job['id']}").json()
+                if j["status"] != "queued" and (j["status"] != "running" or j["progress"] > 0.1):
+                    break
+                time.sleep(0.05)
+            if j["status"] == "running" and _kill_worker_running(server, job["id"]):
                 break
-            time.sleep(0.1)
-        assert j["status"] == "running"
-        killed = _kill_worker_running(server, job["id"])
-        assert killed
-        done = wait(c, job["id"], timeout=180)
+        else:
+            pytest.fail("no job could be caught running")
+        other = submit(c, tower_file, PARAMS).json()
+        done = wait(c, job["id"], timeout=240)
         assert done["status"] == "succeeded" or (done["status"] == "failed" and done["error"]["code"] == "worker_lost")
         assert done["attempts"] >= 2
         assert wait(c, other["id"])["status"] == "succeeded"
@@ -206,6 +218,8 @@ def _kill_worker_running(server, job_id: str) -> bool:
     url = server.env.get("HBIM_DATABASE_URL") or f"sqlite:///{(server.data_dir / 'jobs.db').resolve()}"
     st = Store(url)
     job = st.get(job_id)
+    if job is None or job.status != "running" or not job.worker:
+        return False
     pid = int(job.worker.split(":")[1])
     try:
         psutil.Process(pid).kill()

@@ -25,6 +25,7 @@ demo: setup
 	$(BIN)/hbim-symmetry demo --out demo-output
 
 test: setup
+	./scripts/services.sh
 	$(BIN)/python -m pytest -q
 
 bench: setup

@@ -15,20 +15,20 @@ import numpy as np
 
 from analysis import axis as axis_mod
 from analysis import __version__
-from analysis._geometry import angle_between_deg, line_at_z
+from analysis._geometry import angle_between_deg
 from analysis.edges import edges as edge_lines
 from analysis.errors import InputError, NotATowerError, TooFewPointsError
 from analysis.factors import axial_factor, edge_factors, panel_angles, reference_line, wall_panel_fit
 from analysis.orient import cardinal_angle, cardinal_rotation, wall_labels
 from analysis.params import AnalysisParams
 from analysis.partition import partition
-from analysis.pcse import pcse, reference_prism
+from analysis.pcse import auto_reference_radius, pcse, reference_prism
 from analysis.preprocess import prepare
 from analysis.readers import Cloud
 from analysis.results import (AxisResult, EdgeResult, Report, SegmentResult, TransitionResult, WallResult)
 from analysis.segment import auto_segments, half_density_edge, manual_segments
 from analysis.topology import topology
-from analysis.verticalize import segment_rotation
+from analysis.verticalize import segment_rotation, verticalize
 from analysis.wall_planes import fit_wall_planes, restrict
 
 logger = logging.getLogger(__name__)
@@ -52,14 +52,17 @@ class Timings:
         self._t = now
 
 
-def check_points(points: np.ndarray) -> np.ndarray:
-    """The one input check: (N, 3) finite float64, C-contiguous."""
+def check_points(points: np.ndarray, finite: bool = False) -> np.ndarray:
+    """The one input check: (N, 3) finite float64, C-contiguous. ``finite``: the caller
+    (a reader's Cloud) already dropped the non-finite rows, so that pass is not repeated."""
     pts = np.asarray(points)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise InputError(f"points must be an (N, 3) array, got shape {pts.shape}.")
     pts = np.ascontiguousarray(pts, dtype=np.float64)
-    if not np.isfinite(pts).all():
-        pts = pts[np.isfinite(pts).all(axis=1)]
+    if not finite:
+        ok = np.isfinite(pts).all(axis=1)
+        if not ok.all():
+            pts = pts[ok]
     if len(pts) < MIN_POINTS:
         raise TooFewPointsError(f"the cloud has {len(pts)} finite points; an analysis needs at least {MIN_POINTS}.")
     return pts
@@ -90,7 +93,7 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
             "needs metres: reproject it to a projected CRS in metres first."
         )
     raw = cloud.points if isinstance(cloud, Cloud) else cloud
-    pts = check_points(raw)
+    pts = check_points(raw, finite=isinstance(cloud, Cloud))
     n = params.n_sides
     rng = np.random.default_rng(params.seed)
 
@@ -168,9 +171,7 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
     if params.reference_radius is not None:
         radius = float(params.reference_radius)
     else:
-        p1, v1 = edges_pv[0]
-        verts = line_at_z(p1, v1, np.full(n, z_min))
-        radius = float(np.ceil(np.max(np.linalg.norm(verts - topo.bot[0], axis=1)) / 0.5 - 1e-9) * 0.5)
+        radius = auto_reference_radius(*edges_pv[0], z_min, topo.bot[0])
     a_side, h_apo = reference_prism(radius, n)
     labels = wall_labels(n)
     timings.mark("topology")
@@ -189,28 +190,25 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
         eta_pt = etas[i][lab]
         # verticalize + cardinal in one rigid map (spec 9-10)
         rot = r_card @ rots[i]
-        pc = (sp - topo.bot[i]) @ rot.T
-        pc[:, 2] += topo.heights[i]
-        pp = pcse(pc, eta_pt, n, a_side, h_apo)
+        pp = pcse(verticalize(sp, rot, topo.bot[i], topo.heights[i]), eta_pt, n, a_side, h_apo)
         timings.mark("verticalize_pcse")
         # wall panels (spec 13)
         order = np.argsort(eta_pt, kind="stable")
         starts = np.searchsorted(eta_pt[order], np.arange(n + 1))
         panel, sums = [], np.zeros(5)
         for eta in range(n):
-            idx = order[starts[eta] : starts[eta + 1]]
-            fit = wall_panel_fit(pp[idx], wp.threshold_m, rng)
+            wall_pts = pp[order[starts[eta] : starts[eta + 1]]]
+            fit = wall_panel_fit(wall_pts, wp.threshold_m, rng)
             if not fit:
                 raise TooFewPointsError(f"segment {i + 1}, wall {labels[eta]}: no plane in its PCSE points ({fit.reason}).")
-            q = pp[idx][fit.inliers]
+            q = wall_pts[fit.inliers]
             y, z = q[:, 1], q[:, 2]
             sums += [len(q), y.sum(), z.sum(), (y * y).sum(), (y * z).sum()]
-            panel.append((fit, len(idx)))
+            panel.append((fit, len(wall_pts)))
         ref = reference_line(*sums)
         timings.mark("wall_panels")
         # wall edges (spec 14) in the cardinal frame
-        pe_c = (p_e - topo.bot[i]) @ rot.T
-        pe_c[:, 2] += topo.heights[i]
+        pe_c = verticalize(p_e, rot, topo.bot[i], topo.heights[i])
         ve_c = v_e @ rot.T
         y_bot, y_top = topo.heights[i], topo.heights[i + 1]
         fb = edge_factors(pe_c, ve_c, ref, y_bot, n, a_side, h_apo)

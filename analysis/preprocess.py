@@ -91,17 +91,18 @@ def _sorted_groups(key: np.ndarray, n_keys: int) -> tuple[np.ndarray, np.ndarray
     return order, starts
 
 
-def voxel_centroids(points: np.ndarray, size: float, shift: np.ndarray | None = None) -> np.ndarray:
+def voxel_centroids(points: np.ndarray, size: float, shift: np.ndarray | None = None,
+                    box: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """One point per occupied cubic cell of edge ``size`` (m): the centroid of its points,
     returned minus ``shift`` (the local origin). Output order is by cell key (deterministic).
 
     Cells are grouped with a single integer sort; centroids are sums per run of equal keys,
     accumulated relative to the cell grid's corner, so georeferenced coordinates keep their
-    precision."""
+    precision. ``box``: the points' (min, max) if the caller has it."""
     shift = np.zeros(3) if shift is None else shift
     if size <= 0 or len(points) == 0:
         return points - shift
-    lo, hi = bounds(points)
+    lo, hi = box if box is not None else bounds(points)
     key, n_keys = _cell_keys(points, lo, hi, size)
     order, starts = _sorted_groups(key, n_keys)
     del key
@@ -135,8 +136,9 @@ def remove_gross_outliers(points: np.ndarray, cell: float = 0.25, min_fraction: 
 def prepare(points: np.ndarray, voxel_size: float) -> Prepared:
     """Centre, voxel-subsample and remove gross outliers. ``points`` (N, 3) F0, finite."""
     n_in = len(points)
-    origin = local_origin(points, bounds(points))
-    vox = voxel_centroids(points, voxel_size, shift=origin)
+    box = bounds(points)
+    origin = local_origin(points, box)
+    vox = voxel_centroids(points, voxel_size, shift=origin, box=box)
     keep = remove_gross_outliers(vox)
     kept = vox[keep] if not keep.all() else vox
     return Prepared(points=np.ascontiguousarray(kept), origin=origin, input_count=n_in,

@@ -20,11 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis._geometry import fit_line, line_at_z, polygon_centroids, rotation_to_z
-from analysis.axis import section_heights
-from analysis.factors import axial_factor, edge_factors, panel_angles
+from analysis._geometry import line_at_z, rotation_to_z
+from analysis.axis import planes_axis, section_heights
+from analysis.factors import RefLine, axial_factor, edge_factors, panel_angles
 from analysis.orient import cardinal_angle, cardinal_rotation, wall_labels
-from analysis.pcse import reference_prism
+from analysis.pcse import auto_reference_radius, reference_prism
+from analysis.topology import topology
+from analysis.verticalize import verticalize
 
 
 @dataclass(frozen=True)
@@ -273,32 +275,20 @@ def truth(syn: Synthetic, *, cardinal_shift: int = 0, reference_radius: float | 
     axes, edges_pv = [], []
     for i in range(s_count):
         p, v = _edges(geo.normals[i], geo.d[i], geo.bounds[i])
-        hk = section_heights(geo.bounds[i], geo.bounds[i + 1], section_spacing)
-        w = p[None] + ((hk[:, None] - p[None, :, 2]) / v[None, :, 2])[..., None] * v[None]
-        c2, _ = polygon_centroids(w[..., :2])
-        axes.append(fit_line(np.column_stack([c2, hk])))
+        axes.append(planes_axis(p, v, section_heights(geo.bounds[i], geo.bounds[i + 1], section_spacing)))
         edges_pv.append((p, v))
-    z_min, z_max = geo.bounds[0], geo.bounds[-1]
-    bot, top, tvec = [], [], []
-    bot.append(line_at_z(axes[0][0], axes[0][1], z_min))
-    for i in range(s_count - 1):
-        zb = geo.bounds[i + 1]
-        lo = line_at_z(axes[i][0], axes[i][1], zb)
-        up = line_at_z(axes[i + 1][0], axes[i + 1][1], zb)
-        top.append(lo)
-        bot.append(up)
-        tvec.append(up - lo)
-    top.append(line_at_z(axes[-1][0], axes[-1][1], z_max))
-    bot, top = np.array(bot), np.array(top)
-    heights = np.concatenate([[0.0], np.cumsum(np.linalg.norm(top - bot, axis=1))])
-    rots = [rotation_to_z(a[1]) for a in axes]
+    z_min = geo.bounds[0]
+    # the exact transitions are the horizontal segment limits
+    planes = [(np.array([0.0, 0.0, 1.0]), -float(zb)) for zb in geo.bounds[1:-1]]
+    topo = topology(np.array([a.point for a in axes]), np.array([a.direction for a in axes]), planes,
+                    z_min, geo.bounds[-1])
+    bot, heights, tvec = topo.bot, topo.heights, topo.t
+    rots = [rotation_to_z(a.direction) for a in axes]
     phi = [np.arctan2(*(geo.normals[i] @ rots[i].T)[:, [1, 0]].T) for i in range(s_count)]
     theta, numbering = cardinal_angle(phi, n)
     r_card = cardinal_rotation(theta, cardinal_shift, n)
     if reference_radius is None:
-        p1, v1 = edges_pv[0]
-        verts = line_at_z(p1, v1, np.full(n, z_min))
-        reference_radius = float(np.ceil(np.max(np.linalg.norm(verts - bot[0], axis=1)) / 0.5 - 1e-9) * 0.5)
+        reference_radius = auto_reference_radius(*edges_pv[0], z_min, bot[0])
     a, h = reference_prism(reference_radius, n)
     labels = wall_labels(n)
     segs = []
@@ -309,19 +299,15 @@ def truth(syn: Synthetic, *, cardinal_shift: int = 0, reference_radius: float | 
         rot = r_card @ rots[i]
         nc = geo.normals[i] @ rot.T  # cardinal-frame normals, j order
         # reference line from the noise-free sampled wall points
-        q = (syn.wall_clean[i] - bot[i]) @ rot.T
-        q[:, 2] += heights[i]
+        q = verticalize(syn.wall_clean[i], rot, bot[i], heights[i])
         eta_pt = eta_of_j[syn.wall_index[i]]
         ang = 2 * np.pi * eta_pt / n
         zp = q[:, 0] * np.cos(ang) + q[:, 1] * np.sin(ang) - h
         yp = q[:, 2]
         d1, d0 = np.polyfit(yp, zp, 1)
-        from analysis.factors import RefLine
-
         ref = RefLine(float(d0), float(d1))
         p, v = edges_pv[i]
-        pe = (p[perm] - bot[i]) @ rot.T
-        pe[:, 2] += heights[i]
+        pe = verticalize(p[perm], rot, bot[i], heights[i])
         ve = v[perm] @ rot.T
         fb = edge_factors(pe, ve, ref, heights[i], n, a, h)
         ft = edge_factors(pe, ve, ref, heights[i + 1], n, a, h)
@@ -345,11 +331,11 @@ def truth(syn: Synthetic, *, cardinal_shift: int = 0, reference_radius: float | 
                 "dz_bot_left_m": float(fb["dz_left_m"][eta]), "dz_bot_right_m": float(fb["dz_right_m"][eta]),
                 "dz_top_left_m": float(ft["dz_left_m"][eta]), "dz_top_right_m": float(ft["dz_right_m"][eta]),
             })
-        af = axial_factor(r_card @ axes[i][1])
+        af = axial_factor(r_card @ axes[i].direction)
         segs.append({
             "index": i + 1, "z_bottom_m": float(geo.bounds[i] + origin[2]), "z_top_m": float(geo.bounds[i + 1] + origin[2]),
-            "axis": {"bottom": (bot[i] + origin).tolist(), "top": (top[i] + origin).tolist(),
-                     "direction": axes[i][1].tolist(), **af},
+            "axis": {"bottom": (bot[i] + origin).tolist(), "top": (topo.top[i] + origin).tolist(),
+                     "direction": axes[i].direction.tolist(), **af},
             "walls": walls,
         })
     return {

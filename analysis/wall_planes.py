@@ -296,20 +296,29 @@ def _check_planar_walls(points, labels, normals, d, counts, what: str) -> None:
             f"{what}: only {100 * share:.0f}% of the points lie on the {len(d)} wall planes: "
             "the surface is not made of plane walls (a cylinder? heavy vegetation or scaffolding?)."
         )
-    z_mid = float(np.median(points[labels >= 0, 2]))
+    has = labels >= 0
+    z_mid = float(np.median(points[has, 2]))
     p, v = edges(normals, d, z_mid)
-    spans = []
-    for j in range(len(d)):
-        sel = labels == j
-        if sel.sum() < 10:
-            spans.append(0.0)
-            continue
-        t = np.cross([0.0, 0.0, 1.0], normals[j])
-        t /= np.linalg.norm(t)
-        u = points[sel] @ t
-        lo, hi = np.percentile(u, [2, 98])
-        width = abs((p[j] - p[j - 1]) @ t)
-        spans.append((hi - lo) / width if width > 0 else 0.0)
+    n = len(d)
+    t = np.cross([0.0, 0.0, 1.0], normals)
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    # every wall's points along its own tangent, grouped by one sort (not one pass per wall)
+    lab = labels[has]
+    u = np.einsum("ij,ij->i", points[has], t[lab])
+    order = np.lexsort((u, lab))
+    us = u[order]
+    cnt = np.bincount(lab, minlength=n)
+    start = np.concatenate([[0], np.cumsum(cnt)[:-1]])
+
+    def quantile(q: float) -> np.ndarray:  # np.percentile's linear interpolation, per wall
+        pos = start + (np.maximum(cnt, 1) - 1) * q
+        i0 = np.floor(pos).astype(np.int64)
+        i1 = np.minimum(i0 + 1, start + np.maximum(cnt, 1) - 1)
+        i0, i1 = np.clip(i0, 0, max(len(us) - 1, 0)), np.clip(i1, 0, max(len(us) - 1, 0))
+        return us[i0] + (pos - i0) * (us[i1] - us[i0]) if len(us) else np.zeros(n)
+
+    width = np.abs(np.einsum("ij,ij->i", p - np.roll(p, 1, axis=0), t))
+    spans = np.where((cnt >= 10) & (width > 0), (quantile(0.98) - quantile(0.02)) / np.where(width > 0, width, 1), 0.0)
     if np.median(spans) < MIN_SPAN:
         raise NotATowerError(
             f"{what}: the wall planes' points cover only {100 * np.median(spans):.0f}% of the walls' widths "

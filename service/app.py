@@ -140,7 +140,7 @@ ERRORS = {s: {"model": ProblemOut, "content": {PROBLEM: {}}} for s in (400, 401,
 
 def _validate_params(raw: str | None) -> dict:
     from analysis.errors import ParameterError
-    from service.jobs import params_of
+    from service.jobs import options_from
 
     try:
         data = json.loads(raw) if raw else {}
@@ -156,8 +156,7 @@ def _validate_params(raw: str | None) -> dict:
         raise Problem(422, "bad_params", f"params.{where}: {first['msg']}") from exc
     out = p.model_dump()
     try:
-        params_of(Job(id="", owner="", status="queued", params=out, filename="", input_path="", input_size=0,
-                      input_sha256="", input_format=""))
+        options_from(out)
     except ParameterError as exc:
         raise Problem(422, "bad_params", exc.message) from exc
     return out

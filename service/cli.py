@@ -47,20 +47,18 @@ def _add_analysis_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of every random step (default 0)")
 
 
-def _params(args):
-    from analysis.params import AnalysisParams, parse_bounds
+def _param_dict(args) -> dict:
+    """The job parameter dict (the API's ``params``) from the analysis and export options."""
+    from analysis.params import parse_bounds
 
-    return AnalysisParams(
-        n_sides=args.n_sides, segment_bounds=parse_bounds(args.segment_bounds), cardinal_shift=args.cardinal_shift,
-        reference_radius=args.reference_radius, voxel_size=args.voxel_size, ransac_threshold=args.ransac_threshold,
-        seed=args.seed,
-    )
-
-
-def _export_options(args):
-    from service.ifc_export import ExportOptions
-
-    return ExportOptions(pset_name=args.pset_name, wall_thickness_m=args.wall_thickness, crs=args.crs, sensor=args.sensor)
+    bounds = parse_bounds(args.segment_bounds)
+    p = {"n_sides": args.n_sides, "segment_bounds": "auto" if bounds is None else list(bounds),
+         "cardinal_shift": args.cardinal_shift, "voxel_size": args.voxel_size, "seed": args.seed,
+         "pset_name": args.pset_name, "wall_thickness": args.wall_thickness}
+    for k in ("reference_radius", "ransac_threshold", "crs", "sensor"):
+        if getattr(args, k) is not None:
+            p[k] = getattr(args, k)
+    return p
 
 
 def run_analysis(cloud_path: Path, out: Path, params, *, progress=None, export=None) -> dict:
@@ -85,8 +83,10 @@ def run_analysis(cloud_path: Path, out: Path, params, *, progress=None, export=N
 
 
 def cmd_analyze(args) -> int:
-    params = _params(args)
-    export = False if args.report_only else _export_options(args)
+    from service.jobs import options_from
+
+    params, opts = options_from(_param_dict(args))
+    export = False if args.report_only else opts
     bar = _Progress(not args.quiet)
     try:
         res = run_analysis(Path(args.cloud), Path(args.out), params, progress=bar, export=export)
@@ -125,15 +125,7 @@ def cmd_serve(args) -> int:
 def cmd_submit(args) -> int:
     import httpx
 
-    from analysis.params import parse_bounds
-
-    params = {"n_sides": args.n_sides, "cardinal_shift": args.cardinal_shift, "voxel_size": args.voxel_size,
-              "seed": args.seed, "pset_name": args.pset_name, "wall_thickness": args.wall_thickness}
-    bounds = parse_bounds(args.segment_bounds)
-    params["segment_bounds"] = "auto" if bounds is None else list(bounds)
-    for k in ("reference_radius", "ransac_threshold", "crs", "sensor"):
-        if getattr(args, k) is not None:
-            params[k] = getattr(args, k)
+    params = _param_dict(args)
     headers = {"Authorization": f"Bearer {args.api_key}"} if args.api_key else {}
     server = args.server.rstrip("/")
     path = Path(args.cloud)

@@ -59,12 +59,12 @@ class _Heartbeat(threading.Thread):
                 return
 
 
-def params_of(job: Job):
-    """AnalysisParams and ExportOptions from a job's stored parameters (validated at submit)."""
+def options_from(p: dict):
+    """AnalysisParams and ExportOptions from one parameter dict, the vocabulary shared by the
+    API's ``params``, the stored job and the CLI. Raises ParameterError."""
     from analysis.params import AnalysisParams, parse_bounds
     from service.ifc_export import ExportOptions
 
-    p = job.params
     ap = AnalysisParams(
         n_sides=p.get("n_sides", 8), segment_bounds=parse_bounds(p.get("segment_bounds", "auto")),
         cardinal_shift=p.get("cardinal_shift", 0), reference_radius=p.get("reference_radius"),
@@ -96,7 +96,7 @@ def execute(settings: Settings, store: Store, job: Job, worker: str) -> None:
             raise TimeoutError()
 
     try:
-        params, opts = params_of(job)
+        params, opts = options_from(job.params)
         hb.stage, hb.progress = "read", 0.01
         cloud = read_cloud(job.input_path)
         progress("read", 0.0)

@@ -13,19 +13,19 @@ import numpy as np
 from analysis._geometry import rotation_to_z, wrap_deg
 from analysis.errors import InputError
 from analysis.orient import cardinal_rotation
+from analysis.quantities import by_key, scalar_estimates
+from analysis.results import Report
 
-AXIS_QUANTITIES = ("rms_m", "sections_rms_m", "sections_angle_deg", "hz_deg", "dv_deg", "dl_mm_per_m")
-WALL_QUANTITIES = ("rms_m", "rms_pcse_m", "dn_deg", "ds_deg", "dl_bot_m", "dl_top_m", "dl_bot_pct", "dl_top_pct",
-                   "dm_bot_m", "dm_top_m", "delta_bot_deg", "delta_top_deg", "dz_bot_left_m", "dz_bot_right_m",
-                   "dz_top_left_m", "dz_top_right_m")
-ANGLES = {"hz_deg", "ds_deg"}  # azimuth-like: differences wrap
+AXIS_QUANTITIES = tuple(q.key for q in scalar_estimates("axis"))
+WALL_QUANTITIES = tuple(q.key for q in scalar_estimates("wall"))
+WRAPS = {lv: {k for k, q in by_key(lv).items() if q.wraps} for lv in ("tower", "axis", "wall")}
 
 
-def _diff(key: str, a, b):
+def _diff(level: str, key: str, a, b):
     if a is None or b is None:
         return None
     d = b - a
-    return float(wrap_deg(d)) if key in ANGLES else float(d)
+    return float(wrap_deg(d)) if key in WRAPS[level] else float(d)
 
 
 def _stats(values: list) -> dict:
@@ -35,40 +35,41 @@ def _stats(values: list) -> dict:
     return {"mean_abs": float(v.mean()), "std_abs": float(v.std()), "n": int(v.size)}
 
 
-def compare_reports(a: dict, b: dict) -> dict:
-    """Differences B - A of two reports (dicts in the report.json layout) with the same N and
-    the same number of segments."""
-    if a["n_sides"] != b["n_sides"]:
-        raise InputError(f"the analyses have N = {a['n_sides']} and N = {b['n_sides']}: compare the same polygon.")
-    if len(a["segments"]) != len(b["segments"]):
-        raise InputError(f"the analyses have {len(a['segments'])} and {len(b['segments'])} segments: analyse both "
+def compare_reports(a: Report, b: Report) -> dict:
+    """Differences B - A of two typed reports with the same N and the same number of segments,
+    for every scalar estimate of the quantity table."""
+    if a.n_sides != b.n_sides:
+        raise InputError(f"the analyses have N = {a.n_sides} and N = {b.n_sides}: compare the same polygon.")
+    if len(a.segments) != len(b.segments):
+        raise InputError(f"the analyses have {len(a.segments)} and {len(b.segments)} segments: analyse both "
                          "with the same segment_bounds.")
-    out = {"n_sides": a["n_sides"], "cardinal_angle_deg": _diff("cardinal", a["cardinal_angle_deg"], b["cardinal_angle_deg"]),
+    out = {"n_sides": a.n_sides, **{q.key: _diff("tower", q.key, getattr(a, q.key), getattr(b, q.key))
+                                    for q in scalar_estimates("tower")},
            "segments": [], "transitions": []}
-    for sa, sb in zip(a["segments"], b["segments"]):
-        axis = {k: _diff(k, sa["axis"][k], sb["axis"][k]) for k in AXIS_QUANTITIES}
+    for sa, sb in zip(a.segments, b.segments):
+        axis = {k: _diff("axis", k, getattr(sa.axis, k), getattr(sb.axis, k)) for k in AXIS_QUANTITIES}
         walls = []
-        for wa, wb in zip(sa["walls"], sb["walls"]):
-            walls.append({"eta": wa["eta"], "label": wa["label"], **{k: _diff(k, wa[k], wb[k]) for k in WALL_QUANTITIES}})
+        for wa, wb in zip(sa.walls, sb.walls):
+            walls.append({"eta": wa.eta, "label": wa.label,
+                          **{k: _diff("wall", k, getattr(wa, k), getattr(wb, k)) for k in WALL_QUANTITIES}})
         summary = {k: _stats([w[k] for w in walls]) for k in WALL_QUANTITIES}
-        out["segments"].append({"index": sa["index"], "axis": axis, "walls": walls, "walls_summary": summary})
-    for ta, tb in zip(a["transitions"], b["transitions"]):
-        out["transitions"].append({"lower": ta["lower"], "upper": ta["upper"],
-                                   "t_mm": [float(y - x) for x, y in zip(ta["t_mm"], tb["t_mm"])]})
+        out["segments"].append({"index": sa.index, "axis": axis, "walls": walls, "walls_summary": summary})
+    for ta, tb in zip(a.transitions, b.transitions):
+        out["transitions"].append({"lower": ta.lower, "upper": ta.upper,
+                                   "t_mm": [float(y - x) for x, y in zip(ta.t_mm, tb.t_mm)]})
     return out
 
 
-def cardinal_transform(report: dict) -> tuple[np.ndarray, np.ndarray]:
+def cardinal_transform(report: Report) -> tuple[np.ndarray, np.ndarray]:
     """(R (3, 3), t (3,)) of the rigid map p -> R (p - P'_min): segment 1's verticalization,
     then the cardinal R_Z (spec section 15's harmonization)."""
-    n = report["n_sides"]
-    seg1 = report["segments"][0]["axis"]
-    r = cardinal_rotation(np.radians(report["cardinal_angle_deg"]), report["cardinal_shift"], n) @ rotation_to_z(
-        np.asarray(seg1["direction"], dtype=float))
-    return r, np.asarray(seg1["bottom"], dtype=float)
+    seg1 = report.segments[0].axis
+    r = cardinal_rotation(np.radians(report.cardinal_angle_deg), report.cardinal_shift, report.n_sides) @ rotation_to_z(
+        np.asarray(seg1.direction, dtype=float))
+    return r, np.asarray(seg1.bottom, dtype=float)
 
 
-def cloud_distances(points_a: np.ndarray, report_a: dict, points_b: np.ndarray, report_b: dict, *,
+def cloud_distances(points_a: np.ndarray, report_a: Report, points_b: np.ndarray, report_b: Report, *,
                     threshold_m: float = 0.05, seed: int = 0) -> dict:
     """Nearest-neighbour distances from the sparser cloud to the denser one (the denser
     subsampled to the sparser's count), both in their cardinal frames; statistics of the

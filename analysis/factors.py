@@ -101,3 +101,15 @@ def edge_factors(p_card: np.ndarray, v_card: np.ndarray, ref: RefLine, y: float,
         "dz_left_m": z_l - zr,
         "dz_right_m": z_r - zr,
     }
+
+
+def edge_values(bot: dict[str, np.ndarray], top: dict[str, np.ndarray], eta: int) -> dict[str, float]:
+    """Wall eta's edge quantities under their report keys (``dl_bot_m``, ``dz_top_left_m``...)
+    from :func:`edge_factors` at the bottom and at the top: the position goes after the first
+    word of each name."""
+    out = {}
+    for pos, f in (("bot", bot), ("top", top)):
+        for name, arr in f.items():
+            head, rest = name.split("_", 1)
+            out[f"{head}_{pos}_{rest}"] = float(arr[eta])
+    return out

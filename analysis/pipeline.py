@@ -18,7 +18,7 @@ from analysis import __version__
 from analysis._geometry import angle_between_deg
 from analysis.edges import edges as edge_lines
 from analysis.errors import InputError, NotATowerError, TooFewPointsError
-from analysis.factors import axial_factor, edge_factors, panel_angles, reference_line, wall_panel_fit
+from analysis.factors import axial_factor, edge_factors, edge_values, panel_angles, reference_line, wall_panel_fit
 from analysis.orient import cardinal_angle, cardinal_rotation, wall_labels
 from analysis.params import AnalysisParams
 from analysis.partition import partition
@@ -223,13 +223,7 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
             wres.append(WallResult(
                 eta=eta, label=labels[eta], plane=[*nf.tolist(), float(dd)], rms_m=float(wp.rms_m[k]),
                 inliers=int(wp.inliers[k]), rms_pcse_m=float(fit.rms_m), dn_deg=dn, ds_deg=ds,
-                dl_bot_m=float(fb["dl_m"][eta]), dl_top_m=float(ft["dl_m"][eta]),
-                dl_bot_pct=float(fb["dl_pct"][eta]), dl_top_pct=float(ft["dl_pct"][eta]),
-                dm_bot_m=float(fb["dm_m"][eta]), dm_top_m=float(ft["dm_m"][eta]),
-                delta_bot_deg=float(fb["delta_deg"][eta]), delta_top_deg=float(ft["delta_deg"][eta]),
-                dz_bot_left_m=float(fb["dz_left_m"][eta]), dz_bot_right_m=float(fb["dz_right_m"][eta]),
-                dz_top_left_m=float(ft["dz_left_m"][eta]), dz_top_right_m=float(ft["dz_right_m"][eta]),
-                pcse_inliers=int(fit.inliers.sum()), points=int(npts),
+                **edge_values(fb, ft, eta), pcse_inliers=int(fit.inliers.sum()), points=int(npts),
             ))
         # axial factor (spec 12)
         vr = r_card @ ax.direction

@@ -22,7 +22,7 @@ import numpy as np
 
 from analysis._geometry import line_at_z, rotation_to_z
 from analysis.axis import planes_axis, section_heights
-from analysis.factors import RefLine, axial_factor, edge_factors, panel_angles
+from analysis.factors import RefLine, axial_factor, edge_factors, edge_values, panel_angles
 from analysis.orient import cardinal_angle, cardinal_rotation, wall_labels
 from analysis.pcse import auto_reference_radius, reference_prism
 from analysis.topology import topology
@@ -323,13 +323,7 @@ def truth(syn: Synthetic, *, cardinal_shift: int = 0, reference_radius: float | 
             walls.append({
                 "eta": eta, "label": labels[eta],
                 "plane": [*nf.tolist(), float(geo.d[i][perm[eta]] - nf @ origin)],
-                "dn_deg": dn, "ds_deg": ds,
-                "dl_bot_m": float(fb["dl_m"][eta]), "dl_top_m": float(ft["dl_m"][eta]),
-                "dl_bot_pct": float(fb["dl_pct"][eta]), "dl_top_pct": float(ft["dl_pct"][eta]),
-                "dm_bot_m": float(fb["dm_m"][eta]), "dm_top_m": float(ft["dm_m"][eta]),
-                "delta_bot_deg": float(fb["delta_deg"][eta]), "delta_top_deg": float(ft["delta_deg"][eta]),
-                "dz_bot_left_m": float(fb["dz_left_m"][eta]), "dz_bot_right_m": float(fb["dz_right_m"][eta]),
-                "dz_top_left_m": float(ft["dz_left_m"][eta]), "dz_top_right_m": float(ft["dz_right_m"][eta]),
+                "dn_deg": dn, "ds_deg": ds, **edge_values(fb, ft, eta),
             })
         af = axial_factor(r_card @ axes[i].direction)
         segs.append({

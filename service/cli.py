@@ -177,9 +177,10 @@ def cmd_submit(args) -> int:
 
 def cmd_compare(args) -> int:
     from analysis.compare import cloud_distances, compare_reports
+    from analysis.results import Report
 
-    a = json.loads(Path(args.report_a).read_text())
-    b = json.loads(Path(args.report_b).read_text())
+    a = Report.from_dict(json.loads(Path(args.report_a).read_text()))
+    b = Report.from_dict(json.loads(Path(args.report_b).read_text()))
     out = compare_reports(a, b)
     if args.clouds:
         from analysis.readers import read_cloud

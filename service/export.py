@@ -11,9 +11,6 @@ from service.ifc_export import ExportOptions, write_ifc
 from service.ifc_templates import build_ids
 from service.usd_export import write_usd
 
-ARTIFACTS = ("report.json", "model.ifc", "scene.usda", "scene.usdz")
-
-
 def export_all(report, out_dir: str | Path, opts: ExportOptions | None = None, *,
                points: np.ndarray | None = None, timings: dict | None = None) -> dict[str, Path]:
     """Write report.json, model.ifc, NAME.ids, scene.usda and scene.usdz into ``out_dir``.
@@ -26,12 +23,11 @@ def export_all(report, out_dir: str | Path, opts: ExportOptions | None = None, *
     t = time.perf_counter()
     paths = {"report.json": out / "report.json"}
     paths["report.json"].write_text(report.to_json())
-    data = report.to_dict()
-    paths["model.ifc"] = write_ifc(data, out / "model.ifc", opts)
+    paths["model.ifc"] = write_ifc(report, out / "model.ifc", opts)
     ids_path = out / f"{opts.pset_name}.ids"
     build_ids(opts.pset_name).to_xml(str(ids_path))
     paths[ids_path.name] = ids_path
-    usda, usdz = write_usd(data, out / "scene.usda", points=points)
+    usda, usdz = write_usd(report, out / "scene.usda", points=points)
     paths["scene.usda"], paths["scene.usdz"] = usda, usdz
     if timings is not None:
         timings["export"] = timings.get("export", 0.0) + time.perf_counter() - t

@@ -20,8 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+from analysis.results import Report, SegmentResult
 from service.ifc_templates import load_templates, stable_guid, templates_by_variant, _fix_header
-from service.pset import AXIS_OBJECT_TYPE, DEFAULT_PSET_NAME, check_pset_name, values
+from service.pset import AXIS_OBJECT_TYPE, DEFAULT_PSET_NAME, check_pset_name, sigma_values, uncertainty_name, values
 
 AXIS_RADIUS_M = 0.05
 
@@ -55,18 +56,18 @@ def _plane_hit(p, v, plane) -> np.ndarray:
     return p + t * v
 
 
-def wall_corners(report: dict, seg: dict, eta: int) -> np.ndarray:
+def wall_corners(report: Report, seg: SegmentResult, eta: int) -> np.ndarray:
     """Outer face (4, 3) F0 of a wall panel: left-bottom, right-bottom, right-top, left-top
     (counter-clockwise seen from outside), on its two actual edges between the segment's
     bottom and top transition planes."""
-    i = seg["index"]
-    n = report["n_sides"]
-    trans = report["transitions"]
-    bottom = trans[i - 2]["plane"] if i > 1 else [0.0, 0.0, 1.0, -seg["z_bottom_m"]]
-    top = trans[i - 1]["plane"] if i <= len(trans) else [0.0, 0.0, 1.0, -seg["z_top_m"]]
-    left, right = seg["edges"][(eta - 1) % n], seg["edges"][eta]
-    pl, vl = np.array(left["point"]), np.array(left["direction"])
-    pr, vr = np.array(right["point"]), np.array(right["direction"])
+    i = seg.index
+    n = report.n_sides
+    trans = report.transitions
+    bottom = trans[i - 2].plane if i > 1 else [0.0, 0.0, 1.0, -seg.z_bottom_m]
+    top = trans[i - 1].plane if i <= len(trans) else [0.0, 0.0, 1.0, -seg.z_top_m]
+    left, right = seg.edges[(eta - 1) % n], seg.edges[eta]
+    pl, vl = np.array(left.point), np.array(left.direction)
+    pr, vr = np.array(right.point), np.array(right.direction)
     return np.array([_plane_hit(pl, vl, bottom), _plane_hit(pr, vr, bottom), _plane_hit(pr, vr, top), _plane_hit(pl, vl, top)])
 
 
@@ -79,15 +80,15 @@ def _quad_area(q: np.ndarray) -> float:
 
 
 class _Writer:
-    def __init__(self, report: dict, opts: ExportOptions):
+    def __init__(self, report: Report, opts: ExportOptions):
         import ifcopenshell
         import ifcopenshell.api
 
         self.api = ifcopenshell.api
         self.report = report
         self.opts = opts
-        self.origin = np.asarray(report["preprocessing"]["origin"], dtype=float)
-        self.key = f"{self.origin[0]:.0f}/{self.origin[1]:.0f}/{self.origin[2]:.0f}/{report['n_sides']}"
+        self.origin = np.asarray(report.preprocessing["origin"], dtype=float)
+        self.key = f"{self.origin[0]:.0f}/{self.origin[1]:.0f}/{self.origin[2]:.0f}/{report.n_sides}"
         self.f = ifcopenshell.api.run("project.create_file", version="IFC4")
         self.f.header.file_description.description = ("ViewDefinition [DesignTransferView_V1.0]",)
 
@@ -128,19 +129,19 @@ class _Writer:
         self.project, self.building = project, building
         temps = self._templates()
         self._pset(building, "building", {"report": rep, "sensor": self.opts.sensor,
-                                           "version": rep.get("software", {}).get("version", "")}, temps)
-        trans = {t["lower"]: t for t in rep["transitions"]}
+                                           "version": rep.software.get("version", "")}, temps)
+        trans = {t.lower: t for t in rep.transitions}
         storeys = []
-        for seg in rep["segments"]:
-            storey = api.run("root.create_entity", f, ifc_class="IfcBuildingStorey", name=f"Segment {seg['index']}")
-            elev = seg["z_bottom_m"] - self.origin[2]
+        for seg in rep.segments:
+            storey = api.run("root.create_entity", f, ifc_class="IfcBuildingStorey", name=f"Segment {seg.index}")
+            elev = seg.z_bottom_m - self.origin[2]
             storey.Elevation = float(elev)
             storey.ObjectPlacement = self._placement(building.ObjectPlacement, [0.0, 0.0, float(elev)])
             storeys.append(storey)
-            contained = [self._axis(seg, storey, elev, trans.get(seg["index"]), temps)]
-            for w in seg["walls"]:
+            contained = [self._axis(seg, storey, elev, trans.get(seg.index), temps)]
+            for w in seg.walls:
                 contained.append(self._wall(seg, w, storey, elev, temps))
-            f.create_entity("IfcRelContainedInSpatialStructure", GlobalId=self.guid(f"contains/{seg['index']}"),
+            f.create_entity("IfcRelContainedInSpatialStructure", GlobalId=self.guid(f"contains/{seg.index}"),
                             RelatingStructure=storey, RelatedElements=contained)
         f.create_entity("IfcRelAggregates", GlobalId=self.guid("aggregates/building"), RelatingObject=building,
                         RelatedObjects=storeys)
@@ -154,7 +155,7 @@ class _Writer:
 
     def _true_north(self):
         rep = self.report
-        a = math.radians(rep["cardinal_angle_deg"]) - 2 * math.pi * rep["cardinal_shift"] / rep["n_sides"]
+        a = math.radians(rep.cardinal_angle_deg) - 2 * math.pi * rep.cardinal_shift / rep.n_sides
         # the cardinal frame's +Y (Eq. 17) seen in F0: R_Z(theta - 2 c pi / N) (0, 1)
         self.model_ctx.TrueNorth = self.f.createIfcDirection((-math.sin(a), math.cos(a)))
 
@@ -181,22 +182,26 @@ class _Writer:
         return temps
 
     def _pset(self, element, on: str, ctx: dict, temps):
-        api = self.api
-        pset = api.run("pset.add_pset", self.f, product=element, name=self.opts.pset_name)
-        api.run("pset.edit_pset", self.f, pset=pset, properties=values(on, ctx), pset_template=temps[on])
-        self._by_template[on].append(pset)
+        """The HBIM set and, when the report has sigmas, its Uncertainty set (spec 16, 19)."""
+        name = self.opts.pset_name
+        for set_name, vals in ((name, values(on, ctx)), (uncertainty_name(name), sigma_values(on, ctx))):
+            if not vals:
+                continue
+            pset = self.api.run("pset.add_pset", self.f, product=element, name=set_name)
+            self.api.run("pset.edit_pset", self.f, pset=pset, properties=vals, pset_template=temps[(set_name, on)])
+            self._by_template[(set_name, on)].append(pset)
 
     # --- elements ----------------------------------------------------------------------------
     def _axis(self, seg, storey, elev, transition, temps):
         api, f = self.api, self.f
-        ax = seg["axis"]
-        el = api.run("root.create_entity", f, ifc_class="IfcBuildingElementProxy", name=f"Axis {seg['index']}",
+        ax = seg.axis
+        el = api.run("root.create_entity", f, ifc_class="IfcBuildingElementProxy", name=f"Axis {seg.index}",
                      predefined_type="USERDEFINED")
         el.ObjectType = AXIS_OBJECT_TYPE
         el.Description = "Symmetry axis of the segment (planes method, spec section 5)"
         el.ObjectPlacement = self._placement(storey.ObjectPlacement, [0.0, 0.0, 0.0])
-        b = np.array(self.local(ax["bottom"])) - [0, 0, elev]
-        t = np.array(self.local(ax["top"])) - [0, 0, elev]
+        b = np.array(self.local(ax.bottom)) - [0, 0, elev]
+        t = np.array(self.local(ax.top)) - [0, 0, elev]
         d = t - b
         length = float(np.linalg.norm(d))
         z = d / length
@@ -218,12 +223,12 @@ class _Writer:
 
     def _wall(self, seg, w, storey, elev, temps):
         api, f = self.api, self.f
-        el = api.run("root.create_entity", f, ifc_class="IfcWall", name=f"Wall {seg['index']}-{w['label']}",
+        el = api.run("root.create_entity", f, ifc_class="IfcWall", name=f"Wall {seg.index}-{w.label}",
                      predefined_type="NOTDEFINED")
-        el.Description = f"Wall panel eta={w['eta']} of segment {seg['index']}"
+        el.Description = f"Wall panel eta={w.eta} of segment {seg.index}"
         el.ObjectPlacement = self._placement(storey.ObjectPlacement, [0.0, 0.0, 0.0])
-        outer = wall_corners(self.report, seg, w["eta"])
-        n = np.asarray(w["plane"][:3])
+        outer = wall_corners(self.report, seg, w.eta)
+        n = np.asarray(w.plane[:3])
         loc = np.array([self.local(p) for p in outer]) - [0, 0, elev]
         inner = loc - self.opts.wall_thickness_m * n
         pts = f.create_entity("IfcCartesianPointList3D", CoordList=[tuple(map(float, p)) for p in np.vstack([loc, inner])])
@@ -246,10 +251,11 @@ class _Writer:
         """Link psets to their templates, then give every rooted entity a GlobalId derived from
         its role (elements) or its creation rank (relationships, property sets)."""
         f = self.f
-        for on, psets in self._by_template.items():
+        for (set_name, on), psets in self._by_template.items():
             if psets:
-                f.create_entity("IfcRelDefinesByTemplate", GlobalId=self.guid(f"bytemplate/{on}"),
-                                RelatedPropertySets=psets, RelatingTemplate=self._temps[on])
+                role = f"bytemplate/{on}" if set_name == self.opts.pset_name else f"bytemplate/uncertainty/{on}"
+                f.create_entity("IfcRelDefinesByTemplate", GlobalId=self.guid(role),
+                                RelatedPropertySets=psets, RelatingTemplate=self._temps[(set_name, on)])
         fixed = set()
         for el in f.by_type("IfcProduct") + f.by_type("IfcProject"):
             role = f"{el.is_a()}/{el.Name}"
@@ -261,8 +267,8 @@ class _Writer:
             ent.GlobalId = self.guid(f"{ent.is_a()}/{k}")
 
 
-def write_ifc(report: dict, path: str | Path, opts: ExportOptions | None = None) -> Path:
-    """Write the IFC4 model of ``report`` (a report dict) to ``path``."""
+def write_ifc(report: Report, path: str | Path, opts: ExportOptions | None = None) -> Path:
+    """Write the IFC4 model of the typed ``report`` to ``path``."""
     opts = opts or ExportOptions()
     f = _Writer(report, opts).build()
     _fix_header(f)

@@ -12,11 +12,11 @@ from __future__ import annotations
 import uuid
 from pathlib import Path
 
-from service.pset import AXIS_OBJECT_TYPE, DEFAULT_PSET_NAME, ENTITY, PROPS, check_pset_name, props
+from service.pset import (AXIS_OBJECT_TYPE, DEFAULT_PSET_NAME, ENTITY, VARIANTS, check_pset_name, props,
+                          sigma_props, uncertainty_name)
 
 TEMPLATE_DIR = Path(__file__).resolve().parents[1] / "ifc_templates"
 _NS = uuid.UUID("6f1c2f55-9a43-4b0e-9c31-4a6e1f6d8b20")
-VARIANTS = ("building", "axis", "wall")
 
 
 def stable_guid(key: str) -> str:
@@ -26,24 +26,35 @@ def stable_guid(key: str) -> str:
     return ifcopenshell.guid.compress(uuid.uuid5(_NS, key).hex)
 
 
-def add_templates(f, pset_name: str) -> dict[str, object]:
-    """Create the three IfcPropertySetTemplate (building, axis, wall) in file ``f``; returns
-    them by variant. GlobalIds depend only on the set name and variant."""
+def _set_templates(f, name: str, prop_list, description: str) -> dict[str, object]:
+    """One IfcPropertySetTemplate per variant (building, axis, wall) named ``name``."""
     out = {}
     for on in VARIANTS:
         children = []
-        for p in props(on):
+        for p in prop_list(on):
             children.append(f.create_entity(
-                "IfcSimplePropertyTemplate", GlobalId=stable_guid(f"template/{pset_name}/{on}/{p.name}"),
+                "IfcSimplePropertyTemplate", GlobalId=stable_guid(f"template/{name}/{on}/{p.name}"),
                 Name=p.name, Description=p.description, TemplateType="P_SINGLEVALUE",
                 PrimaryMeasureType=p.measure, AccessState="READWRITE",
             ))
         out[on] = f.create_entity(
-            "IfcPropertySetTemplate", GlobalId=stable_guid(f"template/{pset_name}/{on}"), Name=pset_name,
-            Description=f"HBIM symmetry parameters ({on}), spec section 16", TemplateType="PSET_OCCURRENCEDRIVEN",
+            "IfcPropertySetTemplate", GlobalId=stable_guid(f"template/{name}/{on}"), Name=name,
+            Description=description.format(on=on), TemplateType="PSET_OCCURRENCEDRIVEN",
             ApplicableEntity=ENTITY[on], HasPropertyTemplates=children,
         )
     return out
+
+
+def add_templates(f, pset_name: str) -> dict[tuple[str, str], object]:
+    """Create the six IfcPropertySetTemplate (the set and its Uncertainty set, each for the
+    building, the axes and the walls) in file ``f``; returns them by (set name, variant).
+    GlobalIds depend only on the set name and variant."""
+    main = _set_templates(f, pset_name, props, "HBIM symmetry parameters ({on}), spec section 16")
+    unc_name = uncertainty_name(pset_name)
+    unc = _set_templates(f, unc_name, sigma_props,
+                         "Standard uncertainties (one sigma, same units) of the HBIM symmetry parameters ({on}), "
+                         "spec section 19")
+    return {**{(pset_name, on): t for on, t in main.items()}, **{(unc_name, on): t for on, t in unc.items()}}
 
 
 def build_template_file(pset_name: str = DEFAULT_PSET_NAME):
@@ -71,17 +82,17 @@ def load_templates(pset_name: str = DEFAULT_PSET_NAME):
     return build_template_file(pset_name)
 
 
-def templates_by_variant(f, pset_name: str) -> dict[str, object]:
+def templates_by_variant(f, pset_name: str) -> dict[tuple[str, str], object]:
+    """The templates of ``pset_name`` and of its Uncertainty set, by (set name, variant)."""
+    names = (pset_name, uncertainty_name(pset_name))
     found = {}
     for t in f.by_type("IfcPropertySetTemplate"):
-        if t.Name != pset_name:
-            continue
         for on in VARIANTS:
-            if t.ApplicableEntity == ENTITY[on]:
-                found[on] = t
-    missing = set(VARIANTS) - set(found)
+            if t.Name in names and t.ApplicableEntity == ENTITY[on]:
+                found[(t.Name, on)] = t
+    missing = {(n, on) for n in names for on in VARIANTS} - set(found)
     if missing:
-        raise ValueError(f"template file lacks the {', '.join(sorted(missing))} template(s) of {pset_name}")
+        raise ValueError(f"template file lacks the template(s) {sorted(missing)}")
     return found
 
 
@@ -95,18 +106,29 @@ def build_ids(pset_name: str = DEFAULT_PSET_NAME):
                   purpose="Each property of the set exists on its entity with its IFC measure type; optional ones "
                           "(null in the report) may be absent but then have the right type when present.")
     for on in VARIANTS:
-        spec = ids.Specification(name=f"{pset_name} on {ENTITY[on]}" + (" (segment axes)" if on == "axis" else ""),
-                                 minOccurs=1, maxOccurs="unbounded", ifcVersion=["IFC4"])
-        spec.applicability.append(ids.Entity(name=ENTITY[on].upper()))
-        if on == "axis":
-            spec.applicability.append(ids.Attribute(name="ObjectType", value=AXIS_OBJECT_TYPE))
-        for p in props(on):
-            spec.requirements.append(ids.Property(
-                propertySet=pset_name, baseName=p.name, dataType=p.measure.upper(),
-                cardinality="optional" if p.optional else "required",
-            ))
+        doc.specifications.append(_ids_spec(ids, f"{pset_name} on {ENTITY[on]}", on, pset_name, props(on), 1))
+    unc = uncertainty_name(pset_name)
+    for on in VARIANTS:
+        # an export analysed with uncertainty "off" has no Uncertainty set: the specification
+        # applies to the elements that have one (identified by a sigma every element carries)
+        anchor = next(p for p in sigma_props(on) if not p.optional)
+        spec = _ids_spec(ids, f"{unc} on {ENTITY[on]}", on, unc, sigma_props(on), 0)
+        spec.applicability.append(ids.Property(propertySet=unc, baseName=anchor.name))
         doc.specifications.append(spec)
     return doc
+
+
+def _ids_spec(ids, title: str, on: str, set_name: str, prop_list, min_occurs: int):
+    """IDS specification: every property of ``prop_list`` on the variant's entity, typed."""
+    spec = ids.Specification(name=title + (" (segment axes)" if on == "axis" else ""), minOccurs=min_occurs,
+                             maxOccurs="unbounded", ifcVersion=["IFC4"])
+    spec.applicability.append(ids.Entity(name=ENTITY[on].upper()))
+    if on == "axis":
+        spec.applicability.append(ids.Attribute(name="ObjectType", value=AXIS_OBJECT_TYPE))
+    for p in prop_list:
+        spec.requirements.append(ids.Property(propertySet=set_name, baseName=p.name, dataType=p.measure.upper(),
+                                              cardinality="optional" if p.optional else "required"))
+    return spec
 
 
 def write_templates(out_dir: str | Path, pset_name: str = DEFAULT_PSET_NAME) -> tuple[Path, Path]:
@@ -130,11 +152,3 @@ def _fix_header(f) -> None:
     f.header.file_name.author = ("",)
     f.header.file_name.organization = ("",)
     f.header.file_name.authorization = ""
-
-
-def markdown_table() -> str:
-    """The README table of the properties."""
-    rows = ["| on | property | measure | optional | meaning |", "| --- | --- | --- | --- | --- |"]
-    for p in PROPS:
-        rows.append(f"| {ENTITY[p.on]} | {p.name} | {p.measure} | {'yes' if p.optional else ''} | {p.description} |")
-    return "\n".join(rows)

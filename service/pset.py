@@ -1,9 +1,11 @@
-"""The property set of spec section 16: one table that drives the IFC templates, the IDS,
-the IFC writer, the README table and the tests.
+"""The property sets of spec sections 16 and 19, derived from the quantity table
+(:data:`analysis.quantities.QUANTITIES`): they drive the IFC templates, the IDS, the IFC writer,
+the README table and the tests.
 
 Names are fixed (they become Revit parameters ``<set>.<Name>``); only the set's name is
 configurable (``pset_name``), because buildingSMART reserves the ``Pset_`` prefix for its
-own sets and some validators flag custom sets that use it.
+own sets and some validators flag custom sets that use it. The uncertainties go into a second
+set ``<pset_name>Uncertainty`` with the same property names and measure types (spec 19).
 """
 
 from __future__ import annotations
@@ -11,15 +13,30 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable
 
+from analysis.errors import ParameterError
+from analysis.quantities import QUANTITIES, Quantity
+
 DEFAULT_PSET_NAME = "Pset_HBIMSymmetry"
+UNCERTAINTY_SUFFIX = "Uncertainty"
 AXIS_OBJECT_TYPE = "HBIMSymmetryAxis"
+# where each report level's properties go: the tower on the building, transitions on the axis
+# element of their lower segment (spec section 16)
+VARIANT_OF_LEVEL = {"tower": "building", "axis": "axis", "wall": "wall", "transition": "axis"}
+# the IFC class each variant goes on
+ENTITY = {"building": "IfcBuilding", "axis": "IfcBuildingElementProxy", "wall": "IfcWall"}
+VARIANTS = tuple(ENTITY)
 
 
 @dataclass(frozen=True)
 class Prop:
     """One property: where it goes ("building", "axis", "wall"), its fixed name, its IFC
-    measure type, how to get its value from the report (in the project units: metres,
-    degrees, fractions), and whether the report may leave it null (then it is left out)."""
+    measure type, how to get its value (in the project units: metres, degrees, fractions) from
+    the element's context, whether it may be absent (a null in the report is left out), and
+    whether it has an uncertainty (then ``get_sigma`` gives it, for the Uncertainty set).
+
+    Contexts: building {"report", "sensor", "version"}; axis {"segment", "transition" (to the
+    next segment, or None)}; wall {"segment", "wall"}. The values are typed results
+    (:mod:`analysis.results`)."""
 
     on: str
     name: str
@@ -27,69 +44,72 @@ class Prop:
     get: Callable[[dict], Any]
     optional: bool = False
     description: str = ""
+    get_sigma: Callable[[dict], Any] | None = None
 
 
-def _t(ctx, k):
-    t = ctx.get("transition")
-    return None if t is None else t["t_mm"][k] / 1000.0
+_SOURCE = {"tower": "report", "axis": "segment", "wall": "wall", "transition": "transition"}
 
 
-def _ratio(v, scale):
-    return None if v is None else v / scale
+def _getter(q: Quantity, attr: str, component: int | None) -> Callable[[dict], Any]:
+    """Value of ``attr`` of the element the quantity's level lives on, scaled to IFC units."""
+
+    def get(ctx: dict):
+        obj = ctx.get(_SOURCE[q.level])
+        if obj is None:
+            return None
+        if q.level == "axis":
+            obj = obj.axis
+        v = getattr(obj, attr)
+        if v is None:
+            return None
+        if component is not None:
+            v = v[component]
+        return v * q.ifc_scale if q.kind == "float" else v
+
+    return get
 
 
-PROPS: tuple[Prop, ...] = (
-    # building: ctx = {"report", "sensor", "version"}
-    Prop("building", "SidesCount", "IfcCountMeasure", lambda c: c["report"]["n_sides"], description="N, sides of the regular polygon"),
-    Prop("building", "SegmentsCount", "IfcCountMeasure", lambda c: len(c["report"]["segments"]), description="S, vertical segments"),
-    Prop("building", "ReferenceRadius", "IfcPositiveLengthMeasure", lambda c: c["report"]["reference_radius_m"], description="r, circumradius of the reference prism"),
-    Prop("building", "ReferenceSideLength", "IfcPositiveLengthMeasure", lambda c: c["report"]["side_length_m"], description="a = 2 r sin(pi/N)"),
-    Prop("building", "ReferenceApothem", "IfcPositiveLengthMeasure", lambda c: c["report"]["apothem_m"], description="h = r cos(pi/N)"),
-    Prop("building", "CardinalOrientationAngle", "IfcPlaneAngleMeasure", lambda c: c["report"]["cardinal_angle_deg"], description="theta (Eq. 15-17)"),
-    Prop("building", "CardinalShift", "IfcInteger", lambda c: c["report"]["cardinal_shift"], description="c (Eq. 17)"),
-    Prop("building", "PointCount", "IfcCountMeasure", lambda c: c["report"]["point_count"], description="points analysed"),
-    Prop("building", "Sensor", "IfcLabel", lambda c: c.get("sensor"), optional=True, description="sensor label (TLS, ALS, ...)"),
-    Prop("building", "SoftwareVersion", "IfcLabel", lambda c: f"hbim-symmetry {c['version']}", description="product version"),
-    # axis: ctx = {"segment", "transition" (to the next segment or None)}
-    Prop("axis", "SegmentIndex", "IfcInteger", lambda c: c["segment"]["index"], description="i, from the bottom"),
-    Prop("axis", "AxisAzimuth", "IfcPlaneAngleMeasure", lambda c: c["segment"]["axis"]["hz_deg"], optional=True, description="hz, azimuth of the lean, clockwise from north"),
-    Prop("axis", "AxisDeviationFromVertical", "IfcPlaneAngleMeasure", lambda c: c["segment"]["axis"]["dv_deg"], description="dv"),
-    Prop("axis", "AxisDisplacementPerMetre", "IfcRatioMeasure", lambda c: c["segment"]["axis"]["dl_mm_per_m"] / 1000.0, description="dl, horizontal displacement per metre of height (m/m)"),
-    Prop("axis", "AxisFitRMS", "IfcLengthMeasure", lambda c: c["segment"]["axis"]["rms_m"], description="RMS of the section centroids (planes method)"),
-    Prop("axis", "SectionsAxisFitRMS", "IfcLengthMeasure", lambda c: c["segment"]["axis"]["sections_rms_m"], optional=True, description="RMS, cross-sections method"),
-    Prop("axis", "SectionsAxisAngle", "IfcPlaneAngleMeasure", lambda c: c["segment"]["axis"]["sections_angle_deg"], optional=True, description="angle between the two methods' axes"),
-    Prop("axis", "TransitionDx", "IfcLengthMeasure", lambda c: _t(c, 0), optional=True, description="T to the next segment, x"),
-    Prop("axis", "TransitionDy", "IfcLengthMeasure", lambda c: _t(c, 1), optional=True, description="T to the next segment, y"),
-    Prop("axis", "TransitionDz", "IfcLengthMeasure", lambda c: _t(c, 2), optional=True, description="T to the next segment, z"),
-    # wall: ctx = {"segment", "wall"}
-    Prop("wall", "SegmentIndex", "IfcInteger", lambda c: c["segment"]["index"], description="i"),
-    Prop("wall", "WallIndex", "IfcInteger", lambda c: c["wall"]["eta"], description="eta"),
-    Prop("wall", "WallLabel", "IfcLabel", lambda c: c["wall"]["label"], description="compass label"),
-    Prop("wall", "PlaneFitRMS", "IfcLengthMeasure", lambda c: c["wall"]["rms_m"], description="RMS of the wall plane fit"),
-    Prop("wall", "InlierCount", "IfcCountMeasure", lambda c: c["wall"]["inliers"], description="inliers of the wall plane"),
-    Prop("wall", "PCSEPlaneFitRMS", "IfcLengthMeasure", lambda c: c["wall"]["rms_pcse_m"], description="RMS of the PCSE plane fit"),
-    Prop("wall", "NormalDeviation", "IfcPlaneAngleMeasure", lambda c: c["wall"]["dn_deg"], description="dn, inclination from plumb"),
-    Prop("wall", "SlopeDirection", "IfcPlaneAngleMeasure", lambda c: c["wall"]["ds_deg"], optional=True, description="ds, 0 = leans inward"),
-    Prop("wall", "EdgeLengthDeviationBottom", "IfcLengthMeasure", lambda c: c["wall"]["dl_bot_m"], description="dl at the bottom"),
-    Prop("wall", "EdgeLengthDeviationTop", "IfcLengthMeasure", lambda c: c["wall"]["dl_top_m"], description="dl at the top"),
-    Prop("wall", "EdgeLengthDeviationRelativeBottom", "IfcRatioMeasure", lambda c: _ratio(c["wall"]["dl_bot_pct"], 100.0), description="|dl| / 2w at the bottom (fraction)"),
-    Prop("wall", "EdgeLengthDeviationRelativeTop", "IfcRatioMeasure", lambda c: _ratio(c["wall"]["dl_top_pct"], 100.0), description="|dl| / 2w at the top (fraction)"),
-    Prop("wall", "WallAxisOffsetBottom", "IfcLengthMeasure", lambda c: c["wall"]["dm_bot_m"], description="dm at the bottom"),
-    Prop("wall", "WallAxisOffsetTop", "IfcLengthMeasure", lambda c: c["wall"]["dm_top_m"], description="dm at the top"),
-    Prop("wall", "WallAxisAngleBottom", "IfcPlaneAngleMeasure", lambda c: c["wall"]["delta_bot_deg"], description="delta at the bottom"),
-    Prop("wall", "WallAxisAngleTop", "IfcPlaneAngleMeasure", lambda c: c["wall"]["delta_top_deg"], description="delta at the top"),
-    Prop("wall", "EdgeDepthDeviationBottomLeft", "IfcLengthMeasure", lambda c: c["wall"]["dz_bot_left_m"], description="dz, bottom left edge"),
-    Prop("wall", "EdgeDepthDeviationBottomRight", "IfcLengthMeasure", lambda c: c["wall"]["dz_bot_right_m"], description="dz, bottom right edge"),
-    Prop("wall", "EdgeDepthDeviationTopLeft", "IfcLengthMeasure", lambda c: c["wall"]["dz_top_left_m"], description="dz, top left edge"),
-    Prop("wall", "EdgeDepthDeviationTopRight", "IfcLengthMeasure", lambda c: c["wall"]["dz_top_right_m"], description="dz, top right edge"),
+def _from_table() -> list[Prop]:
+    out = []
+    for q in QUANTITIES:
+        for k, name in enumerate(q.ifc_names):
+            comp = k if q.size > 1 else None
+            out.append(Prop(
+                VARIANT_OF_LEVEL[q.level], name, q.measure, _getter(q, q.key, comp),
+                optional=q.nullable or q.level == "transition", description=q.description,
+                get_sigma=_getter(q, q.sigma_key, comp) if q.sigma else None))
+    return out
+
+
+def _segment_index(ctx: dict):
+    return ctx["segment"].index
+
+
+# properties that are not report quantities: identities and the export's own labels
+_BEFORE = (
+    Prop("axis", "SegmentIndex", "IfcInteger", _segment_index, description="i, segment from the bottom"),
+    Prop("wall", "SegmentIndex", "IfcInteger", _segment_index, description="i, segment from the bottom"),
+)
+_AFTER = (
+    Prop("building", "SegmentsCount", "IfcCountMeasure", lambda c: len(c["report"].segments),
+         description="S, vertical segments"),
+    Prop("building", "Sensor", "IfcLabel", lambda c: c.get("sensor"), optional=True,
+         description="sensor label (TLS, ALS, ...)"),
+    Prop("building", "SoftwareVersion", "IfcLabel", lambda c: f"hbim-symmetry {c['version']}",
+         description="product version"),
 )
 
-# the IFC class each variant goes on
-ENTITY = {"building": "IfcBuilding", "axis": "IfcBuildingElementProxy", "wall": "IfcWall"}
+PROPS: tuple[Prop, ...] = tuple(
+    p for on in VARIANTS for p in (*_BEFORE, *_from_table(), *_AFTER) if p.on == on)
 
 
 def props(on: str) -> list[Prop]:
     return [p for p in PROPS if p.on == on]
+
+
+def sigma_props(on: str) -> list[Prop]:
+    """The properties of the Uncertainty set (spec section 19): those with a sigma."""
+    return [p for p in PROPS if p.on == on and p.get_sigma is not None]
 
 
 def values(on: str, ctx: dict) -> dict[str, Any]:
@@ -102,10 +122,22 @@ def values(on: str, ctx: dict) -> dict[str, Any]:
     return out
 
 
+def sigma_values(on: str, ctx: dict) -> dict[str, Any]:
+    """{name: sigma} of one variant for one element, in IFC units; absent sigmas left out."""
+    out = {}
+    for p in sigma_props(on):
+        v = p.get_sigma(ctx)
+        if v is not None:
+            out[p.name] = v
+    return out
+
+
+def uncertainty_name(pset_name: str) -> str:
+    return pset_name + UNCERTAINTY_SUFFIX
+
+
 def check_pset_name(name: str) -> str:
     """A property set name: an IfcLabel without spaces (it becomes a Revit parameter prefix)."""
-    from analysis.errors import ParameterError
-
     if not name or len(name) > 64 or not all(ch.isalnum() or ch in "_-" for ch in name):
         raise ParameterError(f"pset_name must be 1-64 letters, digits, '_' or '-', got {name!r}.")
     return name

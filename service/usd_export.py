@@ -7,6 +7,8 @@ metersPerUnit 1, upAxis Z, defaultPrim /Tower. Fixed prim paths: /Tower/Segment_
 ``hbim:<report key>`` of its prim, in the report's units; wall colours come from a diverging
 map of one parameter (default: the mean of the four edge depth deviations).
 Coordinates are local (F0 minus the report's origin, also stored as ``hbim:origin``).
+The attributes are those of the quantity table (:mod:`analysis.quantities`), each estimate
+with ``hbim:<key>_sigma`` (spec section 19) when the report has it.
 """
 
 from __future__ import annotations
@@ -16,20 +18,27 @@ from pathlib import Path
 
 import numpy as np
 
+from analysis.quantities import at
+from analysis.results import Report
 from service.ifc_export import wall_corners
 
 MAX_CLOUD_POINTS = 100_000
-AXIS_KEYS = ("hz_deg", "dv_deg", "dl_mm_per_m", "rms_m", "sections_rms_m", "sections_angle_deg", "bottom", "top", "direction")
-WALL_KEYS = ("eta", "label", "rms_m", "inliers", "rms_pcse_m", "dn_deg", "ds_deg", "dl_bot_m", "dl_top_m", "dl_bot_pct",
-             "dl_top_pct", "dm_bot_m", "dm_top_m", "delta_bot_deg", "delta_top_deg", "dz_bot_left_m", "dz_bot_right_m",
-             "dz_top_left_m", "dz_top_right_m", "plane")
-COLOR_PARAMETERS = ("dz_mean_m",) + tuple(k for k in WALL_KEYS if k not in ("eta", "label", "plane", "inliers"))
 
 
-def _value(w: dict, key: str):
+def _keys(level: str) -> tuple[str, ...]:
+    """Attribute keys of a level: every quantity, each estimate followed by its sigma."""
+    return tuple(k for q in at(level) for k in ((q.key, q.sigma_key) if q.sigma else (q.key,)))
+
+
+TOWER_KEYS, AXIS_KEYS, WALL_KEYS, TRANSITION_KEYS = (_keys(lv) for lv in ("tower", "axis", "wall", "transition"))
+DZ_KEYS = ("dz_bot_left_m", "dz_bot_right_m", "dz_top_left_m", "dz_top_right_m")
+COLOR_PARAMETERS = ("dz_mean_m",) + tuple(q.key for q in at("wall") if q.kind == "float" and q.size == 1)
+
+
+def _value(w, key: str):
     if key == "dz_mean_m":
-        return float(np.mean([w["dz_bot_left_m"], w["dz_bot_right_m"], w["dz_top_left_m"], w["dz_top_right_m"]]))
-    return w[key]
+        return float(np.mean([getattr(w, k) for k in DZ_KEYS]))
+    return getattr(w, key)
 
 
 def diverging(t: float) -> tuple[float, float, float]:
@@ -61,7 +70,7 @@ def _set(prim, key: str, value) -> None:
         prim.CreateAttribute(name, Sdf.ValueTypeNames.DoubleArray).Set([float(v) for v in value])
 
 
-def write_usd(report: dict, usda_path: str | Path, *, points: np.ndarray | None = None,
+def write_usd(report: Report, usda_path: str | Path, *, points: np.ndarray | None = None,
               color_parameter: str = "dz_mean_m", reference_prism: bool = True, seed: int = 0,
               usdz: bool = True) -> list[Path]:
     """Write ``scene.usda`` (and ``scene.usdz`` beside it) for ``report``; ``points`` (M, 3) F0
@@ -73,7 +82,7 @@ def write_usd(report: dict, usda_path: str | Path, *, points: np.ndarray | None 
 
         raise ParameterError(f"color parameter must be one of {', '.join(COLOR_PARAMETERS)}, got {color_parameter!r}.")
     usda_path = Path(usda_path)
-    origin = np.asarray(report["preprocessing"]["origin"], dtype=float)
+    origin = np.asarray(report.preprocessing["origin"], dtype=float)
     loc = lambda p: Gf.Vec3f(*map(float, np.asarray(p, dtype=float) - origin))  # noqa: E731
     stage = Usd.Stage.CreateNew(str(usda_path))
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)
@@ -82,33 +91,32 @@ def write_usd(report: dict, usda_path: str | Path, *, points: np.ndarray | None 
     stage.SetDefaultPrim(tower.GetPrim())
     Usd.ModelAPI(tower.GetPrim()).SetKind(Kind.Tokens.component)
     tp = tower.GetPrim()
-    for key in ("n_sides", "reference_radius_m", "side_length_m", "apothem_m", "cardinal_angle_deg", "cardinal_shift",
-                "point_count"):
-        _set(tp, key, report[key])
+    for key in TOWER_KEYS:
+        _set(tp, key, getattr(report, key))
     _set(tp, "origin", origin.tolist())
     _set(tp, "color_parameter", color_parameter)
-    vals = [_value(w, color_parameter) for s in report["segments"] for w in s["walls"]]
+    vals = [_value(w, color_parameter) for s in report.segments for w in s.walls]
     scale = max((abs(v) for v in vals if v is not None), default=0.0) or 1.0
     _set(tp, "color_range", [-scale, scale])
-    for seg in report["segments"]:
-        i = seg["index"]
+    for seg in report.segments:
+        i = seg.index
         sp = UsdGeom.Xform.Define(stage, f"/Tower/Segment_{i}").GetPrim()
         _set(sp, "index", i)
-        _set(sp, "z_bottom_m", seg["z_bottom_m"])
-        _set(sp, "z_top_m", seg["z_top_m"])
-        ax = seg["axis"]
+        _set(sp, "z_bottom_m", seg.z_bottom_m)
+        _set(sp, "z_top_m", seg.z_top_m)
+        ax = seg.axis
         curve = UsdGeom.BasisCurves.Define(stage, f"/Tower/Segment_{i}/Axis")
         curve.CreateTypeAttr(UsdGeom.Tokens.linear)
-        curve.CreatePointsAttr(Vt.Vec3fArray([loc(ax["bottom"]), loc(ax["top"])]))
+        curve.CreatePointsAttr(Vt.Vec3fArray([loc(ax.bottom), loc(ax.top)]))
         curve.CreateCurveVertexCountsAttr(Vt.IntArray([2]))
         curve.CreateWidthsAttr(Vt.FloatArray([0.1]))
         curve.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(0.1, 0.1, 0.1)]))
         for key in AXIS_KEYS:
-            _set(curve.GetPrim(), key, ax[key])
+            _set(curve.GetPrim(), key, getattr(ax, key))
         UsdGeom.Scope.Define(stage, f"/Tower/Segment_{i}/Walls")
-        for w in seg["walls"]:
-            mesh = UsdGeom.Mesh.Define(stage, f"/Tower/Segment_{i}/Walls/Wall_{w['eta']}")
-            corners = wall_corners(report, seg, w["eta"])
+        for w in seg.walls:
+            mesh = UsdGeom.Mesh.Define(stage, f"/Tower/Segment_{i}/Walls/Wall_{w.eta}")
+            corners = wall_corners(report, seg, w.eta)
             mesh.CreatePointsAttr(Vt.Vec3fArray([loc(c) for c in corners]))
             mesh.CreateFaceVertexCountsAttr(Vt.IntArray([4]))
             mesh.CreateFaceVertexIndicesAttr(Vt.IntArray([0, 1, 2, 3]))
@@ -121,18 +129,18 @@ def write_usd(report: dict, usda_path: str | Path, *, points: np.ndarray | None 
             mesh.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(*col)]))
             UsdGeom.Primvar(mesh.GetDisplayColorAttr()).SetInterpolation(UsdGeom.Tokens.constant)
             for key in WALL_KEYS:
-                _set(mesh.GetPrim(), key, w[key])
+                _set(mesh.GetPrim(), key, getattr(w, key))
     UsdGeom.Scope.Define(stage, "/Tower/Transitions")
-    segs = {s["index"]: s for s in report["segments"]}
-    for t in report["transitions"]:
-        lo, up = segs[t["lower"]], segs[t["upper"]]
-        curve = UsdGeom.BasisCurves.Define(stage, f"/Tower/Transitions/T_{t['lower']}_{t['upper']}")
+    segs = {s.index: s for s in report.segments}
+    for t in report.transitions:
+        lo, up = segs[t.lower], segs[t.upper]
+        curve = UsdGeom.BasisCurves.Define(stage, f"/Tower/Transitions/T_{t.lower}_{t.upper}")
         curve.CreateTypeAttr(UsdGeom.Tokens.linear)
-        curve.CreatePointsAttr(Vt.Vec3fArray([loc(lo["axis"]["top"]), loc(up["axis"]["bottom"])]))
+        curve.CreatePointsAttr(Vt.Vec3fArray([loc(lo.axis.top), loc(up.axis.bottom)]))
         curve.CreateCurveVertexCountsAttr(Vt.IntArray([2]))
         curve.CreateWidthsAttr(Vt.FloatArray([0.05]))
-        for key in ("lower", "upper", "t_mm"):
-            _set(curve.GetPrim(), key, t[key])
+        for key in ("lower", "upper", *TRANSITION_KEYS):
+            _set(curve.GetPrim(), key, getattr(t, key))
     if reference_prism:
         _reference_prism(stage, report, origin)
     if points is not None and len(points):
@@ -155,15 +163,15 @@ def write_usd(report: dict, usda_path: str | Path, *, points: np.ndarray | None 
     return out
 
 
-def _reference_prism(stage, report: dict, origin: np.ndarray) -> None:
+def _reference_prism(stage, report: Report, origin: np.ndarray) -> None:
     """The reference prism of radius r around the vertical through P'_min, walls turned to the
     cardinal orientation, from the lowest to the highest tower point; translucent."""
     from pxr import Gf, UsdGeom, Vt
 
-    n, r = report["n_sides"], report["reference_radius_m"]
-    base = np.asarray(report["segments"][0]["axis"]["bottom"], dtype=float) - origin
-    z1 = float(report["segments"][-1]["axis"]["top"][2] - origin[2])
-    a0 = math.radians(report["cardinal_angle_deg"]) - 2 * math.pi * report["cardinal_shift"] / n
+    n, r = report.n_sides, report.reference_radius_m
+    base = np.asarray(report.segments[0].axis.bottom, dtype=float) - origin
+    z1 = float(report.segments[-1].axis.top[2] - origin[2])
+    a0 = math.radians(report.cardinal_angle_deg) - 2 * math.pi * report.cardinal_shift / n
     ang = a0 + 2 * math.pi * (np.arange(n) + 0.5) / n  # vertices between wall normals
     ring = np.column_stack([base[0] + r * np.cos(ang), base[1] + r * np.sin(ang)])
     pts = [Gf.Vec3f(float(x), float(y), float(base[2])) for x, y in ring] + [Gf.Vec3f(float(x), float(y), z1) for x, y in ring]

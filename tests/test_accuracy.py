@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import pytest
 
+from analysis.quantities import at
 from conftest import analysed, angle_diff
 
 # quantity: (TLS tolerance, ALS tolerance), units as in the report
@@ -28,36 +29,46 @@ TOL = {
 CASES = [("gediminas", "tls"), ("gediminas", "als"), ("hexagon", "tls"), ("hexagon", "als"), ("dodecagon", "tls")]
 
 
+# a tolerance applies only where the quantity is defined well enough to be measured (issue 2)
+ONLY_IF = {"hz_deg": ("dv_deg", 0.05), "ds_deg": ("dn_deg", 0.2)}
+
+
+def family(key: str) -> str:
+    """The tolerance row of a report key: dl_bot_m -> dl_m, dz_top_left_m -> dz_m."""
+    return "_".join(p for p in key.split("_") if p not in ("bot", "top", "left", "right"))
+
+
+def _diff(q, est, true) -> float:
+    if q.size > 1:
+        return max(abs(a - b) for a, b in zip(est, true))
+    return angle_diff(est, true) if q.wraps else abs(est - true)
+
+
 def errors(rep: dict, tr: dict) -> dict[str, float]:
-    """Largest error of every quantity over all segments, walls and transitions."""
+    """Largest error of every toleranced quantity of the table over all segments, walls and
+    transitions, against the exact-plane truth."""
     worst: dict[str, float] = {}
 
-    def put(k, v):
-        worst[k] = max(worst.get(k, 0.0), v)
+    def put(level: str, est: dict, true: dict):
+        for q in at(level):
+            if not q.truth or family(q.key) not in TOL:
+                continue
+            cond = ONLY_IF.get(q.key)
+            if cond and true[cond[0]] < cond[1]:
+                continue
+            worst[family(q.key)] = max(worst.get(family(q.key), 0.0), _diff(q, est[q.key], true[q.key]))
 
-    put("cardinal_angle_deg", angle_diff(rep["cardinal_angle_deg"], tr["cardinal_angle_deg"]))
+    put("tower", rep, tr)
     assert len(rep["segments"]) == len(tr["segments"])
     for se, st in zip(rep["segments"], tr["segments"]):
-        ae, at = se["axis"], st["axis"]
-        put("dv_deg", abs(ae["dv_deg"] - at["dv_deg"]))
-        put("dl_mm_per_m", abs(ae["dl_mm_per_m"] - at["dl_mm_per_m"]))
-        if at["dv_deg"] >= 0.05:
-            put("hz_deg", angle_diff(ae["hz_deg"], at["hz_deg"]))
+        put("axis", se["axis"], st["axis"])
         assert [w["eta"] for w in se["walls"]] == list(range(len(st["walls"])))
         for we, wt in zip(se["walls"], st["walls"]):
             assert we["label"] == wt["label"]
-            put("dn_deg", abs(we["dn_deg"] - wt["dn_deg"]))
-            if wt["dn_deg"] >= 0.2:
-                put("ds_deg", angle_diff(we["ds_deg"], wt["ds_deg"]))
-            for pos in ("bot", "top"):
-                put("dl_m", abs(we[f"dl_{pos}_m"] - wt[f"dl_{pos}_m"]))
-                put("dm_m", abs(we[f"dm_{pos}_m"] - wt[f"dm_{pos}_m"]))
-                put("delta_deg", abs(we[f"delta_{pos}_deg"] - wt[f"delta_{pos}_deg"]))
-                for side in ("left", "right"):
-                    put("dz_m", abs(we[f"dz_{pos}_{side}_m"] - wt[f"dz_{pos}_{side}_m"]))
+            put("wall", we, wt)
     assert len(rep["transitions"]) == len(tr["transitions"])
     for te, tt in zip(rep["transitions"], tr["transitions"]):
-        put("t_mm", max(abs(a - b) for a, b in zip(te["t_mm"], tt["t_mm"])))
+        put("transition", te, tt)
     return worst
 
 

@@ -9,12 +9,13 @@ from analysis.compare import cloud_distances, compare_reports
 from analysis.errors import InputError
 from analysis.params import AnalysisParams
 from analysis.pipeline import analyze
+from analysis.results import Report
 from conftest import analysed
 
 
 def test_a_report_against_itself_is_zero():
     _, _, rep = analysed("gediminas", "tls")
-    cmp = compare_reports(rep, rep)
+    cmp = compare_reports(Report.from_dict(rep), Report.from_dict(rep))
     assert cmp["cardinal_angle_deg"] == 0
     for s in cmp["segments"]:
         assert all(v in (0.0, None) for v in s["axis"].values())
@@ -26,13 +27,13 @@ def test_a_report_against_itself_is_zero():
 def test_tls_against_als_of_one_tower():
     syn_t, tr, tls = analysed("gediminas", "tls")
     syn_a, _, als = analysed("gediminas", "als")
-    cmp = compare_reports(tls, als)
+    cmp = compare_reports(Report.from_dict(tls), Report.from_dict(als))
     assert abs(cmp["cardinal_angle_deg"]) < 0.05
     for s in cmp["segments"]:
         assert abs(s["axis"]["dv_deg"]) < 0.05
         assert s["walls_summary"]["dn_deg"]["mean_abs"] < 0.1
         assert s["walls_summary"]["dl_bot_m"]["n"] == 8
-    c2c = cloud_distances(syn_t.points, tls, syn_a.points, als)
+    c2c = cloud_distances(syn_t.points, Report.from_dict(tls), syn_a.points, Report.from_dict(als))
     assert c2c["from"] == "b" and c2c["points"] == len(syn_a.points)
     assert c2c["fraction_within"] > 0.75 and c2c["median_m"] < 0.03
 
@@ -44,8 +45,8 @@ def test_harmonization_undoes_a_rigid_motion():
     rot = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
     centre = np.array([*syn.spec.origin[:2], 0.0])
     moved = (syn.points - centre) @ rot.T + centre + [12.0, -7.0, 3.0]
-    rep2 = analyze(moved, AnalysisParams(n_sides=6, segment_bounds=tuple(syn.spec.bounds + 3.0))).to_dict()
-    c2c = cloud_distances(syn.points, rep, moved, rep2)
+    rep2 = analyze(moved, AnalysisParams(n_sides=6, segment_bounds=tuple(syn.spec.bounds + 3.0)))
+    c2c = cloud_distances(syn.points, Report.from_dict(rep), moved, rep2)
     assert c2c["fraction_within"] > 0.99 and c2c["median_m"] < 0.002
 
 
@@ -53,4 +54,4 @@ def test_different_structures_are_refused():
     _, _, octo = analysed("gediminas", "tls")
     _, _, hexa = analysed("hexagon", "als")
     with pytest.raises(InputError, match="N = 8"):
-        compare_reports(octo, hexa)
+        compare_reports(Report.from_dict(octo), Report.from_dict(hexa))

@@ -18,7 +18,7 @@ from conftest import ROOT, analysed
 from service.export import export_all
 from service.ifc_export import ExportOptions
 from service.ifc_templates import TEMPLATE_DIR, build_template_file
-from service.pset import AXIS_OBJECT_TYPE, PROPS, props
+from service.pset import AXIS_OBJECT_TYPE, PROPS, props, sigma_props
 from service.usd_export import AXIS_KEYS, WALL_KEYS, validate_usd
 
 WEBIFC = ROOT / "tests" / "webifc"
@@ -84,7 +84,10 @@ def test_header_units_structure(export):
     else:
         assert not f.by_type("IfcMapConversion")
     lib = f.by_type("IfcProjectLibrary")
-    assert len(lib) == 1 and len(f.by_type("IfcPropertySetTemplate")) == 3
+    # the set and its Uncertainty set (spec 19), each for the building, the axes and the walls
+    temps = f.by_type("IfcPropertySetTemplate")
+    assert len(lib) == 1 and len(temps) == 6
+    assert sorted(t.Name for t in temps) == sorted([opts.pset_name] * 3 + [opts.pset_name + "Uncertainty"] * 3)
 
 
 def _psets(f, name):
@@ -96,18 +99,20 @@ def _psets(f, name):
     return out
 
 
-def _expected(rep, opts):
-    """(entity, match) -> {name: (measure, value)} from the report and the spec's conversions."""
-    exp = []
+def _expected(rep, opts, get_values=None):
+    """(entity, element name, {property: value}) from the typed report and the spec's conversions."""
     from service.pset import values
 
-    b = values("building", {"report": rep, "sensor": opts.sensor, "version": rep["software"]["version"]})
-    exp.append(("IfcBuilding", None, b))
-    trans = {t["lower"]: t for t in rep["transitions"]}
-    for seg in rep["segments"]:
-        exp.append(("IfcBuildingElementProxy", f"Axis {seg['index']}", values("axis", {"segment": seg, "transition": trans.get(seg["index"])})))
-        for w in seg["walls"]:
-            exp.append(("IfcWall", f"Wall {seg['index']}-{w['label']}", values("wall", {"segment": seg, "wall": w})))
+    get_values = get_values or values
+    typed = Report.from_dict(rep)
+    exp = [("IfcBuilding", None, get_values("building", {"report": typed, "sensor": opts.sensor,
+                                                         "version": typed.software["version"]}))]
+    trans = {t.lower: t for t in typed.transitions}
+    for seg in typed.segments:
+        exp.append(("IfcBuildingElementProxy", f"Axis {seg.index}",
+                    get_values("axis", {"segment": seg, "transition": trans.get(seg.index)})))
+        for w in seg.walls:
+            exp.append(("IfcWall", f"Wall {seg.index}-{w.label}", get_values("wall", {"segment": seg, "wall": w})))
     return exp
 
 
@@ -299,6 +304,9 @@ def test_committed_templates_are_current(tmp_path):
     assert ifc_p.read_text() == (TEMPLATE_DIR / ifc_p.name).read_text()
     assert ids_p.read_text() == (TEMPLATE_DIR / ids_p.name).read_text()
     f = build_template_file()
-    by = {t.ApplicableEntity: t for t in f.by_type("IfcPropertySetTemplate")}
+    by = {(t.Name, t.ApplicableEntity): t for t in f.by_type("IfcPropertySetTemplate")}
     for on, entity in (("building", "IfcBuilding"), ("axis", "IfcBuildingElementProxy"), ("wall", "IfcWall")):
-        assert [(t.Name, t.PrimaryMeasureType) for t in by[entity].HasPropertyTemplates] == [(p.name, p.measure) for p in props(on)]
+        assert [(t.Name, t.PrimaryMeasureType) for t in by[("Pset_HBIMSymmetry", entity)].HasPropertyTemplates] == [
+            (p.name, p.measure) for p in props(on)]
+        assert [(t.Name, t.PrimaryMeasureType) for t in by[("Pset_HBIMSymmetryUncertainty", entity)].HasPropertyTemplates] \
+            == [(p.name, p.measure) for p in sigma_props(on)]

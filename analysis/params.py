@@ -8,6 +8,15 @@ from typing import Sequence
 from analysis.errors import ParameterError
 
 MIN_SIDES, MAX_SIDES = 3, 64
+TOWER_ID_MAX = 64  # it becomes part of every GlobalId key and an IFC identifier
+TOWER_ID_GRID_M = 10.0  # the default tower_id rounds the base point to this grid (spec 16)
+
+
+def default_tower_id(n_sides: int, base_xy) -> str:
+    """"<N>-gon-E<x>-N<y>": the base point (x, y, CRS or input frame) rounded to 10 m (spec 16),
+    so that two scans of one tower (TLS and ALS, two epochs) share it."""
+    x, y = (int(round(float(c) / TOWER_ID_GRID_M) * TOWER_ID_GRID_M) for c in base_xy)
+    return f"{n_sides}-gon-E{x}-N{y}"
 
 
 @dataclass(frozen=True)
@@ -28,6 +37,7 @@ class AnalysisParams:
     section_spacing: float = 0.25
     section_thickness: float = 0.05
     seed: int = 0
+    tower_id: str | None = None
 
     def __post_init__(self):
         if not isinstance(self.n_sides, int) or isinstance(self.n_sides, bool) or not MIN_SIDES <= self.n_sides <= MAX_SIDES:
@@ -53,6 +63,12 @@ class AnalysisParams:
             raise ParameterError(f"section_spacing must be between 0.01 and 10 m, got {self.section_spacing!r}.")
         if not 0.005 <= self.section_thickness <= 1:
             raise ParameterError(f"section_thickness must be between 0.005 and 1 m, got {self.section_thickness!r}.")
+
+        if self.tower_id is not None and not (
+                isinstance(self.tower_id, str) and 1 <= len(self.tower_id) <= TOWER_ID_MAX
+                and self.tower_id.isprintable() and self.tower_id.strip() == self.tower_id):
+            raise ParameterError(f"tower_id must be 1-{TOWER_ID_MAX} printable characters without leading or trailing "
+                                 f"spaces, got {self.tower_id!r}.")
 
     def with_(self, **kw) -> "AnalysisParams":
         return replace(self, **kw)

@@ -20,7 +20,7 @@ from analysis.edges import edges as edge_lines
 from analysis.errors import InputError, NotATowerError, TooFewPointsError
 from analysis.factors import axial_factor, edge_factors, edge_values, panel_angles, reference_line, wall_panel_fit
 from analysis.orient import cardinal_angle, cardinal_rotation, wall_labels
-from analysis.params import AnalysisParams
+from analysis.params import AnalysisParams, default_tower_id
 from analysis.partition import partition
 from analysis.pcse import auto_reference_radius, pcse, reference_prism
 from analysis.preprocess import prepare
@@ -254,6 +254,7 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
     return Report(
         n_sides=n, reference_radius_m=radius, side_length_m=float(a_side), apothem_m=float(h_apo),
         cardinal_angle_deg=float(np.degrees(theta)), cardinal_shift=c, point_count=int(len(pts)),
+        tower_id=params.tower_id or default_tower_id(n, topo.bot[0][:2] + origin[:2]),
         segments=seg_results, transitions=trans_results,
         segmentation={"mode": seg.mode, "bounds_m": (np.asarray(seg.bounds) + origin[2]).tolist(),
                       **{k: v for k, v in seg.info.items() if k != "step_heights_per_wall"},

@@ -91,6 +91,8 @@ QUANTITIES: tuple[Quantity, ...] = (
     Quantity("cardinal_shift", "tower", "index", "c, cardinal shift (Eq. 17)", "CardinalShift", _I, kind="int",
              truth=True),
     Quantity("point_count", "tower", "count", "points analysed", "PointCount", _C, kind="int"),
+    Quantity("tower_id", "tower", "label", "identity of the tower across analyses (spec 1, 16)", "TowerId",
+             "IfcIdentifier", kind="str"),
     # --- segment axis (spec 5, 7, 12) --------------------------------------------------------------
     Quantity("bottom", "axis", "m", "axis point at the segment's bottom (F0)", size=3, sigma=True, truth=True),
     Quantity("top", "axis", "m", "axis point at the segment's top (F0)", size=3, sigma=True, truth=True),

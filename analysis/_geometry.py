@@ -5,6 +5,14 @@ from __future__ import annotations
 import numpy as np
 
 EZ = np.array([0.0, 0.0, 1.0])
+COMPASS16 = ["E", "ENE", "NE", "NNE", "N", "NNW", "NW", "WNW", "W", "WSW", "SW", "SSW", "S", "SSE", "SE", "ESE"]
+
+
+def compass16(az_deg: float) -> str:
+    """The 16-point compass name nearest to a math azimuth (deg from +X, counter-clockwise;
+    ties: the earlier name in COMPASS16), spec section 0."""
+    dist = [abs(((az_deg - k * 22.5) + 180) % 360 - 180) for k in range(16)]
+    return COMPASS16[min(range(16), key=lambda k: (round(dist[k], 9), k))]
 
 
 def unit(v: np.ndarray) -> np.ndarray:
@@ -123,3 +131,61 @@ def circular_mean(angles: np.ndarray, weights: np.ndarray | None = None) -> floa
 def angle_between_deg(a: np.ndarray, b: np.ndarray) -> float:
     """Angle (deg) between two lines' directions, via atan2 (exact for small angles)."""
     return float(np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b)), abs(float(a @ b)))))
+
+
+def edge_lines(normals: np.ndarray, d: np.ndarray, z_ref: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Intersection lines (j, j+1 mod N) of N planes (spec section 4): points (N, 3) at height
+    ``z_ref``, unit directions (N, 3) with V_z >= 0, and the norms (N,) of the raw cross products
+    (near 0: parallel neighbours). :func:`analysis.edges.edges` checks them."""
+    nj, nk = normals, np.roll(normals, -1, axis=0)
+    dj, dk = d, np.roll(d, -1)
+    v = np.cross(nj, nk)
+    norm = np.linalg.norm(v, axis=1)
+    v = v / np.where(norm > 0, norm, 1.0)[:, None]
+    v[v[:, 2] < 0] *= -1
+    a = np.stack([nj[:, :2], nk[:, :2]], axis=1)  # (N, 2, 2)
+    b = np.stack([-dj - nj[:, 2] * z_ref, -dk - nk[:, 2] * z_ref], axis=1)
+    ok = np.abs(np.linalg.det(a)) > 1e-12
+    xy = np.zeros((len(d), 2))
+    xy[ok] = np.linalg.solve(a[ok], b[ok][..., None])[..., 0]
+    return np.column_stack([xy, np.full(len(d), z_ref)]), v, norm
+
+
+def polygon_at(p: np.ndarray, v: np.ndarray, heights: np.ndarray) -> np.ndarray:
+    """Vertices W (K, N, 3) of the edges (P, V) (N, 3) at K heights (Eq. 4)."""
+    return line_at_z(p[None, :, :], v[None, :, :], heights[:, None])
+
+
+WEDGE_CHUNK = 1_000_000
+
+
+def division_planes(p: np.ndarray, v: np.ndarray, po: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Normals (N, 3) and offsets (N,) of the division planes q_j (spec 8): through edge j
+    and the axis point ``po``, the signed value growing counter-clockwise about the axis."""
+    m = np.cross(po - p, v)
+    m /= np.linalg.norm(m, axis=1, keepdims=True)
+    e = -np.einsum("ij,ij->i", m, p)
+    nxt = np.roll(p, -1, axis=0)  # the next edge's point is counter-clockwise of edge j
+    flip = np.einsum("ij,ij->i", m, nxt) + e < 0
+    m[flip] *= -1
+    e[flip] *= -1
+    return m, e
+
+
+def wedge_labels(points: np.ndarray, p: np.ndarray, v: np.ndarray, po: np.ndarray,
+                 normals: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Wall index (M,) of every point: wall j is the wedge between division planes q_{j-1}
+    (positive side) and q_j (negative or zero side). The few points in no wedge or in two (far
+    above or below, where the planes cross) go to the nearest wall plane (``normals``, ``d``)."""
+    m, e = division_planes(p, v, po)
+    out = np.empty(len(points), dtype=np.int32)
+    for s in range(0, len(points), WEDGE_CHUNK):
+        q = points[s : s + WEDGE_CHUNK]
+        pos = q @ m.T + e > 0
+        inside = np.roll(pos, 1, axis=1) & ~pos  # q_{j-1} > 0 and q_j <= 0
+        lab = np.argmax(inside, axis=1).astype(np.int32)
+        bad = inside.sum(axis=1) != 1
+        if bad.any():
+            lab[bad] = np.argmin(np.abs(q[bad] @ normals.T + d), axis=1)
+        out[s : s + WEDGE_CHUNK] = lab
+    return out

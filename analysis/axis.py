@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from analysis._geometry import fit_line, line_at_z, polygon_centroids
+from analysis._geometry import fit_line, polygon_at, polygon_centroids
 
 MIN_SECTIONS = 10
 MIN_SLAB_POINTS = 8
@@ -31,11 +31,6 @@ def section_heights(z_lo: float, z_hi: float, spacing: float) -> np.ndarray:
     k = max(MIN_SECTIONS, int(np.floor((z_hi - z_lo) / spacing)))
     step = (z_hi - z_lo) / k
     return z_lo + (np.arange(k) + 0.5) * step
-
-
-def polygon_at(p: np.ndarray, v: np.ndarray, heights: np.ndarray) -> np.ndarray:
-    """Vertices W (K, N, 3) of the edges (P, V) (N, 3) at K heights (Eq. 4)."""
-    return line_at_z(p[None, :, :], v[None, :, :], heights[:, None])
 
 
 def planes_axis(p: np.ndarray, v: np.ndarray, heights: np.ndarray) -> AxisLine:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from analysis._geometry import edge_lines
 from analysis.errors import NotATowerError
 
 
@@ -20,19 +21,10 @@ def edges(normals: np.ndarray, d: np.ndarray, z_ref: float) -> tuple[np.ndarray,
     -------
     P (N, 3): the point of each edge at z = z_ref; V (N, 3): unit directions with V_z > 0.
     """
-    nj, nk = normals, np.roll(normals, -1, axis=0)
-    dj, dk = d, np.roll(d, -1)
-    v = np.cross(nj, nk)
-    norm = np.linalg.norm(v, axis=1)
+    p, v, norm = edge_lines(normals, d, z_ref)
     if (norm < 1e-6).any():
         j = int(np.argmin(norm))
         raise NotATowerError(f"walls {j} and {(j + 1) % len(d)} are parallel: their edge is undefined.")
-    v /= norm[:, None]
-    v[v[:, 2] < 0] *= -1
     if (v[:, 2] < 0.5).any():
         raise NotATowerError("an edge between neighbouring walls is far from vertical: the planes do not form a tower.")
-    a = np.stack([nj[:, :2], nk[:, :2]], axis=1)  # (N, 2, 2)
-    b = np.stack([-dj - nj[:, 2] * z_ref, -dk - nk[:, 2] * z_ref], axis=1)
-    xy = np.linalg.solve(a, b[..., None])[..., 0]
-    p = np.column_stack([xy, np.full(len(d), z_ref)])
     return p, v

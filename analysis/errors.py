@@ -59,3 +59,15 @@ class TooFewPointsError(NotATowerError):
     """Too few points to fit a wall, a section or a segment."""
 
     code = "too_few_points"
+
+
+class SceneError(NotATowerError):
+    """The cloud holds a tower, but as a small part of a scene: a region of interest is needed."""
+
+    code = "needs_roi"
+
+
+class HiddenWallsError(TooFewPointsError):
+    """Too many walls of a segment are unseen to imply the rest from the regular polygon."""
+
+    code = "walls_unseen"

@@ -4,20 +4,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from analysis._geometry import circular_mean, rz
-
-COMPASS16 = ["E", "ENE", "NE", "NNE", "N", "NNW", "NW", "WNW", "W", "WSW", "SW", "SSW", "S", "SSE", "SE", "ESE"]
+from analysis._geometry import circular_mean, compass16, rz
 
 
-def cardinal_angle(phi: list[np.ndarray], n_sides: int) -> tuple[float, list[np.ndarray]]:
+def cardinal_angle(phi: list[np.ndarray], n_sides: int, use: list[np.ndarray] | None = None) -> tuple[float, list[np.ndarray]]:
     """theta (radians) in (-pi/N, pi/N] and the wall numbering j of every segment.
 
     ``phi`` holds per segment the azimuths (N,) of the horizontal parts of the verticalized
     wall normals, walls in azimuth order but with an arbitrary first wall. Wall j of each
     segment is the one nearest to the direction theta + j 2 pi / N; theta is the circular mean
-    of phi_ij - j 2 pi / N over all walls (least squares with the interior angles fixed)."""
+    of phi_ij - j 2 pi / N over all walls (least squares with the interior angles fixed).
+    ``use`` (per segment (N,) bool) restricts theta to the walls measured from their points:
+    an imputed wall's azimuth comes from the others."""
     step = 2 * np.pi / n_sides
-    allphi = np.concatenate(phi)
+    use = use if use is not None else [np.ones(len(ph), dtype=bool) for ph in phi]
+    allphi = np.concatenate([ph[u] for ph, u in zip(phi, use)])
     theta0 = np.arctan2(np.sum(np.sin(n_sides * allphi)), np.sum(np.cos(n_sides * allphi))) / n_sides
     numbering = []
     for ph in phi:
@@ -25,7 +26,7 @@ def cardinal_angle(phi: list[np.ndarray], n_sides: int) -> tuple[float, list[np.
         if len(set(j.tolist())) != n_sides:
             raise ValueError("walls of a segment do not map one-to-one onto the polygon directions")
         numbering.append(j)
-    dev = np.concatenate([ph - j * step for ph, j in zip(phi, numbering)])
+    dev = np.concatenate([(ph - j * step)[u] for ph, j, u in zip(phi, numbering, use)])
     theta = circular_mean(dev)
     shift = int(np.rint(theta / step))
     theta -= shift * step
@@ -45,10 +46,5 @@ def wall_labels(n_sides: int) -> list[str]:
     """Compass label of each wall eta (its normal at azimuth eta 360/N, math angle from +X):
     the nearest of the 16 points (ties: the earlier in COMPASS16), suffixed with eta where
     two walls would share one."""
-    names = []
-    for eta in range(n_sides):
-        az = eta * 360.0 / n_sides
-        dist = [abs(((az - k * 22.5) + 180) % 360 - 180) for k in range(16)]
-        best = min(range(16), key=lambda k: (round(dist[k], 9), k))
-        names.append(COMPASS16[best])
+    names = [compass16(eta * 360.0 / n_sides) for eta in range(n_sides)]
     return [f"{nm}{eta}" if names.count(nm) > 1 else nm for eta, nm in enumerate(names)]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from typing import Sequence
 
@@ -17,6 +18,56 @@ def default_tower_id(n_sides: int, base_xy) -> str:
     so that two scans of one tower (TLS and ALS, two epochs) share it."""
     x, y = (int(round(float(c) / TOWER_ID_GRID_M) * TOWER_ID_GRID_M) for c in base_xy)
     return f"{n_sides}-gon-E{x}-N{y}"
+
+
+@dataclass(frozen=True)
+class Roi:
+    """Region of interest in F0 (spec section 1): a vertical cylinder of ``radius`` (m) about
+    ``center`` (x, y) and the heights [z_min, z_max]; every part optional. Points outside are
+    dropped before anything else."""
+
+    center: tuple[float, float] | None = None
+    radius: float | None = None
+    z_min: float | None = None
+    z_max: float | None = None
+
+    def __post_init__(self):
+        vals = [*(self.center or ()), self.radius, self.z_min, self.z_max]
+        if any(v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v))
+               for v in vals):
+            raise ParameterError(f"roi values must be finite numbers, got {self!r}.")
+        if self.center is not None:
+            if len(self.center) != 2:
+                raise ParameterError(f"roi.center must be [x, y], got {list(self.center)!r}.")
+            object.__setattr__(self, "center", tuple(float(c) for c in self.center))
+        if (self.radius is None) != (self.center is None):
+            raise ParameterError("roi needs both center and radius, or neither (heights alone are fine).")
+        if self.radius is not None and not self.radius > 0:
+            raise ParameterError(f"roi.radius must be positive (metres), got {self.radius!r}.")
+        if self.z_min is not None and self.z_max is not None and not self.z_min < self.z_max:
+            raise ParameterError(f"roi.z_min must be below roi.z_max, got {self.z_min} and {self.z_max}.")
+
+    @classmethod
+    def of(cls, value) -> "Roi | None":
+        """A Roi from a dict ({"center": [x, y], "radius": r, "z_min": z, "z_max": z}) or None."""
+        if value is None or isinstance(value, Roi):
+            return value
+        if not isinstance(value, dict) or set(value) - {"center", "radius", "z_min", "z_max"}:
+            raise ParameterError(f"roi must be an object with center, radius, z_min, z_max (each optional), got {value!r}.")
+        return cls(center=None if value.get("center") is None else tuple(value["center"]), radius=value.get("radius"),
+                   z_min=value.get("z_min"), z_max=value.get("z_max"))
+
+    def mask(self, points) -> "np.ndarray":
+        import numpy as np
+
+        keep = np.ones(len(points), dtype=bool)
+        if self.center is not None:
+            keep &= np.hypot(points[:, 0] - self.center[0], points[:, 1] - self.center[1]) <= self.radius
+        if self.z_min is not None:
+            keep &= points[:, 2] >= self.z_min
+        if self.z_max is not None:
+            keep &= points[:, 2] <= self.z_max
+        return keep
 
 
 @dataclass(frozen=True)
@@ -38,6 +89,7 @@ class AnalysisParams:
     section_thickness: float = 0.05
     seed: int = 0
     tower_id: str | None = None
+    roi: Roi | None = None
 
     def __post_init__(self):
         if not isinstance(self.n_sides, int) or isinstance(self.n_sides, bool) or not MIN_SIDES <= self.n_sides <= MAX_SIDES:
@@ -64,6 +116,7 @@ class AnalysisParams:
         if not 0.005 <= self.section_thickness <= 1:
             raise ParameterError(f"section_thickness must be between 0.005 and 1 m, got {self.section_thickness!r}.")
 
+        object.__setattr__(self, "roi", Roi.of(self.roi))
         if self.tower_id is not None and not (
                 isinstance(self.tower_id, str) and 1 <= len(self.tower_id) <= TOWER_ID_MAX
                 and self.tower_id.isprintable() and self.tower_id.strip() == self.tower_id):

@@ -17,6 +17,7 @@ from analysis import axis as axis_mod
 from analysis import __version__
 from analysis._geometry import angle_between_deg
 from analysis.edges import edges as edge_lines
+from analysis._ransac import PlaneFit
 from analysis.errors import InputError, NotATowerError, TooFewPointsError
 from analysis.factors import axial_factor, edge_factors, edge_values, panel_angles, reference_line, wall_panel_fit
 from analysis.orient import cardinal_angle, cardinal_rotation, wall_labels
@@ -25,11 +26,13 @@ from analysis.partition import partition
 from analysis.pcse import auto_reference_radius, pcse, reference_prism
 from analysis.preprocess import prepare
 from analysis.readers import Cloud
-from analysis.results import (AxisResult, EdgeResult, Report, SegmentResult, TransitionResult, WallResult)
-from analysis.segment import auto_segments, half_density_edge, manual_segments
+from analysis.results import (AnalysisWarning, AxisResult, EdgeResult, Report, SegmentResult, TransitionResult,
+                              WallResult)
+from analysis.segment import auto_segments, manual_segments, walls_extent
+from analysis.tower import find_tower
 from analysis.topology import topology
 from analysis.verticalize import segment_rotation, verticalize
-from analysis.wall_planes import fit_wall_planes, restrict
+from analysis.wall_planes import fit_wall_planes, restrict, surface_agrees
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -68,16 +71,74 @@ def check_points(points: np.ndarray, finite: bool = False) -> np.ndarray:
     return pts
 
 
-def tower_extent(z_bottom_walls: np.ndarray, z_top_walls: np.ndarray) -> tuple[float, float]:
-    """Heights (m) of the lowest and highest tower point (spec section 7) from the wall
-    inliers of the bottom and top segments: the half-density edges of their heights, so that
-    noise, the ground and a roof do not push them out; the extreme inlier heights bound them."""
-    lo, hi = float(z_bottom_walls.min()), float(z_top_walls.max())
-    r_lo = min(1.0, 0.25 * (np.percentile(z_bottom_walls, 95) - lo))
-    r_hi = min(1.0, 0.25 * (hi - np.percentile(z_top_walls, 5)))
-    a = half_density_edge(z_bottom_walls, (lo + r_lo, lo + 2 * r_lo), lo - 0.05)
-    b = half_density_edge(z_top_walls, (hi - 2 * r_hi, hi - r_hi), hi + 0.05)
-    return (lo if a is None else max(a, lo)), (hi if b is None else min(b, hi))
+def _limits(seg, i: int):
+    """(bottom, top) planes (n (3,), d) of segment i: its transition planes, horizontal at the
+    tower's ends."""
+    s_count = len(seg.bounds) - 1
+    up = np.array([0.0, 0.0, 1.0])
+    bottom = seg.planes[i - 1] if i > 0 else (up, -float(seg.bounds[0]))
+    top = seg.planes[i] if i < s_count - 1 else (up, -float(seg.bounds[-1]))
+    return bottom, top
+
+
+def _fit_segments(points, wall_dir, patch_normals, tower, seg, params, origin, rng, say, timings):
+    """Wall planes of every segment (spec 3, 20), and the tower's bottom and top (spec 7) from
+    the end segments' own wall inliers. With auto bounds the end segments take points a little
+    beyond the found extent: their own wall planes then say where the walls end (roof and
+    ground are not wall inliers)."""
+    n, s_count = params.n_sides, len(seg.bounds) - 1
+    auto = seg.mode == "auto"
+    seg_idx = seg.assign(points, margin=AUTO_MARGIN_M if auto else 0.0)
+    walls, seg_points, seg_normals = [], [], []
+    for i in range(s_count):
+        say("wall_planes", 0.15 + 0.35 * i / s_count)
+        sel = seg_idx == i
+        sp = points[sel]
+        seg_normals.append(patch_normals[sel])
+        what = f"segment {i + 1} ({seg.bounds[i] + origin[2]:.2f}-{seg.bounds[i + 1] + origin[2]:.2f} m)"
+        if len(sp) < 20 * n:
+            raise TooFewPointsError(f"{what} holds {len(sp)} points; check segment_bounds against the cloud's heights.")
+        bottom, top = _limits(seg, i)
+        walls.append(fit_wall_planes(sp, n, rng, wall_dir=wall_dir[sel], theta0=tower.theta0, bottom=bottom, top=top,
+                                     patch_normals=patch_normals[sel], threshold=params.ransac_threshold, what=what))
+        seg_points.append(sp)
+        timings.mark("wall_planes")
+    lo, hi = walls[0], walls[-1]
+    z_min = walls_extent(seg_points[0][lo.labels >= 0, 2], lo.labels[lo.labels >= 0], n)[0]
+    z_max = walls_extent(seg_points[-1][hi.labels >= 0, 2], hi.labels[hi.labels >= 0], n)[1]
+    if auto:
+        bounds = seg.bounds.copy()
+        bounds[0], bounds[-1] = z_min, z_max
+        seg = replace(seg, bounds=bounds)
+        for k in sorted({0, s_count - 1}):
+            keep = (seg_points[k][:, 2] >= z_min) & (seg_points[k][:, 2] <= z_max)
+            walls[k] = restrict(walls[k], seg_points[k], keep)
+            seg_points[k] = seg_points[k][keep]
+            seg_normals[k] = seg_normals[k][keep]
+    return walls, seg_points, seg_normals, seg, z_min, z_max
+
+
+def _wall_warnings(walls, origin, seg) -> list[tuple]:
+    """(code, message, segment, azimuth-order wall) of every wall that is not fully measured."""
+    out = []
+    for i, wp in enumerate(walls):
+        for k, (st, cov) in enumerate(zip(wp.status, wp.coverage)):
+            if st == "imputed":
+                out.append(("wall_imputed", f"unseen (inliers on {100 * cov:.0f} % of its panel): its plane is the one "
+                            "the regular polygon of the segment's measured walls implies", i, k))
+            elif st == "partial":
+                out.append(("wall_partial", f"partly seen (inliers on {100 * cov:.0f} % of its panel): fitted from what "
+                            "is there; its sigmas say how well", i, k))
+    return out
+
+
+def _implied_panel(normal: np.ndarray, rot: np.ndarray, eta: int, n_sides: int) -> PlaneFit:
+    """The PCSE plane of an imputed wall: its implied plane's normal turned into the wall's
+    PCSE frame (x along the unrolled perimeter, y up, z the depth; spec 11)."""
+    nc = rot @ normal
+    ang = 2 * np.pi * eta / n_sides
+    big_n = np.array([-nc[0] * np.sin(ang) + nc[1] * np.cos(ang), nc[2], nc[0] * np.cos(ang) + nc[1] * np.sin(ang)])
+    return PlaneFit(normal=big_n if big_n[2] > 0 else -big_n, d=0.0, inliers=np.zeros(0, dtype=bool))
 
 
 def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
@@ -98,44 +159,33 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
     rng = np.random.default_rng(params.seed)
 
     say("preprocess", 0.02)
+    if params.roi is not None:
+        pts = pts[params.roi.mask(pts)]
+        if len(pts) < MIN_POINTS:
+            raise TooFewPointsError(f"only {len(pts)} points lie inside roi; check its centre, radius and heights "
+                                    "against the cloud's own coordinates.")
     prep = prepare(pts, params.voxel_size)
     timings.mark("preprocess")
-    points, origin = prep.points, prep.origin
-    if len(points) < MIN_POINTS:
-        raise TooFewPointsError(f"only {len(points)} points remain after subsampling; lower voxel_size.")
+    origin = prep.origin
+    if len(prep.points) < MIN_POINTS:
+        raise TooFewPointsError(f"only {len(prep.points)} points remain after subsampling; lower voxel_size.")
+    say("find_tower", 0.06)
+    tower = find_tower(prep.points, n, rng)
+    points = prep.points[tower.inside(prep.points)]
+    wall_dir = tower.wall_direction(points)
+    patch_normals = tower.point_normals(points)
+    timings.mark("find_tower")
 
     say("segment", 0.10)
     if params.segment_bounds is not None:
         seg = manual_segments(points, np.asarray(params.segment_bounds) - origin[2])
     else:
-        seg = auto_segments(points, n, rng, threshold=params.ransac_threshold)
+        seg = auto_segments(points, n, rng, wall_dir=wall_dir, tower=tower, threshold=params.ransac_threshold)
     timings.mark("segment")
     s_count = len(seg.bounds) - 1
-
-    # --- per segment: wall planes, edges, axes (spec 3-5) ---
-    # With auto bounds the end segments take points a little beyond the found extent: their
-    # own wall planes then say where the walls end (roof and ground are not wall inliers).
-    auto = seg.mode == "auto"
-    seg_idx = seg.assign(points, margin=AUTO_MARGIN_M if auto else 0.0)
-    walls, seg_points = [], []
-    for i in range(s_count):
-        say("wall_planes", 0.15 + 0.35 * i / s_count)
-        sp = points[seg_idx == i]
-        what = f"segment {i + 1} ({seg.bounds[i] + origin[2]:.2f}-{seg.bounds[i + 1] + origin[2]:.2f} m)"
-        if len(sp) < 20 * n:
-            raise TooFewPointsError(f"{what} holds {len(sp)} points; check segment_bounds against the cloud's heights.")
-        walls.append(fit_wall_planes(sp, n, rng, threshold=params.ransac_threshold, what=what))
-        seg_points.append(sp)
-        timings.mark("wall_planes")
-    z_min, z_max = tower_extent(seg_points[0][walls[0].labels >= 0, 2], seg_points[-1][walls[-1].labels >= 0, 2])
-    if auto:
-        bounds = seg.bounds.copy()
-        bounds[0], bounds[-1] = z_min, z_max
-        seg = replace(seg, bounds=bounds)
-        for k in sorted({0, s_count - 1}):
-            keep = (seg_points[k][:, 2] >= z_min) & (seg_points[k][:, 2] <= z_max)
-            walls[k] = restrict(walls[k], seg_points[k], keep)
-            seg_points[k] = seg_points[k][keep]
+    walls, seg_points, seg_normals, seg, z_min, z_max = _fit_segments(points, wall_dir, patch_normals, tower, seg, params, origin,
+                                                         rng, say, timings)
+    notes = _wall_warnings(walls, origin, seg)
 
     # --- edges and axes (spec 4-5) ---
     edges_pv, axes, sec_axes, heights_k = [], [], [], []
@@ -160,7 +210,7 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
         nv = wp.normals @ r.T
         phi.append(np.arctan2(nv[:, 1], nv[:, 0]))
     try:
-        theta, numbering = cardinal_angle(phi, n)
+        theta, numbering = cardinal_angle(phi, n, use=[wp.fitted for wp in walls])
     except ValueError as exc:
         raise NotATowerError(f"the wall planes do not form a regular {n}-gon in every segment; check n_sides.") from exc
     c = params.cardinal_shift
@@ -188,16 +238,22 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
         lab = partition(sp, p, v, topo.po[i], wp.normals, wp.d)
         timings.mark("partition")
         eta_pt = etas[i][lab]
+        agrees = surface_agrees(seg_normals[i], wp.normals, lab)
         # verticalize + cardinal in one rigid map (spec 9-10)
         rot = r_card @ rots[i]
         pp = pcse(verticalize(sp, rot, topo.bot[i], topo.heights[i]), eta_pt, n, a_side, h_apo)
         timings.mark("verticalize_pcse")
-        # wall panels (spec 13)
+        # wall panels (spec 13); an imputed wall has no plane of its own points: its panel is
+        # its implied plane, seen in the PCSE frame
         order = np.argsort(eta_pt, kind="stable")
         starts = np.searchsorted(eta_pt[order], np.arange(n + 1))
         panel, sums = [], np.zeros(5)
         for eta in range(n):
-            wall_pts = pp[order[starts[eta] : starts[eta + 1]]]
+            rows = order[starts[eta] : starts[eta + 1]]
+            wall_pts = pp[rows[agrees[rows]]]
+            if not wp.fitted[perm[eta]]:
+                panel.append((_implied_panel(normals[eta], rot, eta, n), len(wall_pts)))
+                continue
             fit = wall_panel_fit(wall_pts, wp.threshold_m, rng)
             if not fit:
                 raise TooFewPointsError(f"segment {i + 1}, wall {labels[eta]}: no plane in its PCSE points ({fit.reason}).")
@@ -220,10 +276,12 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
             k = perm[eta]
             nf = normals[eta]
             dd = dplanes[eta] - nf @ origin
+            own = bool(wp.fitted[k])
             wres.append(WallResult(
-                eta=eta, label=labels[eta], plane=[*nf.tolist(), float(dd)], rms_m=float(wp.rms_m[k]),
-                inliers=int(wp.inliers[k]), rms_pcse_m=float(fit.rms_m), dn_deg=dn, ds_deg=ds,
-                **edge_values(fb, ft, eta), pcse_inliers=int(fit.inliers.sum()), points=int(npts),
+                eta=eta, label=labels[eta], status=wp.status[k], coverage=float(wp.coverage[k]),
+                plane=[*nf.tolist(), float(dd)], rms_m=float(wp.rms_m[k]) if own else None,
+                inliers=int(wp.inliers[k]), rms_pcse_m=float(fit.rms_m) if own else None, dn_deg=dn, ds_deg=ds,
+                **edge_values(fb, ft, eta), pcse_inliers=int(fit.inliers.sum()) if own else 0, points=int(npts),
             ))
         # axial factor (spec 12)
         vr = r_card @ ax.direction
@@ -256,6 +314,8 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
         cardinal_angle_deg=float(np.degrees(theta)), cardinal_shift=c, point_count=int(len(pts)),
         tower_id=params.tower_id or default_tower_id(n, topo.bot[0][:2] + origin[:2]),
         segments=seg_results, transitions=trans_results,
+        warnings=[AnalysisWarning(code=code, message=f"segment {i + 1}, wall {labels[int(etas[i][k])]}: {msg}",
+                                  segment=i + 1, wall=int(etas[i][k])) for code, msg, i, k in notes],
         segmentation={"mode": seg.mode, "bounds_m": (np.asarray(seg.bounds) + origin[2]).tolist(),
                       **{k: v for k, v in seg.info.items() if k != "step_heights_per_wall"},
                       **({"step_heights_per_wall_m": [[z + origin[2] for z in w] for w in seg.info["step_heights_per_wall"]]}
@@ -263,7 +323,9 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
         preprocessing={"origin": origin.tolist(), "points_after_voxel": prep.after_voxel,
                        "outliers_removed": prep.outliers_removed, "points_used": int(sum(len(s) for s in seg_points)),
                        "ransac_threshold_m": [w.threshold_m for w in walls], "noise_m": [w.noise_m for w in walls],
-                       "z_min_m": z_min + origin[2], "z_max_m": z_max + origin[2]},
+                       "z_min_m": z_min + origin[2], "z_max_m": z_max + origin[2],
+                       "tower": {"share_of_points": tower.share_points, "share_of_wall_surfaces": tower.share_walls,
+                                 "points_kept": int(len(points))}},
         input=meta.to_dict() if meta is not None else {"source_format": "array", "point_count": int(len(raw))},
         parameters={k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(params).items()},
         software={"name": "hbim-symmetry", "version": __version__},

@@ -1,12 +1,19 @@
-"""Segmentation of the tower into vertical modules (spec sections 1, 6).
+"""Segmentation of the tower into vertical modules (spec sections 1, 6, 20).
 
 Manual bounds give horizontal transition planes z = z_i. ``auto`` finds where the walls step
-in or change inclination from the apothem profile: for every wall direction and thin height
-slice, the 90th percentile of the points' distance along the wall normal (robust to windows,
-partial occlusion and ledges, which lie inside the outer surface). Each segment is a linear
-function of height per wall; the breakpoints are found by dynamic programming, their number
-by a penalised cost, their heights refined on 1 cm slices, per wall too. The transition plane
-is the PCA plane through the N per-wall step points (spec section 6).
+in or change inclination from the apothem profile of the walls themselves: for every wall
+direction and thin height slice, the median distance along the wall normal of the points on
+that wall's plane patches (:mod:`analysis.tower`: the ground, vegetation, roofs, ledges,
+window recesses and a neighbouring facade are not on them). Each segment is a linear function
+of height per wall; the breakpoints are found by dynamic programming, their number by a
+penalised cost, and a break counts only where the walls seen on both sides of it step in or
+change inclination: walls that merely stop being seen (occlusion) leave no break.
+
+Each transition is then read per wall from local planes below and above it. Where the upper
+wall is set back, the transition is the upper edge of the lower wall (paper section 2.3: from
+the ground the ledge hides the foot of the wall above it); where it overhangs, the foot of the
+upper wall; where only the inclination changes, the planes' intersection. The transition plane
+is the PCA plane through the per-wall step points (spec section 6), outlying walls left out.
 """
 
 from __future__ import annotations
@@ -17,7 +24,7 @@ import numpy as np
 
 from analysis._geometry import fit_plane
 from analysis.errors import NotATowerError, ParameterError, TooFewPointsError
-from analysis.wall_planes import candidate_planes, coarse_threshold, orientation, rough_centre
+from analysis.wall_planes import coarse_threshold, direction_plane
 
 COARSE_DZ = 0.05
 FINE_DZ = 0.01
@@ -25,7 +32,14 @@ MIN_SEGMENT_M = 1.0
 MAX_BREAKS = 8
 MIN_STEP_M = 0.01  # smallest step-in of the walls taken as a segment limit
 MIN_TILT_CHANGE = np.tan(np.radians(0.25))  # smallest change of wall inclination (RMS over walls)
-QUANTILE = 0.9
+QUANTILE = 0.5  # the profile's statistic: the median of the wall patches' points (clutter is already out)
+PROFILE_POINTS = 2_000_000  # the profile is built from at most this many points
+STEP_POINTS = 20_000  # a local plane near a transition is found from at most this many patch points
+NEAR_M = 0.25  # local planes near a transition start this far from the profile's break
+LOCAL_M = 2.5  # ... and reach this far
+MAX_SHIFT_M = 0.3  # a wall's step point farther than this from the profile's break is not used
+SECTOR_MIDDLE = 0.7  # step heights are read on the middle of each wall's sector (not its corners)
+STEP_OUTLIER_M = 0.03  # per-wall step heights this far beyond 3 MAD of their median are left out
 
 
 @dataclass(frozen=True)
@@ -60,15 +74,17 @@ def manual_segments(points: np.ndarray, bounds: np.ndarray) -> Segmentation:
     return Segmentation(bounds=np.asarray(bounds, dtype=float), planes=planes, mode="manual")
 
 
-def _profile(points: np.ndarray, centre: np.ndarray, theta0: float, n_sides: int, z_lo: float, dz: float, n_sl: int):
-    """Quantile of the apothem distance per (slice, wall): values (n_sl, N) and counts."""
+def _profile(points: np.ndarray, wall_dir: np.ndarray, centre: np.ndarray, theta0: float, n_sides: int, z_lo: float,
+             dz: float, n_sl: int):
+    """Median distance along the wall normal of the wall patches' points, per (slice, wall):
+    values (n_sl, N) and counts."""
     step = 2 * np.pi / n_sides
-    q = points[:, :2] - centre
-    az = np.arctan2(q[:, 1], q[:, 0])
-    j = np.mod(np.rint((az - theta0) / step).astype(np.int64), n_sides)
+    sel = wall_dir >= 0
+    j = wall_dir[sel].astype(np.int64)
+    q = points[sel, :2] - centre
     ang = theta0 + j * step
     v = q[:, 0] * np.cos(ang) + q[:, 1] * np.sin(ang)
-    s = np.floor((points[:, 2] - z_lo) / dz).astype(np.int64)
+    s = np.floor((points[sel, 2] - z_lo) / dz).astype(np.int64)
     ok = (s >= 0) & (s < n_sl)
     key = s[ok] * n_sides + j[ok]
     v = v[ok]
@@ -201,7 +217,7 @@ def half_density_edge(z: np.ndarray, inner: tuple[float, float], outer: float, b
 
 
 def _extent(zw: np.ndarray) -> tuple[float, float]:
-    """Bottom and top (m) of the walls from the heights (K,) of wall points."""
+    """Bottom and top (m) of a wall from the heights (K,) of its points: half-density edges."""
     lo, hi = np.percentile(zw, [0.05, 99.95])
     mid_lo, mid_hi = np.percentile(zw, [5, 95])
     r = min(1.0, 0.25 * (mid_hi - mid_lo))
@@ -210,99 +226,109 @@ def _extent(zw: np.ndarray) -> tuple[float, float]:
     return (float(lo) if z0 is None else z0), (float(hi) if z1 is None else z1)
 
 
-def _refine_transition(sub: np.ndarray, zb: float, z_below: float, z_above: float, n_sides: int,
-                       rng: np.random.Generator, threshold: float | None):
-    """Per-wall step points (K, 3) of one transition from the wall planes on both sides.
+def walls_extent(z: np.ndarray, wall: np.ndarray, n_sides: int, min_points: int = 50) -> tuple[float, float]:
+    """The tower's bottom and top (m): the lowest wall's foot and the highest wall's top, from
+    per-wall half-density edges of the heights ``z`` (K,) of points of walls ``wall`` (K,).
+    Per wall, because bushes, a neighbour or a lower roof hide the foot or top of some walls
+    only; a combined histogram would put the tower's ends where most walls are hidden."""
+    ends = [_extent(z[wall == k]) for k in range(n_sides) if np.count_nonzero(wall == k) >= min_points]
+    if not ends:
+        return _extent(z)
+    return min(e[0] for e in ends), max(e[1] for e in ends)
 
-    A step (the upper wall set in by more than twice the inlier threshold): the mean of the
-    half-density top of the lower wall's inliers and bottom of the upper wall's. An
-    inclination change (the planes meet): the height of their intersection line at the wall
-    centre. None when either side cannot be fitted."""
-    from analysis.wall_planes import fit_wall_planes
 
-    margin = 0.15
-    lo_sel = (sub[:, 2] > max(z_below, zb - 3.0)) & (sub[:, 2] < zb - margin)
-    up_sel = (sub[:, 2] > zb + margin) & (sub[:, 2] < min(z_above, zb + 3.0))
-    try:
-        low = fit_wall_planes(sub[lo_sel], n_sides, rng, threshold=threshold, what="transition")
-        upp = fit_wall_planes(sub[up_sel], n_sides, rng, threshold=threshold, what="transition")
-    except Exception:  # too few points near a short segment: keep the profile's estimate
+def _side_planes(points, wall_dir, k: int, u, step, sel_lo, sel_up, thr, rng):
+    """Local planes of wall k below and above a transition (or None), from its patch points."""
+    out = []
+    for sel in (sel_lo, sel_up):
+        idx = np.flatnonzero(sel & (wall_dir == k))
+        if len(idx) > STEP_POINTS:
+            idx = np.sort(rng.choice(idx, STEP_POINTS, replace=False))
+        out.append(direction_plane(points[idx], u, step, thr, rng, 20))
+    return out
+
+
+def _edge_height(zs: np.ndarray, zb: float, up: bool) -> float | None:
+    """The half-density end of the heights of a wall's inliers near a transition at ``zb``:
+    the top of the wall below it (``up``) or the foot of the wall above it."""
+    if up:
+        return half_density_edge(zs, (zb - 1.0, zb - 0.3), zb + 0.5)
+    return half_density_edge(zs, (zb + 0.3, zb + 1.0), zb - 0.5)
+
+
+def _wall_step(near, planes, u, centre, zb: float, thr: float, n_sides: int) -> float | None:
+    """Height of one wall's transition (see the module docstring) from its local planes below
+    and above (either may be None) and the points ``near`` (K, 3) the transition; or None."""
+    low, upp = planes
+    ref = low if low is not None else upp
+    n, d = ref[0], ref[1]
+    s = -(n[:2] @ centre + n[2] * zb + d) / (n[:2] @ u)  # the wall's middle at zb, on its plane
+    q = np.array([*(centre + s * u), zb])
+    rel = near[:, :2] - centre
+    ang = np.abs(np.angle((rel[:, 0] + 1j * rel[:, 1]) * np.exp(-1j * np.arctan2(u[1], u[0]))))
+    side = near[ang < SECTOR_MIDDLE * np.pi / n_sides]
+
+    def on(pl):
+        return side[np.abs(side @ pl[0] + pl[1]) < thr, 2]
+
+    if low is None or upp is None:
+        return _edge_height(on(ref), zb, up=low is not None)
+    gap = upp[0] @ q + upp[1]  # > 0: the lower wall's point is outside the upper wall (set back)
+    if abs(gap) > 2 * thr:
+        top, bot = _edge_height(on(low), zb, True), _edge_height(on(upp), zb, False)
+        first, second = (top, bot) if gap > 0 else (bot, top)
+        return first if first is not None else second
+    w = np.cross(low[0], upp[0])
+    if np.linalg.norm(w[:2]) < 1e-9 or np.linalg.norm(w) < np.sin(np.radians(0.05)):
         return None
-    thr = max(low.threshold_m, upp.threshold_m)
-    centre = rough_centre(sub[lo_sel | up_sel])
-    win = (sub[:, 2] > zb - 1.2) & (sub[:, 2] < zb + 1.2)
-    near = sub[win]
-    pts = []
-    az_up = np.arctan2(upp.normals[:, 1], upp.normals[:, 0])
-    for j in range(n_sides):
-        nl, dl = low.normals[j], low.d[j]
-        k = int(np.argmin(np.abs(np.angle(np.exp(1j * (az_up - np.arctan2(nl[1], nl[0])))))))
-        nu, du = upp.normals[k], upp.d[k]
-        # the wall centre at height zb: from the rough centre along the wall's normal
-        nh = nl[:2] / np.linalg.norm(nl[:2])
-        s = -(nl[:2] @ centre + nl[2] * zb + dl) / (nl[:2] @ nh)
-        q = np.array([*(centre + s * nh), zb])
-        gap = nu @ q + du
-        if abs(gap) > 2 * thr:
-            dist_l = np.abs(near @ nl + dl)
-            dist_u = np.abs(near @ nu + du)
-            side = (near[:, :2] - centre) @ nh > 0.5 * s
-            zl = near[(dist_l < thr) & side, 2]
-            zu = near[(dist_u < thr) & side, 2]
-            top = half_density_edge(zl, (zb - 1.0, zb - 0.25), zb + 0.5)
-            bot = half_density_edge(zu, (zb + 0.25, zb + 1.0), zb - 0.5)
-            if top is None or bot is None:
-                continue
-            zj = 0.5 * (top + bot)
-        else:
-            w = np.cross(nl, nu)
-            if np.linalg.norm(w[:2]) < 1e-9 or np.linalg.norm(w) < np.sin(np.radians(0.05)):
-                continue
-            a = np.array([nl, nu, w])
-            p0 = np.linalg.solve(a, np.array([-dl, -du, w @ q]))
-            t = ((q[:2] - p0[:2]) @ w[:2]) / (w[:2] @ w[:2])
-            zj = p0[2] + t * w[2]
-        if abs(zj - zb) < 0.3:
-            pts.append([q[0], q[1], zj])
-    return np.array(pts) if len(pts) >= 3 else None
+    p0 = np.linalg.solve(np.array([low[0], upp[0], w]), np.array([-low[1], -upp[1], w @ q]))
+    t = ((q[:2] - p0[:2]) @ w[:2]) / (w[:2] @ w[:2])
+    return float(p0[2] + t * w[2])
 
 
-def auto_segments(points: np.ndarray, n_sides: int, rng: np.random.Generator, *, threshold: float | None = None) -> Segmentation:
-    """Find the tower's vertical extent and its segments from centred points (M, 3)."""
-    m = len(points)
-    sub = points if m <= 300_000 else points[np.sort(rng.choice(m, 300_000, replace=False))]
-    centre = rough_centre(sub)
-    thr = threshold if threshold is not None else coarse_threshold(sub, centre, n_sides)
-    cands = candidate_planes(sub, centre, n_sides, thr, rng, max_planes=6 * n_sides + 8, min_share=0.015)
-    if len(cands) < n_sides:
-        raise NotATowerError(
-            f"found {len(cands)} near-vertical planes, fewer than the {n_sides} walls of one segment: "
-            "the cloud does not look like a polygonal tower with this n_sides."
-        )
-    theta0 = orientation(cands, n_sides)
+def _refine_transition(points, wall_dir, tower, zb: float, z_below: float, z_above: float, n_sides: int,
+                       rng: np.random.Generator, thr: float):
+    """Per-wall step points (K, 3) of the transition found near ``zb``, outlying walls left
+    out; None when fewer than 3 walls say where it is."""
     step = 2 * np.pi / n_sides
-    # wall points: near a candidate plane facing their own sector (no points on the planes'
-    # infinite extensions, such as the ground beside the tower)
-    nrm = np.array([c[0] for c in cands])
-    dd = np.array([c[1] for c in cands])
-    kc = np.mod(np.rint((np.arctan2(nrm[:, 1], nrm[:, 0]) - theta0) / step).astype(int), n_sides)
-    q = sub[:, :2] - centre
-    kp = np.mod(np.rint((np.arctan2(q[:, 1], q[:, 0]) - theta0) / step).astype(int), n_sides)
-    near = np.abs(sub @ nrm.T + dd) < thr
-    on_wall = (near & (kp[:, None] == kc[None, :])).any(axis=1)
-    if on_wall.sum() < 50 * n_sides:
-        raise NotATowerError(f"too few points lie on wall planes of a regular {n_sides}-gon to find the tower.")
-    zw = sub[on_wall, 2]
-    z_lo, z_hi = _extent(zw)
-    if z_hi - z_lo < MIN_SEGMENT_M:
-        raise NotATowerError(f"the walls found span only {z_hi - z_lo:.2f} m in height: not a tower.")
-    prof_pts = points if m <= 2_000_000 else points[np.sort(rng.choice(m, 2_000_000, replace=False))]
-    # coarse profile and DP
-    n_sl = int(np.ceil((z_hi - z_lo) / COARSE_DZ))
-    val, cnt = _profile(prof_pts, centre, theta0, n_sides, z_lo, COARSE_DZ, n_sl)
-    valid = (cnt >= 5) & np.isfinite(val)
-    sigma = _noise(val, valid)
-    valid = _despike(val, valid, sigma)
+    z = points[:, 2]
+    sel_lo = (z > max(z_below + NEAR_M, zb - LOCAL_M)) & (z < zb - NEAR_M)
+    sel_up = (z > zb + NEAR_M) & (z < min(z_above - NEAR_M, zb + LOCAL_M))
+    near = points[(z > zb - 1.2) & (z < zb + 1.2)]
+    centre = tower.centre_at(zb)
+    pts = []
+    for k in range(n_sides):
+        a = tower.theta0 + k * step
+        u = np.array([np.cos(a), np.sin(a)])
+        planes = _side_planes(points, wall_dir, k, u, step, sel_lo, sel_up, thr, rng)
+        if planes[0] is None and planes[1] is None:
+            continue
+        zk = _wall_step(near, planes, u, centre, zb, thr, n_sides)
+        if zk is not None and abs(zk - zb) < MAX_SHIFT_M:
+            pts.append([*(centre + tower.apothem_at(zb) * u), zk])
+    if len(pts) < 3:
+        return None
+    pts = np.array(pts)
+    med = np.median(pts[:, 2])
+    mad = 1.4826 * np.median(np.abs(pts[:, 2] - med))
+    good = np.abs(pts[:, 2] - med) <= 3 * mad + STEP_OUTLIER_M
+    return pts[good] if good.sum() >= 3 else pts
+
+
+def _penalty(sigma: float, n_valid: int, walls_eff: int) -> float:
+    """Cost a break must save (BIC-like: 2 parameters per wall and the break's height, times
+    log of the slices, with a factor 3 of margin), and at least 2e-4 m^2 per wall so that a
+    noise-free profile does not break on rounding."""
+    return max(sigma**2 * (2 * walls_eff + 1) * np.log(n_valid) * 3.0, 2e-4 * walls_eff)
+
+
+def _coarse_breaks(val: np.ndarray, valid: np.ndarray, sigma: float, z_lo: float) -> list[int]:
+    """Slice indices of the breaks of a coarse profile (n_sl, N): the largest number of breaks
+    whose every break is a real change of the walls seen on both sides (a step of at least
+    MIN_STEP_M in the mean apothem, or an inclination change of at least MIN_TILT_CHANGE,
+    beyond the profile noise) and whose cost gain beats the penalty. Smooth departures from
+    straight walls (uneven coverage, bulges) are not segment limits."""
+    n_sl = len(val)
     zc = z_lo + (np.arange(n_sl) + 0.5) * COARSE_DZ
     pre = _prefix(zc, val, valid)
     min_len = max(3, int(round(MIN_SEGMENT_M / COARSE_DZ)))
@@ -311,17 +337,16 @@ def auto_segments(points: np.ndarray, n_sides: int, rng: np.random.Generator, *,
     cost = _rss(pre, np.broadcast_to(a_idx, (n_sl + 1, n_sl + 1)), np.broadcast_to(b_idx, (n_sl + 1, n_sl + 1)))
     cost = np.where(b_idx - a_idx >= min_len, cost, np.inf)
     k_max = int(min(MAX_BREAKS, n_sl // min_len - 1))
-    f = [cost[0].copy()]
-    back = []
+    f, back = [cost[0].copy()], []
     for _ in range(max(k_max, 0)):
         tot = f[-1][:, None] + cost
         arg = np.argmin(tot, axis=0)
         f.append(tot[arg, np.arange(n_sl + 1)])
         back.append(arg)
     total = [fk[n_sl] for fk in f]
-    n_valid = max(int(valid.sum()), 2)
-    walls_eff = max(1, int(valid.any(axis=0).sum()))
-    pen = max(sigma**2 * (2 * walls_eff + 1) * np.log(n_valid) * 3.0, 2e-4 * walls_eff)
+    pen = _penalty(sigma, max(int(valid.sum()), 2), max(1, int(valid.any(axis=0).sum())))
+    z_edges = z_lo + np.arange(n_sl + 1) * COARSE_DZ
+
     def solution(k: int) -> list[int]:
         out, b = [], n_sl
         for kk in range(k, 0, -1):
@@ -329,53 +354,83 @@ def auto_segments(points: np.ndarray, n_sides: int, rng: np.random.Generator, *,
             out.append(b)
         return sorted(out)
 
-    # The largest number of breaks whose every break is a real change of the walls (a step
-    # of at least MIN_STEP_M in the mean apothem, or an inclination change of at least
-    # MIN_TILT_CHANGE), and whose cost gain beats the noise penalty. Smooth departures from
-    # straight walls (uneven coverage, bulges) are not segment limits.
-    z_edges = z_lo + np.arange(n_sl + 1) * COARSE_DZ
-    breaks: list[int] = []
     for k in range(len(total) - 1, 0, -1):
         if not np.isfinite(total[k]) or total[0] - total[k] <= pen * k:
             continue
         cand = solution(k)
         eff = _effects(pre, z_edges, [0, *cand, n_sl], sigma)
         if all(abs(j) >= max(MIN_STEP_M, 4 * sigma) or sl >= max(MIN_TILT_CHANGE, 3 * nz) for j, sl, nz in eff):
-            breaks = cand
-            break
-    # refine on 1 cm slices
+            return cand
+    return []
+
+
+def _fine_breaks(prof_pts, wall_dir, centre, theta0, n_sides, z_lo, z_hi, breaks: list[int]) -> list[float]:
+    """The coarse breaks refined on 1 cm slices of the profile (heights, m)."""
     n_fs = int(np.ceil((z_hi - z_lo) / FINE_DZ))
-    fval, fcnt = _profile(prof_pts, centre, theta0, n_sides, z_lo, FINE_DZ, n_fs)
+    fval, fcnt = _profile(prof_pts, wall_dir, centre, theta0, n_sides, z_lo, FINE_DZ, n_fs)
     fvalid = (fcnt >= 3) & np.isfinite(fval)
     fvalid = _despike(fval, fvalid, _noise(fval, fvalid), width=15)
     zf = z_lo + (np.arange(n_fs) + 0.5) * FINE_DZ
     fpre = _prefix(zf, fval, fvalid)
     r = int(COARSE_DZ / FINE_DZ)
+    n_sl = int(np.ceil((z_hi - z_lo) / COARSE_DZ))
     edges_c = [0] + breaks + [n_sl]
-    fine_breaks = []
+    out = []
     for k, bc in enumerate(breaks):
         a, c = edges_c[k] * r, edges_c[k + 2] * r
-        fine_breaks.append(_best_split(fpre, a, min(c, n_fs), bc * r - 2 * r, bc * r + 2 * r))
+        out.append(z_lo + _best_split(fpre, a, min(c, n_fs), bc * r - 2 * r, bc * r + 2 * r) * FINE_DZ)
+    return out
+
+
+def _transition_plane(pts3, zb: float, centre) -> tuple[np.ndarray, float, float]:
+    """(normal pointing up, d, height at the tower's centre) of the PCA plane through the
+    per-wall step points (spec 6); horizontal through their mean when that plane is steep or
+    the points are too few."""
+    n_up, d = np.array([0.0, 0.0, 1.0]), -zb
+    if pts3 is not None:
+        nn, d_fit, _ = fit_plane(pts3)
+        if nn[2] < 0:
+            nn, d_fit = -nn, -d_fit
+        if nn[2] > np.cos(np.radians(10.0)) and len(pts3) >= 3:
+            n_up, d = nn, d_fit
+        else:
+            d = -float(np.mean(pts3[:, 2]))
+    return n_up, float(d), float(-(n_up[0] * centre[0] + n_up[1] * centre[1] + d) / n_up[2])
+
+
+def auto_segments(points: np.ndarray, n_sides: int, rng: np.random.Generator, *, wall_dir: np.ndarray, tower,
+                  threshold: float | None = None) -> Segmentation:
+    """Find the tower's vertical extent and its segments from centred points (M, 3), the
+    polygon direction ``wall_dir`` (M,) of each point's wall patch (-1: clutter) and the
+    tower's polygon (:class:`analysis.tower.Tower`)."""
+    on = wall_dir >= 0
+    if on.sum() < 50 * n_sides:
+        raise NotATowerError(f"too few points lie on wall planes of a regular {n_sides}-gon to find the tower.")
+    z_lo, z_hi = walls_extent(points[on, 2], wall_dir[on], n_sides)
+    if z_hi - z_lo < MIN_SEGMENT_M:
+        raise NotATowerError(f"the walls found span only {z_hi - z_lo:.2f} m in height: not a tower.")
+    m = len(points)
+    pick = slice(None) if m <= PROFILE_POINTS else np.sort(rng.choice(m, PROFILE_POINTS, replace=False))
+    prof_pts, prof_dir = points[pick], wall_dir[pick]
+    centre = np.median(tower.band_centre, axis=0)
+    n_sl = int(np.ceil((z_hi - z_lo) / COARSE_DZ))
+    val, cnt = _profile(prof_pts, prof_dir, centre, tower.theta0, n_sides, z_lo, COARSE_DZ, n_sl)
+    valid = (cnt >= 5) & np.isfinite(val)
+    sigma = _noise(val, valid)
+    valid = _despike(val, valid, sigma)
+    breaks = _coarse_breaks(val, valid, sigma, z_lo)
+    glob = _fine_breaks(prof_pts, prof_dir, centre, tower.theta0, n_sides, z_lo, z_hi, breaks)
+    thr = threshold if threshold is not None else coarse_threshold(points[on][:: max(1, int(on.sum()) // 100_000)],
+                                                                   centre, n_sides)
     planes, bounds_mid, per_wall = [], [], []
-    glob = [z_lo + fb * FINE_DZ for fb in fine_breaks]
     for k, zb in enumerate(glob):
         z_below = glob[k - 1] if k > 0 else z_lo
         z_above = glob[k + 1] if k + 1 < len(glob) else z_hi
-        pts3 = _refine_transition(sub, zb, z_below, z_above, n_sides, rng, threshold)
-        n_up, d = np.array([0.0, 0.0, 1.0]), -zb
-        if pts3 is not None:
-            per_wall.append(pts3[:, 2].tolist())
-            nn, d_fit, _ = fit_plane(pts3)
-            if nn[2] < 0:
-                nn, d_fit = -nn, -d_fit
-            if nn[2] > np.cos(np.radians(10.0)):
-                n_up, d = nn, d_fit
-            else:
-                d = -float(np.mean(pts3[:, 2]))
-        else:
-            per_wall.append([])
-        planes.append((n_up, float(d)))
-        bounds_mid.append(float(-(n_up[0] * centre[0] + n_up[1] * centre[1] + d) / n_up[2]))
+        pts3 = _refine_transition(points, wall_dir, tower, zb, z_below, z_above, n_sides, rng, thr)
+        per_wall.append([] if pts3 is None else pts3[:, 2].tolist())
+        n_up, d, mid = _transition_plane(pts3, zb, tower.centre_at(zb))
+        planes.append((n_up, d))
+        bounds_mid.append(mid)
     bounds = np.array([z_lo, *bounds_mid, z_hi])
     if np.any(np.diff(bounds) <= 0):
         raise TooFewPointsError("automatic segmentation produced overlapping segments; give segment_bounds by hand.")

@@ -110,8 +110,12 @@ class Synthetic:
     spec: TowerSpec
     sampling: Sampling
     geometry: Geometry
-    wall_clean: list[np.ndarray] = field(default_factory=list)  # per segment (K, 3) local
+    wall_clean: list[np.ndarray] = field(default_factory=list)  # per segment (K, 3) local, on the exact planes
     wall_index: list[np.ndarray] = field(default_factory=list)  # per segment (K,) wall j
+    wall_true: list[np.ndarray] | None = None  # per segment (K, 3) local, noise-free as deformed (scansim)
+    scene: object = None  # scansim.Scene of a realistic scan
+    sensor: object = None  # scansim.TLS or scansim.ALS
+    stations: np.ndarray | None = None  # TLS station positions (K, 3) local
 
 
 def geometry(spec: TowerSpec) -> Geometry:

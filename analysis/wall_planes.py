@@ -1,10 +1,18 @@
-"""Wall planes of one segment (spec section 3, Eq. 1): RANSAC, then least squares.
+"""Wall planes of one segment (spec sections 3 and 20, Eq. 1): RANSAC, then least squares.
 
-Sequential RANSAC runs on a bounded random subsample. Plane hypotheses are drawn from point
-triples that are close in azimuth about a rough centre, so most triples lie on one wall and a
-few hundred hypotheses suffice for any N. The N planes found are then refined on every point
-of the segment: each point goes to its nearest plane, is an inlier when closer than the
-threshold, and each plane is re-fitted by PCA of its inliers (twice).
+The tower's polygon (:mod:`analysis.tower`) says which points lie on plane patches of which
+of its N wall directions; a facade, a fence or a buttress beside the tower lies on none.
+Each wall's plane is found by RANSAC among the points of its own direction's patches (normals
+within 0.3 of a step of that direction), then refined by least squares on every point of the
+segment: each point goes to its wall's wedge (the division planes of spec 8 through the
+current edges), is an inlier when closer to that wall's plane than the threshold, and every
+plane is re-fitted by PCA of its inliers (twice on a bounded subsample, once on all points).
+
+A wall is *measured* when its inliers cover at least half of its panel (0.25 m cells of its
+plane between its actual edges and the segment's bottom and top), *partial* down to 5 %, and
+*imputed* below that or when no plane of it was found: its plane is then the one the regular
+polygon of the other walls implies (:mod:`analysis._polygon`). At least ceil(N/2) + 1 walls
+must be measured or partial.
 """
 
 from __future__ import annotations
@@ -13,26 +21,38 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from analysis._geometry import group_moments, plane_from_moments
-from analysis._ransac import hypotheses, refine, score
-from analysis.errors import NotATowerError, TooFewPointsError
+from analysis._geometry import (compass16, edge_lines, group_moments, plane_from_moments, polygon_at, polygon_centroids,
+                                wedge_labels)
+from analysis._polygon import fit_polygon, implied_plane
+from analysis._ransac import ransac_plane
+from analysis.errors import HiddenWallsError, NotATowerError, TooFewPointsError
 
 MAX_WALL_TILT_DEG = 30.0  # walls steeper than 60 deg from horizontal are not walls
 THRESHOLD_BOUNDS_M = (0.005, 0.10)
 COARSE_THRESHOLD_M = 0.05
-SUBSAMPLE = 150_000
+SUBSAMPLE = 150_000  # RANSAC and the first two re-weighting rounds run on at most this many points
 REFINE_SUBSAMPLE = 400_000
 CHUNK = 1_000_000
+DIRECTION_SLACK = 0.3  # a wall's RANSAC normal: within 0.3 of a step of its polygon direction
+COVERAGE_CELL_M = 0.25  # spec 20
+MEASURED, PARTIAL = 0.5, 0.05  # coverage limits of the statuses (spec 20)
+MIN_INLIERS = 30  # fewer inliers than this: no plane is fitted from data (imputed)
+MANY_SIDES = 16
+MIN_SHARE = 0.25  # the walls' inliers must hold this share of the wall-like points of the segment
+MIN_SPAN = 0.6  # ... and span this share of their walls' widths (tangent planes of a cylinder do not)
+SURFACE_SLACK_DEG = 30.0  # an inlier's patch faces within this of its wall (a ledge's faces 60-90 deg off)
 
 
 @dataclass(frozen=True)
 class WallPlanes:
-    """N planes of one segment, indexed by increasing azimuth of the outward normal.
+    """N planes of one segment, indexed by increasing azimuth of the outward normal (wall k
+    faces the polygon direction theta0 + 2 pi k / N).
 
     normals (N, 3) unit, outward; d (N,) with n.p + d = 0 (centred frame, m);
     labels (M,) int wall index of each segment point that is an inlier, -1 otherwise;
     rms_m (N,), inliers (N,); threshold_m the inlier distance used; noise_m the robust
-    noise estimate (m).
+    noise estimate (m); status (N,) "measured", "partial" or "imputed"; coverage (N,) the
+    share of each panel's cells holding an inlier.
     """
 
     normals: np.ndarray
@@ -42,14 +62,13 @@ class WallPlanes:
     inliers: np.ndarray
     threshold_m: float
     noise_m: float
+    status: tuple[str, ...] = ()
+    coverage: np.ndarray | None = None
 
-
-def rough_centre(points: np.ndarray) -> np.ndarray:
-    """Centre (2,) of the 2-98 % percentile box of x and y: inside the tower for any occlusion
-    that leaves parts of opposite walls."""
-    lo = np.percentile(points[:, :2], 2, axis=0)
-    hi = np.percentile(points[:, :2], 98, axis=0)
-    return (lo + hi) / 2
+    @property
+    def fitted(self) -> np.ndarray:
+        """(N,) walls whose plane comes from their own points (measured or partial)."""
+        return np.array([s != "imputed" for s in self.status])
 
 
 def _vertical_ok(normals: np.ndarray) -> np.ndarray:
@@ -66,248 +85,198 @@ def coarse_threshold(points: np.ndarray, centre: np.ndarray, n_sides: int) -> fl
     return float(np.clip(0.15 * side * np.sin(2 * np.pi / n_sides), 0.01, COARSE_THRESHOLD_M))
 
 
-def candidate_planes(points: np.ndarray, centre: np.ndarray, n_sides: int, threshold: float,
-                     rng: np.random.Generator, max_planes: int, n_hyp: int = 256, eval_max: int = 10000,
-                     min_share: float = 0.1):
-    """Sequential RANSAC of near-vertical planes on ``points`` (a subsample, (M, 3)).
-
-    Returns a list of (normal (3,), d, support) with normals pointing away from ``centre``,
-    largest support first within each extraction round. Extraction stops when the best plane
-    holds fewer than ``min_share`` of the points one wall would hold (M / N)."""
-    az = np.arctan2(points[:, 1] - centre[1], points[:, 0] - centre[0])
-    order = np.argsort(az, kind="stable")
-    alive = np.ones(len(points), dtype=bool)
-    min_support = max(12, int(min_share * len(points) / n_sides))
-    out = []
-    for _ in range(max_planes):
-        idx = order[alive[order]]
-        m = len(idx)
-        if m < max(3 * min_support, 30):
-            break
-        # triples within a window of ~1/3 wall in azimuth order
-        w = max(3, m // (3 * n_sides))
-        i0 = rng.integers(0, m, size=n_hyp)
-        off = rng.integers(-w, w + 1, size=(n_hyp, 2))
-        tri = np.stack([i0, (i0 + off[:, 0]) % m, (i0 + off[:, 1]) % m], axis=1)
-        normals, d, valid = hypotheses(points, idx[tri])
-        valid &= _vertical_ok(normals)
-        if not valid.any():
-            continue
-        normals, d = normals[valid], d[valid]
-        ev = idx if m <= eval_max else idx[rng.choice(m, eval_max, replace=False)]
-        counts = score(points[ev], normals, d, threshold)
-        best = int(np.argmax(counts))
-        if counts[best] * m / len(ev) < min_support:
-            break
-        pts = points[idx]
-        fit = refine(pts, normals[best], float(d[best]), threshold, iterations=2)
-        if not fit or fit.inliers.sum() < min_support:
-            break
-        alive[idx[fit.inliers]] = False
-        n, dd = fit.normal, fit.d
-        if n[0] * centre[0] + n[1] * centre[1] + n[2] * pts[:, 2].mean() + dd > 0:
-            n, dd = -n, -dd
-        if abs(n[2]) < np.sin(np.radians(MAX_WALL_TILT_DEG)):
-            out.append((n, dd, int(fit.inliers.sum())))
-    return out
-
-
-def orientation(cands, n_sides: int) -> float:
-    """N-fold circular mean (radians, in (-pi/N, pi/N]) of the candidates' normal azimuths,
-    weighted by support."""
-    phi = np.array([np.arctan2(n[1], n[0]) for n, _, _ in cands])
-    w = np.array([s for _, _, s in cands], dtype=float)
-    return float(np.arctan2(np.sum(w * np.sin(n_sides * phi)), np.sum(w * np.cos(n_sides * phi))) / n_sides)
-
-
-def sector_plane(points: np.ndarray, centre: np.ndarray, direction: float, step: float, threshold: float,
-                 rng: np.random.Generator, min_support: int, half_width: float = 0.5):
-    """The wall facing ``direction`` (radians) from the points in its own azimuth sector: a
-    RANSAC restricted to normals within 0.3 step of it. (normal, d, support) or None.
-
-    The sequential search can miss narrow walls of many-sided towers (neighbours nearly
-    coplanar, or a wall mostly hidden); looking only where the wall must be finds them."""
-    az = np.arctan2(points[:, 1] - centre[1], points[:, 0] - centre[0])
-    sel = np.abs(np.angle(np.exp(1j * (az - direction)))) < half_width * step
-    pts = points[sel]
-    if len(pts) < max(min_support, 10):
+def direction_plane(points: np.ndarray, direction: np.ndarray, step: float, threshold: float,
+                    rng: np.random.Generator, min_support: int):
+    """The plane of the wall facing ``direction`` (unit (2,)) from its patches' points
+    (K, 3): RANSAC restricted to near-vertical normals within DIRECTION_SLACK steps of it.
+    (normal (3,) outward, d, support) or None."""
+    if len(points) < max(min_support, 10):
         return None
 
     def accept(normals):
-        phi = np.arctan2(normals[:, 1], normals[:, 0])
-        off = np.abs(np.angle(np.exp(1j * (phi - direction))))
-        off = np.minimum(off, np.pi - off)  # the normal's sign is not fixed yet
-        return _vertical_ok(normals) & (off < 0.3 * step)
+        h = normals[:, :2] / np.maximum(np.linalg.norm(normals[:, :2], axis=1, keepdims=True), 1e-12)
+        off = np.arccos(np.clip(np.abs(h @ direction), -1, 1))  # the normal's sign is not fixed yet
+        return _vertical_ok(normals) & (off < DIRECTION_SLACK * step)
 
-    from analysis._ransac import ransac_plane
-
-    fit = ransac_plane(pts, threshold, rng, accept=accept, min_inliers=min_support)
+    fit = ransac_plane(points, threshold, rng, accept=accept, min_inliers=min_support)
     if not fit:
         return None
     n, d = fit.normal, fit.d
-    if n[0] * centre[0] + n[1] * centre[1] + n[2] * pts[:, 2].mean() + d > 0:
+    if n[:2] @ direction < 0:
         n, d = -n, -d
     return n, d, int(fit.inliers.sum())
 
 
-MANY_SIDES = 16
-
-
-def _walls_by_sector(sub, centre, cands, n_sides: int, thr: float, rng, min_support: int, what: str):
-    """Walls of a many-sided tower, one RANSAC per wall on the middle 60 % of its azimuth
-    sector. Neighbouring walls of a 16- to 64-gon are nearly coplanar: a free search finds
-    planes straddling two walls about as well supported as the walls, while a wall's middle
-    holds no neighbour. The orientation comes from the best supported candidates, then from
-    the walls themselves, and the centre from their polygon (twice)."""
-    from analysis.axis import polygon_at
-    from analysis.edges import edges
-    from analysis._geometry import polygon_centroids
-
-    step = 2 * np.pi / n_sides
-    top = sorted(cands, key=lambda c: -c[2])[: max(4, n_sides // 2)]
-    theta0 = orientation(top, n_sides)
-    walls = None
-    for _ in range(2):
-        found = [sector_plane(sub, centre, theta0 + k * step, step, thr, rng, min_support, half_width=0.3)
-                 for k in range(n_sides)]
-        missing = [k for k, w in enumerate(found) if w is None]
-        if missing:
-            raise TooFewPointsError(
-                f"{what}: no wall plane was found facing azimuth(s) "
-                f"{', '.join(f'{np.degrees(theta0 + k * step) % 360:.0f} deg' for k in missing)}; that wall has too "
-                "few points (occlusion?) or n_sides is wrong.")
-        walls = found
-        normals = np.array([w[0] for w in walls])
-        d = np.array([w[1] for w in walls])
-        phi = np.arctan2(normals[:, 1], normals[:, 0])
-        dev = np.angle(np.exp(1j * (phi - theta0 - np.arange(n_sides) * step)))
-        # (a wall a few degrees off here is set right by the least squares on its wedge that
-        # follows; regularity is checked after it)
-        theta0 = theta0 + float(np.median(dev))
-        z = float(np.median(sub[:, 2]))
-        p, v = edges(normals, d, z)
-        c2, _ = polygon_centroids(polygon_at(p, v, np.array([z]))[..., :2])
-        centre = c2[0]
-    return walls, theta0
-
-
-def select_walls(cands, n_sides: int, theta0: float, what: str, fallback=None):
-    """One candidate per direction theta0 + 2 pi k / N: the best supported; ``fallback(k)``
-    is asked for the directions the candidates miss."""
-    step = 2 * np.pi / n_sides
-    best: dict[int, tuple] = {}
-    stray = []
-    for n, d, s in cands:
-        phi = np.arctan2(n[1], n[0])
-        k_real = (phi - theta0) / step
-        k = int(np.round(k_real))
-        if abs(k_real - k) > 0.3:  # more than ~0.3 of the angular step off a polygon direction
-            stray.append((phi, s))
-            continue
-        k %= n_sides
-        if k not in best or s > best[k][2]:
-            best[k] = (n, d, s)
-    missing = [k for k in range(n_sides) if k not in best]
-    if missing and fallback is not None and len(missing) <= n_sides // 2:
-        for k in missing:
-            found = fallback(k)
-            if found is not None:
-                best[k] = found
-        missing = [k for k in range(n_sides) if k not in best]
-    if missing:
-        if len(missing) > n_sides // 2:
-            raise NotATowerError(
-                f"{what}: found wall planes in only {n_sides - len(missing)} of the {n_sides} directions of a regular "
-                f"{n_sides}-gon. Check n_sides, or that the cloud is a polygonal tower."
-            )
-        raise TooFewPointsError(
-            f"{what}: no wall plane was found facing azimuth(s) "
-            f"{', '.join(f'{np.degrees(theta0 + k * step) % 360:.0f} deg' for k in missing)}; that wall has too few points "
-            "(occlusion?) or n_sides is wrong."
-        )
-    support = np.median([best[k][2] for k in range(n_sides)])
-    # a wall the N-gon has no place for (wrong N) holds as many points as a wall; a plane that
-    # straddles two narrow walls of a many-sided tower holds fewer
-    big = [phi for phi, sup in stray if sup >= 0.8 * support]
-    if big:
-        raise NotATowerError(
-            f"{what}: a large plane facing {np.degrees(big[0]) % 360:.0f} deg does not fit a regular {n_sides}-gon "
-            f"oriented like the other walls; check n_sides."
-        )
-    return [best[k] for k in range(n_sides)]
-
-
-def assign_nearest(points: np.ndarray, normals: np.ndarray, d: np.ndarray, threshold: float):
-    """Nearest-plane label (M,) (-1 beyond ``threshold``) and that distance (M,), in chunks."""
-    labels = np.empty(len(points), dtype=np.int32)
-    dist = np.empty(len(points))
-    for s in range(0, len(points), CHUNK):
-        q = points[s : s + CHUNK]
-        a = np.abs(q @ normals.T + d)
-        lab = np.argmin(a, axis=1)
-        dd = a[np.arange(len(q)), lab]
-        lab[dd >= threshold] = -1
-        labels[s : s + CHUNK] = lab
-        dist[s : s + CHUNK] = dd
-    return labels, dist
-
-
-def assign_sectors(points: np.ndarray, normals: np.ndarray, d: np.ndarray, threshold: float):
-    """Wall label (M,) by the wedges of the current edges (the division planes of spec
-    section 8 through the mid-height polygon centroid), -1 where farther than ``threshold``
-    from that wall's plane; and the distance (M,).
+def wedges(points: np.ndarray, normals: np.ndarray, d: np.ndarray, z_mid: float) -> np.ndarray:
+    """Wall label (M,) of each point by the wedges of the current edges (the division planes of
+    spec 8 through the mid-height polygon centroid).
 
     Unlike a nearest-plane rule, a wedge boundary is nearly perpendicular to both walls, so
     noise across a wall does not move its points to the neighbour near the corners; a
     nearest-plane split there truncates the noise on one side and biases the edge, more so
     the larger N."""
-    from analysis.axis import polygon_at
-    from analysis.edges import edges
-    from analysis._geometry import polygon_centroids
-    from analysis.partition import partition
-
-    z_mid = float(np.median(points[:, 2]))
-    p, v = edges(normals, d, z_mid)
+    p, v, _ = edge_lines(normals, d, z_mid)
     c2, _ = polygon_centroids(polygon_at(p, v, np.array([z_mid]))[..., :2])
-    po = np.array([c2[0, 0], c2[0, 1], z_mid])
-    labels = partition(points, p, v, po, normals, d)
+    return wedge_labels(points, p, v, np.array([c2[0, 0], c2[0, 1], z_mid]), normals, d)
+
+
+def surface_agrees(patch_normals: np.ndarray | None, normals: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """(M,) points whose surface patch faces like the wall they are given to (within
+    SURFACE_SLACK_DEG), or whose patch is too sparse to tell. Within the inlier distance of a
+    wall lie a ledge's or a roof's edge, the ground at the foot and a window's reveals: their
+    patches are horizontal, perpendicular or not plane, and they would tilt the wall's plane
+    (ALS sees ledges and roofs densely, and its threshold is several centimetres)."""
+    if patch_normals is None:
+        return np.ones(len(labels), dtype=bool)
+    dots = np.abs(np.einsum("ij,ij->i", patch_normals, normals[labels].astype(np.float32)))
+    return np.isnan(dots) | (dots > np.cos(np.radians(SURFACE_SLACK_DEG)))
+
+
+def _distance(points, normals, d, labels) -> np.ndarray:
     dist = np.empty(len(points))
     for s in range(0, len(points), CHUNK):
-        q = points[s : s + CHUNK]
-        lab = labels[s : s + CHUNK]
+        q, lab = points[s : s + CHUNK], labels[s : s + CHUNK]
         dist[s : s + CHUNK] = np.abs(np.einsum("ij,ij->i", q, normals[lab]) + d[lab])
-    labels = labels.copy()
-    labels[dist >= threshold] = -1
-    return labels, dist
+    return dist
 
 
-MIN_COVERAGE = 0.25
-MIN_SPAN = 0.6
+def _subsample(m: int, cap: int, rng) -> np.ndarray | slice:
+    return slice(None) if m <= cap else np.sort(rng.choice(m, cap, replace=False))
 
 
-def _check_planar_walls(points, labels, normals, d, counts, what: str) -> None:
-    """A wall plane must hold a fair share of the segment and span its wall from edge to
-    edge: tangent planes of a cylinder or a sphere hold narrow bands only."""
-    from analysis.edges import edges
+def _initial_planes(points, wall_dir, n_sides: int, theta0: float, coarse: float, rng) -> list:
+    """RANSAC plane of every polygon direction from its patches' points (None: none found)."""
+    step = 2 * np.pi / n_sides
+    sub = _subsample(len(points), SUBSAMPLE, rng)
+    pts, wd = points[sub], wall_dir[sub]
+    min_support = max(12, int(0.02 * np.count_nonzero(wd >= 0) / n_sides))
+    found = []
+    for k in range(n_sides):
+        a = theta0 + k * step
+        found.append(direction_plane(pts[wd == k], np.array([np.cos(a), np.sin(a)]), step, coarse, rng, min_support))
+    return found
 
-    share = counts.sum() / len(points)
-    if share < MIN_COVERAGE:
+
+def _refine(points, patch_normals, normals, d, fitted, threshold, n_sides: int, z_mid: float, rng,
+            fixed_threshold: bool):
+    """Least squares of the fitted planes on their wedges' inliers: twice on a subsample, once
+    on every point; the first round also measures the noise, which sets the threshold (3x,
+    within THRESHOLD_BOUNDS_M) unless the caller fixed it. Returns normals, d, threshold, noise."""
+    normals, d = normals.copy(), d.copy()
+    thr, noise = threshold, float("nan")
+    sub = _subsample(len(points), REFINE_SUBSAMPLE, rng)
+    ref, ref_n = points[sub], None if patch_normals is None else patch_normals[sub]
+    for it, (pts, pn) in enumerate(((ref, ref_n), (ref, ref_n), (points, patch_normals))):
+        labels = wedges(pts, normals, d, z_mid)
+        dist = _distance(pts, normals, d, labels)
+        labels[(dist >= thr) | ~fitted[labels] | ~surface_agrees(pn, normals, labels)] = -1
+        shift = pts[:: max(1, len(pts) // 1000)].mean(axis=0)
+        count, s1, s2 = group_moments(pts, labels, n_sides, shift)
+        for j in np.flatnonzero(fitted & (count >= 3)):
+            nj, dj, _ = plane_from_moments(count[j], s1[j], s2[j])
+            if nj @ normals[j] < 0:
+                nj, dj = -nj, -dj
+            normals[j], d[j] = nj, dj - nj @ shift
+        if it == 0:
+            inl = labels >= 0
+            noise = float(1.4826 * np.median(dist[inl])) if inl.any() else float("nan")
+            if not fixed_threshold and np.isfinite(noise):
+                thr = float(np.clip(3 * noise, *THRESHOLD_BOUNDS_M))
+    return normals, d, thr, noise
+
+
+def panel_corners(normals, d, bottom, top, z_mid: float) -> np.ndarray:
+    """Outer faces (N, 4, 3) of the panels: left-bottom, right-bottom, right-top, left-top, on
+    the edges between the bottom and top planes ((n (3,), d) each)."""
+    p, v, _ = edge_lines(normals, d, z_mid)
+
+    def hit(pp, vv, plane):
+        n, dd = plane
+        t = -(pp @ n + dd) / (vv @ n)
+        return pp + t[:, None] * vv
+
+    lb, lt = hit(np.roll(p, 1, axis=0), np.roll(v, 1, axis=0), bottom), hit(np.roll(p, 1, axis=0), np.roll(v, 1, axis=0), top)
+    rb, rt = hit(p, v, bottom), hit(p, v, top)
+    return np.stack([lb, rb, rt, lt], axis=1)
+
+
+def coverage(points, labels, normals, d, bottom, top, z_mid: float) -> np.ndarray:
+    """Share (N,) of each panel's COVERAGE_CELL_M cells (in its plane, between its actual
+    edges and the bottom and top planes) that hold at least one inlier (spec 20)."""
+    corners = panel_corners(normals, d, bottom, top, z_mid)
+    out = np.zeros(len(d))
+    for j in range(len(d)):
+        t = np.cross([0.0, 0.0, 1.0], normals[j])
+        t /= np.linalg.norm(t)
+        w = np.cross(normals[j], t)
+        frame = np.column_stack([t, w])
+        quad = corners[j] @ frame  # (4, 2), counter-clockwise seen from outside
+        lo = quad.min(axis=0)
+        dims = np.maximum(np.ceil((quad.max(axis=0) - lo) / COVERAGE_CELL_M).astype(int), 1)
+        gi, gj = np.meshgrid(np.arange(dims[0]), np.arange(dims[1]), indexing="ij")
+        centres = lo + (np.column_stack([gi.ravel(), gj.ravel()]) + 0.5) * COVERAGE_CELL_M
+        edge = np.roll(quad, -1, axis=0) - quad
+        cross = edge[None, :, 0] * (centres[:, None, 1] - quad[None, :, 1]) - edge[None, :, 1] * (centres[:, None, 0] - quad[None, :, 0])
+        inside = (cross >= 0).all(axis=1) | (cross <= 0).all(axis=1)
+        if not inside.any():
+            continue
+        uv = points[labels == j] @ frame
+        ij = np.floor((uv - lo) / COVERAGE_CELL_M).astype(int)
+        ok = ((ij >= 0) & (ij < dims)).all(axis=1)
+        occ = np.zeros(dims[0] * dims[1], dtype=bool)
+        occ[ij[ok, 0] * dims[1] + ij[ok, 1]] = True
+        out[j] = float((occ & inside).sum() / inside.sum())
+    return out
+
+
+def _impute(normals, d, fitted, z_mid: float):
+    """Planes of the walls not fitted, from the regular polygon of the fitted ones."""
+    normals, d = normals.copy(), d.copy()
+    model = fit_polygon(normals, d, fitted, z_mid)
+    for k in np.flatnonzero(~fitted):
+        normals[k], d[k] = implied_plane(model, int(k), normals, fitted)
+    return normals, d
+
+
+def _azimuths(theta0: float, n_sides: int, walls) -> str:
+    out = []
+    for k in walls:
+        az = np.degrees(theta0 + 2 * np.pi * k / n_sides) % 360
+        out.append(f"{az:.0f} deg ({compass16(az)})")
+    return ", ".join(out)
+
+
+def _require_seen(fitted, theta0: float, what: str) -> None:
+    n_sides = len(fitted)
+    need = min(-(-n_sides // 2) + 1, n_sides)  # ceil(N/2) + 1 (spec 20)
+    if fitted.sum() < need:
+        missing = np.flatnonzero(~fitted)
+        raise HiddenWallsError(
+            f"{what}: the walls facing {_azimuths(theta0, n_sides, missing)} are unseen (no plane, or inliers on less "
+            f"than {100 * PARTIAL:.0f} % of their panel); at least {need} of the {n_sides} walls must be measured to "
+            "imply the others. Scan the hidden walls, or give segment_bounds that leave them out of this segment.")
+
+
+def _check_planar_walls(points, labels, normals, d, fitted, wall_like: int, what: str) -> None:
+    """The fitted walls' inliers must hold a fair share of the segment's wall-like points and
+    span their walls from edge to edge: tangent planes of a cylinder or a sphere hold narrow
+    bands only."""
+    counts = np.bincount(labels[labels >= 0], minlength=len(d))
+    share = counts[fitted].sum() / max(wall_like, 1)
+    if share < MIN_SHARE:
         raise NotATowerError(
-            f"{what}: only {100 * share:.0f}% of the points lie on the {len(d)} wall planes: "
-            "the surface is not made of plane walls (a cylinder? heavy vegetation or scaffolding?)."
-        )
+            f"{what}: only {100 * share:.0f}% of the wall-like points lie on the {int(fitted.sum())} wall planes: "
+            "the surface is not made of plane walls (a cylinder? heavy vegetation or scaffolding?).")
     has = labels >= 0
     z_mid = float(np.median(points[has, 2]))
-    p, v = edges(normals, d, z_mid)
-    n = len(d)
+    p, _, _ = edge_lines(normals, d, z_mid)
     t = np.cross([0.0, 0.0, 1.0], normals)
     t /= np.linalg.norm(t, axis=1, keepdims=True)
-    # every wall's points along its own tangent, grouped by one sort (not one pass per wall)
     lab = labels[has]
     u = np.einsum("ij,ij->i", points[has], t[lab])
     order = np.lexsort((u, lab))
     us = u[order]
-    cnt = np.bincount(lab, minlength=n)
+    cnt = np.bincount(lab, minlength=len(d))
     start = np.concatenate([[0], np.cumsum(cnt)[:-1]])
 
     def quantile(q: float) -> np.ndarray:  # np.percentile's linear interpolation, per wall
@@ -315,89 +284,83 @@ def _check_planar_walls(points, labels, normals, d, counts, what: str) -> None:
         i0 = np.floor(pos).astype(np.int64)
         i1 = np.minimum(i0 + 1, start + np.maximum(cnt, 1) - 1)
         i0, i1 = np.clip(i0, 0, max(len(us) - 1, 0)), np.clip(i1, 0, max(len(us) - 1, 0))
-        return us[i0] + (pos - i0) * (us[i1] - us[i0]) if len(us) else np.zeros(n)
+        return us[i0] + (pos - i0) * (us[i1] - us[i0]) if len(us) else np.zeros(len(d))
 
     width = np.abs(np.einsum("ij,ij->i", p - np.roll(p, 1, axis=0), t))
     spans = np.where((cnt >= 10) & (width > 0), (quantile(0.98) - quantile(0.02)) / np.where(width > 0, width, 1), 0.0)
-    if np.median(spans) < MIN_SPAN:
+    if np.median(spans[fitted]) < MIN_SPAN:
         raise NotATowerError(
-            f"{what}: the wall planes' points cover only {100 * np.median(spans):.0f}% of the walls' widths "
-            "(median): the surface is curved, not a polygonal prism; check n_sides."
-        )
+            f"{what}: the wall planes' points cover only {100 * np.median(spans[fitted]):.0f}% of the walls' widths "
+            "(median): the surface is curved, not a polygonal prism; check n_sides.")
 
 
-def fit_wall_planes(points: np.ndarray, n_sides: int, rng: np.random.Generator, *,
-                    threshold: float | None = None, what: str = "segment") -> WallPlanes:
-    """N wall planes of one segment's centred points (M, 3), spec section 3."""
+def _status(cov: np.ndarray, counts: np.ndarray) -> tuple[str, ...]:
+    return tuple("imputed" if c < PARTIAL or k < MIN_INLIERS else "partial" if c < MEASURED else "measured"
+                 for c, k in zip(cov, counts))
+
+
+def fit_wall_planes(points: np.ndarray, n_sides: int, rng: np.random.Generator, *, wall_dir: np.ndarray,
+                    theta0: float, bottom, top, patch_normals: np.ndarray | None = None, threshold: float | None = None,
+                    what: str = "segment") -> WallPlanes:
+    """N wall planes of one segment's centred points (M, 3) (spec 3, 20). ``wall_dir`` (M,):
+    the polygon direction of each point's patch (-1: not on the polygon), ``theta0`` the
+    polygon's orientation, ``bottom``/``top`` the segment's limiting planes (n (3,), d),
+    ``patch_normals`` (M, 3) the normals of the points' surface patches (see
+    :func:`surface_agrees`)."""
     m = len(points)
     if m < 20 * n_sides:
         raise TooFewPointsError(f"{what}: only {m} points for {n_sides} walls; at least {20 * n_sides} are needed.")
-    sub = points if m <= SUBSAMPLE else points[np.sort(rng.choice(m, SUBSAMPLE, replace=False))]
-    centre = rough_centre(sub)
-    coarse = threshold if threshold is not None else coarse_threshold(sub, centre, n_sides)
-    cands = candidate_planes(sub, centre, n_sides, coarse, rng, max_planes=2 * n_sides + 6)
-    if len(cands) < n_sides:
-        raise NotATowerError(
-            f"{what}: only {len(cands)} near-vertical planes found, {n_sides} walls expected. "
-            "The cloud does not look like a polygonal tower with this n_sides."
-        )
+    z_mid = float(np.median(points[:, 2]))
+    centre = np.median(points[wall_dir >= 0, :2], axis=0) if (wall_dir >= 0).any() else np.median(points[:, :2], axis=0)
+    coarse = threshold if threshold is not None else coarse_threshold(points[_subsample(m, SUBSAMPLE, rng)], centre, n_sides)
+    found = _initial_planes(points, wall_dir, n_sides, theta0, coarse, rng)
+    fitted = np.array([f is not None for f in found])
+    _require_seen(fitted, theta0, what)
+    normals = np.array([f[0] if f is not None else [1.0, 0.0, 0.0] for f in found])
+    d = np.array([f[1] if f is not None else 0.0 for f in found])
+    normals, d = _impute(normals, d, fitted, z_mid)
+    normals, d, thr, noise = _refine(points, patch_normals, normals, d, fitted, coarse, n_sides, z_mid, rng,
+                                     threshold is not None)
+    labels, counts, rms, cov = _final(points, patch_normals, normals, d, fitted, thr, bottom, top, z_mid)
+    status = _status(cov, counts)
+    newly = fitted & ~np.array([s != "imputed" for s in status])
+    if newly.any():  # walls too little seen to trust: imputed, and the others re-fitted around them
+        fitted &= ~newly
+        _require_seen(fitted, theta0, what)
+        normals, d = _impute(normals, d, fitted, z_mid)
+        normals, d, thr, _ = _refine(points, patch_normals, normals, d, fitted, thr, n_sides, z_mid, rng, True)
+        labels, counts, rms, cov = _final(points, patch_normals, normals, d, fitted, thr, bottom, top, z_mid)
+        status = tuple("imputed" if not f else s for f, s in zip(fitted, _status(cov, counts)))
+    _check_regularity(normals, fitted, theta0, what)
+    _check_planar_walls(points, labels, normals, d, fitted, int(np.count_nonzero(wall_dir >= 0)), what)
+    return WallPlanes(normals=normals, d=d, labels=labels, rms_m=rms, inliers=counts, threshold_m=thr, noise_m=noise,
+                      status=status, coverage=cov)
+
+
+def _final(points, patch_normals, normals, d, fitted, thr, bottom, top, z_mid):
+    """Inliers of the final planes (labels, counts, RMS) and the panels' coverage."""
+    labels = wedges(points, normals, d, z_mid)
+    dist = _distance(points, normals, d, labels)
+    labels[(dist >= thr) | ~fitted[labels] | ~surface_agrees(patch_normals, normals, labels)] = -1
+    has = labels >= 0
+    counts = np.bincount(labels[has], minlength=len(d))
+    rms = np.sqrt(np.bincount(labels[has], dist[has] ** 2, minlength=len(d)) / np.maximum(counts, 1))
+    return labels, counts, rms, coverage(points, labels, normals, d, bottom, top, z_mid)
+
+
+def _check_regularity(normals, fitted, theta0: float, what: str) -> None:
+    """Fitted walls must face their polygon directions (within 0.3 of a step, after the common
+    turn): else the planes are not a regular N-gon (a wrong n_sides)."""
+    n_sides = len(normals)
     step = 2 * np.pi / n_sides
-    min_support = max(12, int(0.1 * len(sub) / n_sides))
-    if n_sides >= MANY_SIDES:
-        walls, theta0 = _walls_by_sector(sub, centre, cands, n_sides, coarse, rng, min_support, what)
-    else:
-        theta0 = orientation(cands, n_sides)
-        walls = select_walls(cands, n_sides, theta0, what, fallback=lambda k: sector_plane(
-            sub, centre, theta0 + k * step, step, coarse, rng, min_support))
-    normals = np.array([w[0] for w in walls])
-    d = np.array([w[1] for w in walls])
-    # order by azimuth of the outward normal
     phi = np.arctan2(normals[:, 1], normals[:, 0])
-    o = np.argsort(np.mod(phi - theta0 + np.pi / n_sides, 2 * np.pi))
-    normals, d = normals[o], d[o]
-    thr = coarse
-    noise = float("nan")
-    # Two re-weighting rounds on a bounded subsample, then the final least squares on every
-    # point: the subsample only has to find the inliers, the precision comes from all of them.
-    ref = points if m <= REFINE_SUBSAMPLE else points[np.sort(rng.choice(m, REFINE_SUBSAMPLE, replace=False))]
-    for it, pts in enumerate((ref, ref, points)):
-        labels, dist = (assign_nearest if it == 0 else assign_sectors)(pts, normals, d, thr)
-        shift = pts[:: max(1, len(pts) // 1000)].mean(axis=0)
-        count, s1, s2 = group_moments(pts, labels, n_sides, shift)
-        if (count < 3).any():
-            k = int(np.argmin(count))
-            raise TooFewPointsError(f"{what}: wall {k} has {int(count[k])} inlier points; a plane needs more.")
-        for j in range(n_sides):
-            nj, dj, _ = plane_from_moments(count[j], s1[j], s2[j])
-            if nj @ normals[j] < 0:
-                nj, dj = -nj, -dj
-            normals[j] = nj
-            d[j] = dj - nj @ shift
-        if it == 0:
-            inl = labels >= 0
-            # robust noise: median absolute residual of the inliers, Gaussian-consistent
-            noise = float(1.4826 * np.median(dist[inl])) if inl.any() else float("nan")
-            if threshold is None:
-                thr = float(np.clip(3 * noise, *THRESHOLD_BOUNDS_M))
-    if n_sides >= MANY_SIDES:
-        phi = np.arctan2(normals[:, 1], normals[:, 0])
-        dev = np.angle(np.exp(1j * (phi - phi[0] - np.arange(n_sides) * step)))
-        dev -= np.median(dev)
-        if np.abs(dev).max() > 0.3 * step:
-            k = int(np.argmax(np.abs(dev)))
-            raise NotATowerError(f"{what}: wall {k} faces {np.degrees(dev[k]):.1f} deg off the direction of a regular "
-                                 f"{n_sides}-gon; check n_sides.")
-    # inliers of the final planes: the wedges barely move in the last step, the distances do
-    has = labels >= 0
-    dist = np.full(m, np.inf)
-    dist[has] = np.abs(np.einsum("ij,ij->i", points[has], normals[labels[has]]) + d[labels[has]])
-    labels[dist >= thr] = -1
-    has = labels >= 0
-    counts = np.bincount(labels[has], minlength=n_sides)
-    sq = np.bincount(labels[has], dist[has] ** 2, minlength=n_sides)
-    rms = np.sqrt(sq / np.maximum(counts, 1))
-    _check_planar_walls(points, labels, normals, d, counts, what)
-    return WallPlanes(normals=normals, d=d, labels=labels, rms_m=rms, inliers=counts, threshold_m=thr, noise_m=noise)
+    dev = np.angle(np.exp(1j * (phi - theta0 - np.arange(n_sides) * step)))
+    dev = dev - np.median(dev[fitted])
+    bad = fitted & (np.abs(dev) > DIRECTION_SLACK * step)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise NotATowerError(f"{what}: a wall faces {np.degrees(dev[k]):.1f} deg off the direction of a regular "
+                             f"{n_sides}-gon; check n_sides.")
 
 
 def restrict(wp: WallPlanes, points: np.ndarray, keep: np.ndarray) -> WallPlanes:

@@ -68,6 +68,8 @@ class JobParams(BaseModel):
     pset_name: str = Field("Pset_HBIMSymmetry", pattern=r"^[A-Za-z0-9_-]{1,64}$")
     wall_thickness: float = Field(0.5, ge=0.01, le=10)
     sensor: str | None = Field(None, max_length=64)
+    tower_id: str | None = Field(None, min_length=1, max_length=64, description="identity of the tower across analyses "
+                                 "(IFC GlobalIds, spec 16); default '<N>-gon-E<x>-N<y>' from the base point")
 
     @field_validator("segment_bounds")
     @classmethod

@@ -45,6 +45,8 @@ def _add_analysis_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--voxel-size", type=float, default=0.01, help="voxel subsampling cell (m), 0 = off (default 0.01)")
     p.add_argument("--ransac-threshold", type=float, default=None, help="wall inlier distance (m); default auto")
     p.add_argument("--seed", type=int, default=0, help="seed of every random step (default 0)")
+    p.add_argument("--tower-id", default=None,
+                   help="identity of the tower across analyses, for stable IFC GlobalIds (default '<N>-gon-E<x>-N<y>')")
 
 
 def _param_dict(args) -> dict:
@@ -55,7 +57,7 @@ def _param_dict(args) -> dict:
     p = {"n_sides": args.n_sides, "segment_bounds": "auto" if bounds is None else list(bounds),
          "cardinal_shift": args.cardinal_shift, "voxel_size": args.voxel_size, "seed": args.seed,
          "pset_name": args.pset_name, "wall_thickness": args.wall_thickness}
-    for k in ("reference_radius", "ransac_threshold", "crs", "sensor"):
+    for k in ("reference_radius", "ransac_threshold", "crs", "sensor", "tower_id"):
         if getattr(args, k) is not None:
             p[k] = getattr(args, k)
     return p

@@ -27,7 +27,7 @@ def export_all(report, out_dir: str | Path, opts: ExportOptions | None = None, *
     ids_path = out / f"{opts.pset_name}.ids"
     build_ids(opts.pset_name).to_xml(str(ids_path))
     paths[ids_path.name] = ids_path
-    usda, usdz = write_usd(report, out / "scene.usda", points=points)
+    usda, usdz = write_usd(report, out / "scene.usda", points=points, crs=opts.crs)
     paths["scene.usda"], paths["scene.usdz"] = usda, usdz
     if timings is not None:
         timings["export"] = timings.get("export", 0.0) + time.perf_counter() - t

@@ -17,6 +17,9 @@ from service.pset import (AXIS_OBJECT_TYPE, DEFAULT_PSET_NAME, ENTITY, VARIANTS,
 
 TEMPLATE_DIR = Path(__file__).resolve().parents[1] / "ifc_templates"
 _NS = uuid.UUID("6f1c2f55-9a43-4b0e-9c31-4a6e1f6d8b20")
+# the model view the exports' content is (spec 16): no parametric geometry, tessellated and
+# swept bodies, typed properties and quantities
+VIEW_DEFINITION = "ReferenceView_V1.2"
 
 
 def stable_guid(key: str) -> str:
@@ -64,7 +67,7 @@ def build_template_file(pset_name: str = DEFAULT_PSET_NAME):
     check_pset_name(pset_name)
     f = ifcopenshell.file(schema="IFC4")
     f.header.file_name.name = f"{pset_name}.ifc"
-    f.header.file_description.description = ("ViewDefinition [DesignTransferView_V1.0]",)
+    f.header.file_description.description = (f"ViewDefinition [{VIEW_DEFINITION}]",)
     lib = f.create_entity("IfcProjectLibrary", GlobalId=stable_guid(f"library/{pset_name}"), Name=f"{pset_name} templates")
     temps = add_templates(f, pset_name)
     f.create_entity("IfcRelDeclares", GlobalId=stable_guid(f"library/{pset_name}/declares"),
@@ -137,14 +140,14 @@ def write_templates(out_dir: str | Path, pset_name: str = DEFAULT_PSET_NAME) -> 
     out.mkdir(parents=True, exist_ok=True)
     ifc_path = out / f"{pset_name}.ifc"
     f = build_template_file(pset_name)
-    _fix_header(f)
+    fix_header(f)
     f.write(str(ifc_path))
     ids_path = out / f"{pset_name}.ids"
     build_ids(pset_name).to_xml(str(ids_path))
     return ifc_path, ids_path
 
 
-def _fix_header(f) -> None:
+def fix_header(f) -> None:
     """A fixed header timestamp and tool name, so that regenerated files are identical."""
     f.header.file_name.time_stamp = "2026-01-01T00:00:00"
     f.header.file_name.preprocessor_version = "hbim-symmetry"

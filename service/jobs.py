@@ -69,6 +69,7 @@ def options_from(p: dict):
         n_sides=p.get("n_sides", 8), segment_bounds=parse_bounds(p.get("segment_bounds", "auto")),
         cardinal_shift=p.get("cardinal_shift", 0), reference_radius=p.get("reference_radius"),
         voxel_size=p.get("voxel_size", 0.01), ransac_threshold=p.get("ransac_threshold"), seed=p.get("seed", 0),
+        tower_id=p.get("tower_id"),
     )
     eo = ExportOptions(pset_name=p.get("pset_name", "Pset_HBIMSymmetry"), wall_thickness_m=p.get("wall_thickness", 0.5),
                        crs=p.get("crs"), sensor=p.get("sensor"))

@@ -34,7 +34,8 @@ class Prop:
     the element's context, whether it may be absent (a null in the report is left out), and
     whether it has an uncertainty (then ``get_sigma`` gives it, for the Uncertainty set).
 
-    Contexts: building {"report", "sensor", "version"}; axis {"segment", "transition" (to the
+    Contexts: building {"report", "sensor", "version", "origin" ((3,) F0 coordinates of the model's
+    origin), "colour" ((parameter key, legend min, legend max) of the wall colours)}; axis {"segment", "transition" (to the
     next segment, or None)}; wall {"segment", "wall"}. The values are typed results
     (:mod:`analysis.results`)."""
 
@@ -97,6 +98,18 @@ _AFTER = (
          description="sensor label (TLS, ALS, ...)"),
     Prop("building", "SoftwareVersion", "IfcLabel", lambda c: f"hbim-symmetry {c['version']}",
          description="product version"),
+    # the model's origin in the input's (or the CRS's) coordinates, written with or without a
+    # CRS so that the offset is never lost (spec 16)
+    *(Prop("building", f"LocalOrigin{axis}", "IfcLengthMeasure", (lambda c, k=k: float(c["origin"][k])),
+           description=f"{axis} of the model's origin (0, 0, 0) in the input's coordinates (m)")
+      for k, axis in enumerate("XYZ")),
+    # the legend of the wall colours (spec 16): which parameter, and the range the map spans
+    Prop("building", "ColourParameter", "IfcLabel", lambda c: c["colour"][0],
+         description="report key of the wall parameter the surface colours show"),
+    Prop("building", "ColourMin", "IfcLengthMeasure", lambda c: c["colour"][1],
+         description="parameter value (m) at the cool end of the colour map"),
+    Prop("building", "ColourMax", "IfcLengthMeasure", lambda c: c["colour"][2],
+         description="parameter value (m) at the warm end of the colour map"),
 )
 
 PROPS: tuple[Prop, ...] = tuple(

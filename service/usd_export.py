@@ -3,26 +3,47 @@
 metersPerUnit 1, upAxis Z, defaultPrim /Tower. Fixed prim paths: /Tower/Segment_<i>/Axis
 (BasisCurves), /Tower/Segment_<i>/Walls/Wall_<eta> (Mesh: the IFC wall's outer face),
 /Tower/Transitions/T_<i>_<i+1> (BasisCurves), /Tower/ReferencePrism (translucent Mesh) and
-/Tower/Cloud (Points, a capped subsample). Every section 12-14 quantity is an attribute
-``hbim:<report key>`` of its prim, in the report's units; wall colours come from a diverging
-map of one parameter (default: the mean of the four edge depth deviations).
-Coordinates are local (F0 minus the report's origin, also stored as ``hbim:origin``).
-The attributes are those of the quantity table (:mod:`analysis.quantities`), each estimate
-with ``hbim:<key>_sigma`` (spec section 19) when the report has it.
+/Tower/Cloud (Points, a capped subsample); materials under /Tower/Looks.
+
+Geometry is in the IFC's local frame (:mod:`service.georef`: origin at the tower's base,
+axes the grid's); /Tower carries the origin's input coordinates ``hbim:local_origin`` and the
+CRS ``hbim:crs`` when known, and every wall and axis prim ``hbim:ifc_global_id``, the GlobalId
+of the same element in model.ifc. Every quantity of the table (:mod:`analysis.quantities`) is
+an attribute ``hbim:<report key>`` of its prim in the report's units, each estimate with
+``hbim:<key>_sigma`` when the report has it; coordinates (the axis points, the wall planes'
+offset d, the segments' heights) are given in the stage's local frame like the points.
+
+Colours are UsdPreviewSurface materials (and displayColor for viewers without materials)
+from the colour map of :mod:`service.colours`; the prism and imputed walls are translucent
+through the material's opacity. Every Mesh and BasisCurves has an authored extent. The .usdz
+holds the stage as usdc and is byte-identical across runs (fixed zip times and order).
 """
 
 from __future__ import annotations
 
-import math
+import struct
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from analysis.quantities import at
 from analysis.results import Report
-from service.ifc_export import wall_corners
+from service import colours
+from service.georef import LocalFrame, local_frame
+from service.ifc_export import element_guid
+from service.wall_solids import outer_faces
 
 MAX_CLOUD_POINTS = 100_000
+AXIS_WIDTH_M, TRANSITION_WIDTH_M, POINT_WIDTH_M = 0.1, 0.05, 0.01
+# opacity of the translucent things: the reference prism, and walls imputed without data
+PRISM_OPACITY, IMPUTED_OPACITY = 0.25, 0.4
+AXIS_RGB, TRANSITION_RGB, PRISM_RGB = (0.95, 0.75, 0.10), (0.1, 0.1, 0.1), (0.6, 0.6, 0.6)
+# usdz: every file's data starts at a multiple of this (the USDZ specification), padded with
+# an extra field of this id (what USD's own zip writer uses); a fixed time for reproducibility
+USDZ_ALIGN, USDZ_PAD_ID, ZIP_TIME = 64, 0x1986, (1980, 1, 1, 0, 0, 0)
+COLOR_PARAMETERS = colours.PARAMETERS
+_POINT_KEYS = {"bottom", "top"}  # axis points: written local like the geometry
 
 
 def _keys(level: str) -> tuple[str, ...]:
@@ -31,22 +52,6 @@ def _keys(level: str) -> tuple[str, ...]:
 
 
 TOWER_KEYS, AXIS_KEYS, WALL_KEYS, TRANSITION_KEYS = (_keys(lv) for lv in ("tower", "axis", "wall", "transition"))
-DZ_KEYS = ("dz_bot_left_m", "dz_bot_right_m", "dz_top_left_m", "dz_top_right_m")
-COLOR_PARAMETERS = ("dz_mean_m",) + tuple(q.key for q in at("wall") if q.kind == "float" and q.size == 1)
-
-
-def _value(w, key: str):
-    if key == "dz_mean_m":
-        return float(np.mean([getattr(w, k) for k in DZ_KEYS]))
-    return getattr(w, key)
-
-
-def diverging(t: float) -> tuple[float, float, float]:
-    """Blue (-1) - white (0) - red (+1) colour, linear in display space."""
-    t = max(-1.0, min(1.0, t))
-    blue, white, red = np.array([0.13, 0.40, 0.67]), np.array([0.97, 0.97, 0.97]), np.array([0.70, 0.09, 0.17])
-    c = white + (-t) * (blue - white) if t < 0 else white + t * (red - white)
-    return tuple(float(x) for x in c)
 
 
 def _set(prim, key: str, value) -> None:
@@ -64,134 +69,231 @@ def _set(prim, key: str, value) -> None:
         prim.CreateAttribute(name, Sdf.ValueTypeNames.Double).Set(value)
     elif isinstance(value, str):
         prim.CreateAttribute(name, Sdf.ValueTypeNames.String).Set(value)
-    elif isinstance(value, (list, tuple)) and len(value) == 3:
+    elif isinstance(value, (list, tuple, np.ndarray)) and len(value) == 3:
         prim.CreateAttribute(name, Sdf.ValueTypeNames.Double3).Set(Gf.Vec3d(*map(float, value)))
     else:
         prim.CreateAttribute(name, Sdf.ValueTypeNames.DoubleArray).Set([float(v) for v in value])
 
 
-def write_usd(report: Report, usda_path: str | Path, *, points: np.ndarray | None = None,
-              color_parameter: str = "dz_mean_m", reference_prism: bool = True, seed: int = 0,
-              usdz: bool = True) -> list[Path]:
-    """Write ``scene.usda`` (and ``scene.usdz`` beside it) for ``report``; ``points`` (M, 3) F0
-    is the cloud, of which at most MAX_CLOUD_POINTS go into /Tower/Cloud."""
-    from pxr import Gf, Kind, Sdf, Usd, UsdGeom, UsdUtils, Vt
+def local_value(obj, key: str, frame: LocalFrame):
+    """The attribute value of ``key``: the report's, with coordinates moved to the local frame."""
+    v = getattr(obj, key)
+    if v is None:
+        return None
+    if key in _POINT_KEYS:
+        return frame.local(v).tolist()
+    if key == "plane":
+        return [*v[:3], float(v[3] + np.asarray(v[:3]) @ frame.origin)]
+    return v
 
-    if color_parameter not in COLOR_PARAMETERS:
-        from analysis.errors import ParameterError
 
-        raise ParameterError(f"color parameter must be one of {', '.join(COLOR_PARAMETERS)}, got {color_parameter!r}.")
-    usda_path = Path(usda_path)
-    origin = np.asarray(report.preprocessing["origin"], dtype=float)
-    loc = lambda p: Gf.Vec3f(*map(float, np.asarray(p, dtype=float) - origin))  # noqa: E731
-    stage = Usd.Stage.CreateNew(str(usda_path))
-    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
-    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
+def _vec3f(arr):
+    from pxr import Vt
+
+    return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(arr, dtype=np.float32))
+
+
+def _extent(gprim) -> None:
+    """Author the extent the schema computes (points, widths included)."""
+    from pxr import Usd, UsdGeom
+
+    gprim.CreateExtentAttr(UsdGeom.Boundable.ComputeExtentFromPlugins(gprim, Usd.TimeCode.Default()))
+
+
+def _material(stage, name: str, rgb_linear, opacity: float = 1.0):
+    """A UsdPreviewSurface material /Tower/Looks/<name>."""
+    from pxr import Gf, Sdf, UsdShade
+
+    mat = UsdShade.Material.Define(stage, f"/Tower/Looks/{name}")
+    shader = UsdShade.Shader.Define(stage, f"/Tower/Looks/{name}/PreviewSurface")
+    shader.CreateIdAttr("UsdPreviewSurface")
+    shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(*rgb_linear))
+    shader.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(0.8)
+    shader.CreateInput("opacity", Sdf.ValueTypeNames.Float).Set(float(opacity))
+    mat.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
+    return mat
+
+
+def _paint(gprim, mat, rgb_linear, opacity: float = 1.0) -> None:
+    """Bind the material, and give displayColor/displayOpacity for viewers without materials."""
+    from pxr import Gf, UsdGeom, UsdShade, Vt
+
+    UsdShade.MaterialBindingAPI.Apply(gprim.GetPrim()).Bind(mat)
+    gprim.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(*rgb_linear)]))
+    UsdGeom.Primvar(gprim.GetDisplayColorAttr()).SetInterpolation(UsdGeom.Tokens.constant)
+    if opacity < 1.0:
+        gprim.CreateDisplayOpacityAttr(Vt.FloatArray([float(opacity)]))
+        UsdGeom.Primvar(gprim.GetDisplayOpacityAttr()).SetInterpolation(UsdGeom.Tokens.constant)
+
+
+def _curve(stage, path: str, pts, width: float):
+    from pxr import UsdGeom, Vt
+
+    curve = UsdGeom.BasisCurves.Define(stage, path)
+    curve.CreateTypeAttr(UsdGeom.Tokens.linear)
+    curve.CreatePointsAttr(_vec3f(pts))
+    curve.CreateCurveVertexCountsAttr(Vt.IntArray([len(pts)]))
+    curve.CreateWidthsAttr(Vt.FloatArray([width]))
+    UsdGeom.Primvar(curve.GetWidthsAttr()).SetInterpolation(UsdGeom.Tokens.constant)
+    _extent(curve)
+    return curve
+
+
+def _tower(stage, report: Report, frame: LocalFrame, color_parameter: str, rng) -> None:
+    from pxr import Kind, Usd, UsdGeom
+
     tower = UsdGeom.Xform.Define(stage, "/Tower")
     stage.SetDefaultPrim(tower.GetPrim())
     Usd.ModelAPI(tower.GetPrim()).SetKind(Kind.Tokens.component)
     tp = tower.GetPrim()
     for key in TOWER_KEYS:
         _set(tp, key, getattr(report, key))
-    _set(tp, "origin", origin.tolist())
+    _set(tp, "local_origin", frame.origin.tolist())
+    if frame.georef is not None:
+        _set(tp, "crs", frame.georef.name)
     _set(tp, "color_parameter", color_parameter)
-    vals = [_value(w, color_parameter) for s in report.segments for w in s.walls]
-    scale = max((abs(v) for v in vals if v is not None), default=0.0) or 1.0
-    _set(tp, "color_range", [-scale, scale])
-    for seg in report.segments:
-        i = seg.index
-        sp = UsdGeom.Xform.Define(stage, f"/Tower/Segment_{i}").GetPrim()
-        _set(sp, "index", i)
-        _set(sp, "z_bottom_m", seg.z_bottom_m)
-        _set(sp, "z_top_m", seg.z_top_m)
-        ax = seg.axis
-        curve = UsdGeom.BasisCurves.Define(stage, f"/Tower/Segment_{i}/Axis")
-        curve.CreateTypeAttr(UsdGeom.Tokens.linear)
-        curve.CreatePointsAttr(Vt.Vec3fArray([loc(ax.bottom), loc(ax.top)]))
-        curve.CreateCurveVertexCountsAttr(Vt.IntArray([2]))
-        curve.CreateWidthsAttr(Vt.FloatArray([0.1]))
-        curve.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(0.1, 0.1, 0.1)]))
-        for key in AXIS_KEYS:
-            _set(curve.GetPrim(), key, getattr(ax, key))
-        UsdGeom.Scope.Define(stage, f"/Tower/Segment_{i}/Walls")
-        for w in seg.walls:
-            mesh = UsdGeom.Mesh.Define(stage, f"/Tower/Segment_{i}/Walls/Wall_{w.eta}")
-            corners = wall_corners(report, seg, w.eta)
-            mesh.CreatePointsAttr(Vt.Vec3fArray([loc(c) for c in corners]))
-            mesh.CreateFaceVertexCountsAttr(Vt.IntArray([4]))
-            mesh.CreateFaceVertexIndicesAttr(Vt.IntArray([0, 1, 2, 3]))
-            mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
-            mesh.CreateDoubleSidedAttr(True)
-            lo, hi = corners.min(axis=0) - origin, corners.max(axis=0) - origin
-            mesh.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))]))
-            v = _value(w, color_parameter)
-            col = diverging(0.0 if v is None else v / scale)
-            mesh.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(*col)]))
-            UsdGeom.Primvar(mesh.GetDisplayColorAttr()).SetInterpolation(UsdGeom.Tokens.constant)
-            for key in WALL_KEYS:
-                _set(mesh.GetPrim(), key, getattr(w, key))
+    _set(tp, "color_range", list(rng))
+    UsdGeom.Scope.Define(stage, "/Tower/Looks")
+
+
+def _segment(stage, report: Report, seg, frame: LocalFrame, color_parameter: str, rng, axis_mat) -> None:
+    from pxr import UsdGeom, Vt
+
+    i = seg.index
+    sp = UsdGeom.Xform.Define(stage, f"/Tower/Segment_{i}").GetPrim()
+    _set(sp, "index", i)
+    _set(sp, "z_bottom_m", float(seg.z_bottom_m - frame.origin[2]))
+    _set(sp, "z_top_m", float(seg.z_top_m - frame.origin[2]))
+    ax = seg.axis
+    curve = _curve(stage, f"/Tower/Segment_{i}/Axis", frame.local([ax.bottom, ax.top]), AXIS_WIDTH_M)
+    _paint(curve, axis_mat, colours.to_linear(AXIS_RGB))
+    for key in AXIS_KEYS:
+        _set(curve.GetPrim(), key, local_value(ax, key, frame))
+    _set(curve.GetPrim(), "ifc_global_id", element_guid(report, "IfcBuildingElementProxy", f"Axis {i}"))
+    UsdGeom.Scope.Define(stage, f"/Tower/Segment_{i}/Walls")
+    faces = outer_faces(report, seg, frame.origin)
+    for w in seg.walls:
+        mesh = UsdGeom.Mesh.Define(stage, f"/Tower/Segment_{i}/Walls/Wall_{w.eta}")
+        mesh.CreatePointsAttr(_vec3f(faces[w.eta]))
+        mesh.CreateFaceVertexCountsAttr(Vt.IntArray([4]))
+        mesh.CreateFaceVertexIndicesAttr(Vt.IntArray([0, 1, 2, 3]))
+        mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+        mesh.CreateDoubleSidedAttr(True)
+        _extent(mesh)
+        rgb = colours.linear_rgb(colours.wall_t(w, color_parameter, rng))
+        opacity = IMPUTED_OPACITY if getattr(w, "status", "measured") == "imputed" else 1.0
+        _paint(mesh, _material(stage, f"Wall_{i}_{w.eta}", rgb, opacity), rgb, opacity)
+        for key in WALL_KEYS:
+            _set(mesh.GetPrim(), key, local_value(w, key, frame))
+        _set(mesh.GetPrim(), "ifc_global_id", element_guid(report, "IfcWall", f"Wall {i}-{w.label}"))
+
+
+def _transitions(stage, report: Report, frame: LocalFrame) -> None:
+    from pxr import UsdGeom
+
     UsdGeom.Scope.Define(stage, "/Tower/Transitions")
     segs = {s.index: s for s in report.segments}
+    rgb = colours.to_linear(TRANSITION_RGB)
+    mat = _material(stage, "Transition", rgb)
     for t in report.transitions:
-        lo, up = segs[t.lower], segs[t.upper]
-        curve = UsdGeom.BasisCurves.Define(stage, f"/Tower/Transitions/T_{t.lower}_{t.upper}")
-        curve.CreateTypeAttr(UsdGeom.Tokens.linear)
-        curve.CreatePointsAttr(Vt.Vec3fArray([loc(lo.axis.top), loc(up.axis.bottom)]))
-        curve.CreateCurveVertexCountsAttr(Vt.IntArray([2]))
-        curve.CreateWidthsAttr(Vt.FloatArray([0.05]))
+        pts = frame.local([segs[t.lower].axis.top, segs[t.upper].axis.bottom])
+        curve = _curve(stage, f"/Tower/Transitions/T_{t.lower}_{t.upper}", pts, TRANSITION_WIDTH_M)
+        _paint(curve, mat, rgb)
         for key in ("lower", "upper", *TRANSITION_KEYS):
             _set(curve.GetPrim(), key, getattr(t, key))
+
+
+def _cloud(stage, points: np.ndarray, frame: LocalFrame, seed: int) -> None:
+    from pxr import UsdGeom, Vt
+
+    rng = np.random.default_rng(seed)
+    sub = points if len(points) <= MAX_CLOUD_POINTS else points[np.sort(rng.choice(len(points), MAX_CLOUD_POINTS, replace=False))]
+    cloud = UsdGeom.Points.Define(stage, "/Tower/Cloud")
+    cloud.CreatePointsAttr(_vec3f(frame.local(sub)))
+    cloud.CreateWidthsAttr(Vt.FloatArray([POINT_WIDTH_M]))
+    UsdGeom.Primvar(cloud.GetWidthsAttr()).SetInterpolation(UsdGeom.Tokens.constant)
+    _extent(cloud)
+    _set(cloud.GetPrim(), "subsample_of", int(len(points)))
+
+
+def write_usd(report: Report, usda_path: str | Path, *, points: np.ndarray | None = None, crs: str | None = None,
+              color_parameter: str = colours.DEFAULT_PARAMETER, reference_prism: bool = True, seed: int = 0,
+              usdz: bool = True) -> list[Path]:
+    """Write ``scene.usda`` (and ``scene.usdz`` beside it) for ``report``; ``points`` (M, 3) F0
+    is the cloud, of which at most MAX_CLOUD_POINTS go into /Tower/Cloud; ``crs`` the CRS
+    option of the export (else the input file's)."""
+    from pxr import Usd, UsdGeom
+
+    if color_parameter not in COLOR_PARAMETERS:
+        from analysis.errors import ParameterError
+
+        raise ParameterError(f"color parameter must be one of {', '.join(COLOR_PARAMETERS)}, got {color_parameter!r}.")
+    usda_path = Path(usda_path)
+    frame = local_frame(report, crs)
+    rng = colours.legend(report, color_parameter)
+    stage = Usd.Stage.CreateNew(str(usda_path))
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
+    _tower(stage, report, frame, color_parameter, rng)
+    axis_mat = _material(stage, "Axis", colours.to_linear(AXIS_RGB))
+    for seg in report.segments:
+        _segment(stage, report, seg, frame, color_parameter, rng, axis_mat)
+    _transitions(stage, report, frame)
     if reference_prism:
-        _reference_prism(stage, report, origin)
+        _reference_prism(stage, report, frame)
     if points is not None and len(points):
-        rng = np.random.default_rng(seed)
-        sub = points if len(points) <= MAX_CLOUD_POINTS else points[np.sort(rng.choice(len(points), MAX_CLOUD_POINTS, replace=False))]
-        cloud = UsdGeom.Points.Define(stage, "/Tower/Cloud")
-        q = (sub - origin).astype(np.float32)
-        cloud.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(q))
-        cloud.CreateWidthsAttr(Vt.FloatArray([0.01]))
-        UsdGeom.Primvar(cloud.GetWidthsAttr()).SetInterpolation(UsdGeom.Tokens.constant)
-        cloud.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(*map(float, q.min(axis=0))), Gf.Vec3f(*map(float, q.max(axis=0)))]))
-        _set(cloud.GetPrim(), "subsample_of", int(len(points)))
+        _cloud(stage, points, frame, seed)
     stage.GetRootLayer().Save()
     out = [usda_path]
     if usdz:
-        z = usda_path.with_suffix(".usdz")
-        if not UsdUtils.CreateNewUsdzPackage(Sdf.AssetPath(str(usda_path)), str(z)):
-            raise RuntimeError(f"usd-core could not package {usda_path} as {z}")
-        out.append(z)
+        out.append(write_usdz(stage, usda_path.with_suffix(".usdz")))
     return out
 
 
-def _reference_prism(stage, report: Report, origin: np.ndarray) -> None:
+def write_usdz(stage, path: Path) -> Path:
+    """The stage as a usdc layer in a .usdz package: stored (no compression), data aligned to
+    USDZ_ALIGN bytes, fixed times, so the same stage gives the same bytes."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        crate = Path(tmp) / (path.stem + ".usdc")
+        if not stage.GetRootLayer().Export(str(crate)):
+            raise RuntimeError(f"usd-core could not write {crate}")
+        data = crate.read_bytes()
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_STORED) as zf:
+        info = zipfile.ZipInfo(crate.name, date_time=ZIP_TIME)
+        info.compress_type = zipfile.ZIP_STORED
+        info.create_system = 3
+        info.external_attr = 0o644 << 16
+        header = 30 + len(crate.name.encode())  # local file header before the extra field
+        pad = (-(header + 4)) % USDZ_ALIGN
+        info.extra = struct.pack("<HH", USDZ_PAD_ID, pad) + b"\0" * pad
+        zf.writestr(info, data)
+    return path
+
+
+def _reference_prism(stage, report: Report, frame: LocalFrame) -> None:
     """The reference prism of radius r around the vertical through P'_min, walls turned to the
     cardinal orientation, from the lowest to the highest tower point; translucent."""
-    from pxr import Gf, UsdGeom, Vt
+    from pxr import UsdGeom, Vt
 
     n, r = report.n_sides, report.reference_radius_m
-    base = np.asarray(report.segments[0].axis.bottom, dtype=float) - origin
-    z1 = float(report.segments[-1].axis.top[2] - origin[2])
-    a0 = math.radians(report.cardinal_angle_deg) - 2 * math.pi * report.cardinal_shift / n
-    ang = a0 + 2 * math.pi * (np.arange(n) + 0.5) / n  # vertices between wall normals
+    base = frame.local(report.segments[0].axis.bottom)
+    z1 = float(frame.local(report.segments[-1].axis.top)[2])
+    a0 = np.radians(report.cardinal_angle_deg) - 2 * np.pi * report.cardinal_shift / n
+    ang = a0 + 2 * np.pi * (np.arange(n) + 0.5) / n  # vertices between wall normals
     ring = np.column_stack([base[0] + r * np.cos(ang), base[1] + r * np.sin(ang)])
-    pts = [Gf.Vec3f(float(x), float(y), float(base[2])) for x, y in ring] + [Gf.Vec3f(float(x), float(y), z1) for x, y in ring]
-    counts, idx = [], []
-    for j in range(n):
-        k = (j + 1) % n
-        counts.append(4)
-        idx += [j, k, n + k, n + j]
+    pts = np.vstack([np.column_stack([ring, np.full(n, base[2])]), np.column_stack([ring, np.full(n, z1)])])
+    idx = [v for j in range(n) for v in (j, (j + 1) % n, n + (j + 1) % n, n + j)]
     mesh = UsdGeom.Mesh.Define(stage, "/Tower/ReferencePrism")
-    mesh.CreatePointsAttr(Vt.Vec3fArray(pts))
-    mesh.CreateFaceVertexCountsAttr(Vt.IntArray(counts))
+    mesh.CreatePointsAttr(_vec3f(pts))
+    mesh.CreateFaceVertexCountsAttr(Vt.IntArray([4] * n))
     mesh.CreateFaceVertexIndicesAttr(Vt.IntArray(idx))
     mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
     mesh.CreateDoubleSidedAttr(True)
-    arr = np.array([[p[0], p[1], p[2]] for p in pts])
-    mesh.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(*map(float, arr.min(0))), Gf.Vec3f(*map(float, arr.max(0)))]))
-    mesh.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(0.6, 0.6, 0.6)]))
-    mesh.CreateDisplayOpacityAttr(Vt.FloatArray([0.25]))
-    UsdGeom.Primvar(mesh.GetDisplayOpacityAttr()).SetInterpolation(UsdGeom.Tokens.constant)
-    UsdGeom.Primvar(mesh.GetDisplayColorAttr()).SetInterpolation(UsdGeom.Tokens.constant)
+    _extent(mesh)
+    rgb = colours.to_linear(PRISM_RGB)
+    _paint(mesh, _material(stage, "ReferencePrism", rgb, PRISM_OPACITY), rgb, PRISM_OPACITY)
     _set(mesh.GetPrim(), "reference_radius_m", r)
 
 

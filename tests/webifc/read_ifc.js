@@ -1,6 +1,7 @@
 // Reads an IFC file with web-ifc (an IFC reader independent of ifcopenshell) and prints JSON:
 //   psets:  [{guid, entity, name, props: {PropName: [MEASURE_TYPE, value]}}]
 //   meshes: {guid: triangle count}
+//   colours: {guid: [r, g, b, a]} (the surface style web-ifc gives the element's first geometry)
 // Usage: node read_ifc.js model.ifc
 const WebIFC = require("web-ifc");
 const fs = require("fs");
@@ -15,7 +16,7 @@ function valueOf(v) {
   const api = new WebIFC.IfcAPI();
   await api.Init();
   const model = api.OpenModel(new Uint8Array(fs.readFileSync(process.argv[2])));
-  const out = { psets: [], meshes: {} };
+  const out = { psets: [], meshes: {}, colours: {} };
   const rels = api.GetLineIDsWithType(model, WebIFC.IFCRELDEFINESBYPROPERTIES);
   for (let i = 0; i < rels.size(); i++) {
     const rel = api.GetLine(model, rels.get(i), false);
@@ -40,6 +41,8 @@ function valueOf(v) {
       geom.delete();
     }
     out.meshes[el.GlobalId.value] = triangles;
+    const c = mesh.geometries.get(0).color;
+    out.colours[el.GlobalId.value] = [c.x, c.y, c.z, c.w];
   });
   api.CloseModel(model);
   process.stdout.write(JSON.stringify(out));

@@ -134,8 +134,11 @@ def _ids_spec(ids, title: str, on: str, set_name: str, prop_list, min_occurs: in
     return spec
 
 
-def write_templates(out_dir: str | Path, pset_name: str = DEFAULT_PSET_NAME) -> tuple[Path, Path]:
-    """Write ``NAME.ifc`` (templates) and ``NAME.ids`` into ``out_dir``."""
+def write_templates(out_dir: str | Path, pset_name: str = DEFAULT_PSET_NAME) -> tuple[Path, ...]:
+    """Write ``NAME.ifc`` (templates), ``NAME.ids`` and the Revit shared parameter file and
+    import mapping table (:mod:`service.revit`) into ``out_dir``."""
+    from service.revit import write_revit_files
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ifc_path = out / f"{pset_name}.ifc"
@@ -144,7 +147,7 @@ def write_templates(out_dir: str | Path, pset_name: str = DEFAULT_PSET_NAME) -> 
     f.write(str(ifc_path))
     ids_path = out / f"{pset_name}.ids"
     build_ids(pset_name).to_xml(str(ids_path))
-    return ifc_path, ids_path
+    return (ifc_path, ids_path, *write_revit_files(out, pset_name))
 
 
 def fix_header(f) -> None:

@@ -494,9 +494,10 @@ def test_committed_templates_are_current(tmp_path):
     """ifc_templates/ holds exactly what the generator writes (regenerate: hbim-symmetry templates)."""
     from service.ifc_templates import write_templates
 
-    ifc_p, ids_p = write_templates(tmp_path)
-    assert ifc_p.read_text() == (TEMPLATE_DIR / ifc_p.name).read_text()
-    assert ids_p.read_text() == (TEMPLATE_DIR / ids_p.name).read_text()
+    written = write_templates(tmp_path)
+    assert len(written) == 4  # templates, IDS, Revit shared parameters, Revit import mapping
+    for path in written:
+        assert path.read_bytes() == (TEMPLATE_DIR / path.name).read_bytes(), path.name
     f = build_template_file()
     by = {(t.Name, t.ApplicableEntity): t for t in f.by_type("IfcPropertySetTemplate")}
     for on, entity in (("building", "IfcBuilding"), ("axis", "IfcBuildingElementProxy"), ("wall", "IfcWall")):

@@ -487,6 +487,39 @@ paths:
           description: Not Modified
         '416':
           description: Range Not Satisfiable
+  /v1/jobs/{job_id}/viewer:
+    get:
+      summary: Job Viewer
+      description: 'The job''s model.ifc in an offline web IFC viewer (walls coloured by a chosen property,
+
+        a click shows an element''s properties and sigmas). 404 until the job has a model.'
+      operationId: job_viewer_v1_jobs__job_id__viewer_get
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Job Id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            text/html:
+              schema:
+                type: string
+        '401':
+          description: Unauthorized
+        '404':
+          description: Not Found
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
   /v1/health:
     get:
       summary: Health
@@ -563,6 +596,15 @@ components:
       - media_type
       - url
       title: ArtifactOut
+    HTTPValidationError:
+      properties:
+        detail:
+          items:
+            $ref: '#/components/schemas/ValidationError'
+          type: array
+          title: Detail
+      type: object
+      title: HTTPValidationError
     JobError:
       properties:
         code:
@@ -706,6 +748,32 @@ components:
       - detail
       - code
       title: ProblemOut
+    ValidationError:
+      properties:
+        loc:
+          items:
+            anyOf:
+            - type: string
+            - type: integer
+          type: array
+          title: Location
+        msg:
+          type: string
+          title: Message
+        type:
+          type: string
+          title: Error Type
+        input:
+          title: Input
+        ctx:
+          type: object
+          title: Context
+      type: object
+      required:
+      - loc
+      - msg
+      - type
+      title: ValidationError
   securitySchemes:
     HTTPBearer:
       type: http

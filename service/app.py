@@ -27,6 +27,7 @@ from service.jobs import artifacts_dir, upload_dir
 from service.settings import Settings
 from service.store import FINAL, Job, Store, new_id
 from service.uploads import UploadError, receive
+from service.viewer import viewer_router
 
 logger = logging.getLogger("hbim.api")
 PROBLEM = "application/problem+json"
@@ -35,6 +36,7 @@ MEDIA = {
     "model.ifc": "application/x-step",
     "scene.usda": "model/vnd.usda",
     "scene.usdz": "model/vnd.usdz+zip",
+    "viewer.html": "text/html; charset=utf-8",
 }
 
 
@@ -377,6 +379,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if etag and inm and etag in [t.strip() for t in inm.split(",")]:
             return Response(status_code=304, headers={"etag": etag})
         return resp
+
+    app.include_router(viewer_router())
 
     @app.get("/v1/health", responses={200: {"content": {"application/json": {}}}})
     def health() -> dict:

@@ -10,10 +10,12 @@ import numpy as np
 from service.ifc_export import ExportOptions, write_ifc
 from service.ifc_templates import build_ids
 from service.usd_export import write_usd
+from service.viewer import write_viewer
 
 def export_all(report, out_dir: str | Path, opts: ExportOptions | None = None, *,
                points: np.ndarray | None = None, timings: dict | None = None) -> dict[str, Path]:
-    """Write report.json, model.ifc, NAME.ids, scene.usda and scene.usdz into ``out_dir``.
+    """Write report.json, model.ifc, NAME.ids, scene.usda, scene.usdz and viewer.html (the
+    offline viewer page of model.ifc) into ``out_dir``.
 
     ``report`` is an :class:`analysis.results.Report`; ``points`` (M, 3) F0 feeds the USD
     cloud subsample."""
@@ -29,6 +31,7 @@ def export_all(report, out_dir: str | Path, opts: ExportOptions | None = None, *
     paths[ids_path.name] = ids_path
     usda, usdz = write_usd(report, out / "scene.usda", points=points, crs=opts.crs)
     paths["scene.usda"], paths["scene.usdz"] = usda, usdz
+    paths["viewer.html"] = write_viewer(paths["model.ifc"], out / "viewer.html", opts.pset_name)
     if timings is not None:
         timings["export"] = timings.get("export", 0.0) + time.perf_counter() - t
     return paths

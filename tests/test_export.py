@@ -471,9 +471,12 @@ def test_compliant_name_everywhere(tmp_path):
     syn, _, rep = analysed("hexagon", "als")
     opts = ExportOptions(pset_name="HBIM_Symmetry", crs="EPSG:3346")
     paths = export_all(Report.from_dict(rep), tmp_path, opts, points=syn.points)
-    assert set(paths) == {"report.json", "model.ifc", "HBIM_Symmetry.ids", "scene.usda", "scene.usdz"}
+    assert set(paths) == {"report.json", "model.ifc", "HBIM_Symmetry.ids", "scene.usda", "scene.usdz", "viewer.html"}
     for name, p in paths.items():
         if p.suffix == ".usdz":
+            continue
+        if p.suffix == ".html":  # the IFC is inside as base64: the page names the set it reads
+            assert "Pset_HBIMSymmetry" not in p.read_text().split('id="hbim-ifc"')[0], name
             continue
         assert "Pset_HBIMSymmetry" not in p.read_text(errors="replace"), name
     assert opts.pset_name in paths["model.ifc"].read_text()

@@ -15,6 +15,7 @@ unit, the origin's latitude and longitude and the convergence.
 
 from __future__ import annotations
 
+import logging
 import math
 import re
 from dataclasses import dataclass
@@ -22,6 +23,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from analysis.errors import ParameterError
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
 
 # the local origin's x and y are rounded to this grid (spec 16: whole centimetres)
 ORIGIN_XY_STEP_M = 0.01
@@ -129,10 +133,22 @@ def base_origin(report) -> np.ndarray:
 
 
 def local_frame(report, crs_option: str | None = None) -> LocalFrame:
-    """The export frame of ``report``: its origin and, when a CRS is known, its georeference."""
+    """The export frame of ``report``: its origin and, when a CRS is known, its georeference.
+
+    A bad ``crs`` option is the user's error (ParameterError); a CRS in the input file that
+    PROJ cannot use (an unknown code, a local engineering frame) leaves the model without a
+    map conversion, its origin still written as LocalOriginX/Y/Z, and says so in the log."""
     origin = base_origin(report)
-    crs = resolve_crs(crs_option, report.input)
-    return LocalFrame(origin=origin, georef=georef_at(crs, origin) if crs else None)
+    if crs_option:
+        return LocalFrame(origin=origin, georef=georef_at(crs_option, origin))
+    crs = resolve_crs(None, report.input)
+    if not crs:
+        return LocalFrame(origin=origin, georef=None)
+    try:
+        return LocalFrame(origin=origin, georef=georef_at(crs, origin))
+    except ParameterError as exc:
+        logger.warning("the input's CRS is not used for georeferencing: %s", exc.message)
+        return LocalFrame(origin=origin, georef=None)
 
 
 def dms(deg: float) -> tuple[int, int, int, int]:

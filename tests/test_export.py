@@ -6,7 +6,6 @@ volume, quantities), pyproj, and pxr's UsdValidation."""
 from __future__ import annotations
 
 import json
-import math
 import shutil
 import subprocess
 import sys

@@ -158,3 +158,19 @@ def test_las_with_a_crs_is_georeferenced_without_the_option(tmp_path):
     from pxr import Usd
 
     assert Usd.Stage.Open(str(out / "scene.usda")).GetPrimAtPath("/Tower").GetAttribute("hbim:crs").Get() == "EPSG:3346"
+
+
+def test_an_unusable_crs_in_the_input_leaves_the_origin_only(tmp_path):
+    """A CRS code in the file that PROJ does not know: no map conversion, LocalOriginX/Y/Z still
+    there, TrueNorth +Y; the same code given as the option is the user's error."""
+    from analysis.errors import ParameterError
+
+    _, _, rep = analysed("hexagon", "als")
+    report = dataclasses.replace(Report.from_dict(rep), input={**rep["input"], "crs": "EPSG:999999"})
+    f = _ifc(export_all(report, tmp_path, ExportOptions())["model.ifc"])
+    assert not f.by_type("IfcMapConversion") and _context(f).TrueNorth.DirectionRatios == (0.0, 1.0)
+    assert _building_props(f)["LocalOriginX"] == pytest.approx(rep["segments"][0]["axis"]["bottom"][0], abs=0.005)
+    with pytest.raises(ParameterError):
+        ExportOptions(crs="EPSG:999999")
+    with pytest.raises(ParameterError):
+        ExportOptions(crs="EPSG:4326")  # geographic: the model needs a grid in metres

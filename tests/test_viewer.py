@@ -151,7 +151,7 @@ def test_job_viewer_route(browser, tmp_path):
     srv = Server(tmp_path / "data").start()
     try:
         with srv.client("alice") as c:
-            r = submit(c, cloud, {"n_sides": 6, "segment_bounds": [float(z) for z in spec.bounds]})
+            r = submit(c, cloud, {"n_sides": 6, "segment_bounds": [float(z) for z in spec.bounds], "tower_id": "route-test"})
             assert r.status_code == 202, r.text
             job = wait(c, r.json()["id"])
             assert job["status"] == "succeeded", job
@@ -172,7 +172,11 @@ def test_job_viewer_route(browser, tmp_path):
         assert page.locator("#properties").get_attribute("data-guid") == hit["guid"]
         assert "NormalDeviation" in page.inner_text("#properties")
         assert not problems and not blocked, (problems, blocked)
-        assert report.n_sides == 6
+        assert report.n_sides == 6 and report.tower_id == "route-test"  # tower_id through the API
+        from service.ifc_export import element_guid
+
+        model = srv.client("alice").get(f"/v1/jobs/{job['id']}/artifacts/model.ifc").content
+        assert element_guid(report, "IfcWall", "Wall 1-E").encode() in model
         page.context.close()
     finally:
         srv.stop()

@@ -507,3 +507,42 @@ def test_committed_templates_are_current(tmp_path):
             (p.name, p.measure) for p in props(on)]
         assert [(t.Name, t.PrimaryMeasureType) for t in by[("Pset_HBIMSymmetryUncertainty", entity)].HasPropertyTemplates] \
             == [(p.name, p.measure) for p in sigma_props(on)]
+
+
+def test_imputed_walls_are_translucent(tmp_path):
+    """Spec 20: a wall whose status is "imputed" (no plane fitted from data) is drawn
+    translucent in the IFC (surface style transparency) and the USD (material opacity). The
+    report's WallResult gets ``status`` with the coverage step; a subclass plants it here."""
+    import ifcopenshell.util.element as ue
+    from dataclasses import asdict, field, fields, make_dataclass, replace
+
+    from pxr import Usd
+
+    from analysis.results import WallResult
+    from service.ifc_export import IMPUTED_TRANSPARENCY
+    from service.usd_export import IMPUTED_OPACITY
+
+    _, _, rep = analysed("hexagon", "als")
+    report = Report.from_dict(rep)
+    if "status" in {f.name for f in fields(WallResult)}:
+        Wall = WallResult
+    else:
+        Wall = make_dataclass("Wall", [("status", str, field(default="measured"))], bases=(WallResult,), frozen=True,
+                              kw_only=True)
+    seg = report.segments[0]
+    walls = [Wall(**{**asdict(w), "status": "imputed" if w.eta == 2 else "measured"})
+             for w in seg.walls]
+    report = replace(report, segments=[replace(seg, walls=walls), *report.segments[1:]])
+    paths = export_all(report, tmp_path, ExportOptions())
+    f = _ifc(paths)
+    for wall in f.by_type("IfcWall"):
+        (styled,) = wall.Representation.Representations[0].Items[0].StyledByItem
+        shading = styled.Styles[0].Styles[0]
+        want = IMPUTED_TRANSPARENCY if wall.Name == f"Wall 1-{walls[2].label}" else 0.0
+        assert shading.Transparency == want, wall.Name
+        assert ue.get_psets(wall)  # still a complete wall
+    stage = Usd.Stage.Open(str(paths["scene.usda"]))
+    for w in walls:
+        op = _surface(stage.GetPrimAtPath(f"/Tower/Segment_1/Walls/Wall_{w.eta}")).GetInput("opacity").Get()
+        assert op == pytest.approx(IMPUTED_OPACITY if w.eta == 2 else 1.0)
+    assert validate_usd(paths["scene.usda"]) == []

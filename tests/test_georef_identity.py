@@ -5,6 +5,7 @@ CRS taken from a LAS file, and GlobalIds that survive a re-scan (TLS vs ALS)."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -151,7 +152,7 @@ def test_las_with_a_crs_is_georeferenced_without_the_option(tmp_path):
     f = _ifc(out / "model.ifc")
     (mc,) = f.by_type("IfcMapConversion")
     assert mc.TargetCRS.Name == "EPSG:3346" and mc.TargetCRS.GeodeticDatum.startswith("Lithuania 1994")
-    rep = Report.from_dict(__import__("json").loads((out / "report.json").read_text()))
+    rep = Report.from_dict(json.loads((out / "report.json").read_text()))
     assert rep.tower_id == "T-1" and rep.input["crs"] == "EPSG:3346"
     wall = f.by_type("IfcWall")[0]
     assert wall.GlobalId == element_guid(rep, "IfcWall", wall.Name)

@@ -27,6 +27,7 @@ from service.jobs import artifacts_dir, upload_dir
 from service.settings import Settings
 from service.store import FINAL, Job, Store, new_id
 from service.uploads import UploadError, receive
+from service.viewer import viewer_router
 
 logger = logging.getLogger("hbim.api")
 PROBLEM = "application/problem+json"
@@ -35,6 +36,7 @@ MEDIA = {
     "model.ifc": "application/x-step",
     "scene.usda": "model/vnd.usda",
     "scene.usdz": "model/vnd.usdz+zip",
+    "viewer.html": "text/html; charset=utf-8",
 }
 
 
@@ -68,6 +70,8 @@ class JobParams(BaseModel):
     pset_name: str = Field("Pset_HBIMSymmetry", pattern=r"^[A-Za-z0-9_-]{1,64}$")
     wall_thickness: float = Field(0.5, ge=0.01, le=10)
     sensor: str | None = Field(None, max_length=64)
+    tower_id: str | None = Field(None, min_length=1, max_length=64, description="identity of the tower across analyses "
+                                 "(IFC GlobalIds, spec 16); default '<N>-gon-E<x>-N<y>' from the base point")
 
     @field_validator("segment_bounds")
     @classmethod
@@ -375,6 +379,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if etag and inm and etag in [t.strip() for t in inm.split(",")]:
             return Response(status_code=304, headers={"etag": etag})
         return resp
+
+    app.include_router(viewer_router())
 
     @app.get("/v1/health", responses={200: {"content": {"application/json": {}}}})
     def health() -> dict:

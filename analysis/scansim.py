@@ -25,6 +25,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from analysis import synthetic as sy
 from analysis._geometry import line_at_z
 from analysis.edges import edges
 
@@ -753,8 +754,6 @@ def simulate(spec, scene: Scene | None = None, sensor: TLS | ALS | None = None):
     """A realistic scan of the tower ``spec`` (:class:`analysis.synthetic.TowerSpec`) in
     ``scene`` by ``sensor``: a :class:`analysis.synthetic.Synthetic` whose truth is the exact
     planes. Deterministic for given specs (their seeds)."""
-    from analysis import synthetic as sy  # the synthetic module imports this one for its presets
-
     scene = scene or Scene()
     sensor = sensor or TLS()
     geo = sy.geometry(spec)
@@ -785,8 +784,6 @@ def simulate(spec, scene: Scene | None = None, sensor: TLS | ALS | None = None):
 def scenarios() -> dict[str, tuple]:
     """name -> (TowerSpec, Scene, sensor): what real campaigns record (issue 5's list, and
     combinations). Wall indices are in generator order (wall 0 faces ``rotation_deg``)."""
-    from analysis import synthetic as sy
-
     ged, _ = sy.preset("gediminas")
     hexa, _ = sy.preset("hexagon")
     dodeca, _ = sy.preset("dodecagon")

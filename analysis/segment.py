@@ -39,6 +39,7 @@ NEAR_M = 0.25  # local planes near a transition start this far from the profile'
 LOCAL_M = 2.5  # ... and reach this far
 MAX_SHIFT_M = 0.3  # a wall's step point farther than this from the profile's break is not used
 SECTOR_MIDDLE = 0.7  # step heights are read on the middle of each wall's sector (not its corners)
+EXTENT_GROUP_M = 0.05  # walls whose foot (top) is within this of the lowest foot (highest top) fix the end
 STEP_OUTLIER_M = 0.03  # per-wall step heights this far beyond 3 MAD of their median are left out
 
 
@@ -231,10 +232,15 @@ def walls_extent(z: np.ndarray, wall: np.ndarray, n_sides: int, min_points: int 
     per-wall half-density edges of the heights ``z`` (K,) of points of walls ``wall`` (K,).
     Per wall, because bushes, a neighbour or a lower roof hide the foot or top of some walls
     only; a combined histogram would put the tower's ends where most walls are hidden."""
-    ends = [_extent(z[wall == k]) for k in range(n_sides) if np.count_nonzero(wall == k) >= min_points]
-    if not ends:
+    seen = [k for k in range(n_sides) if np.count_nonzero(wall == k) >= min_points]
+    if not seen:
         return _extent(z)
-    return min(e[0] for e in ends), max(e[1] for e in ends)
+    ends = np.array([_extent(z[wall == k]) for k in seen])
+    # the walls that reach (nearly) the lowest foot, and the highest top, together: their
+    # combined heights give a steadier edge than the lowest single wall's
+    low = np.isin(wall, [k for k, e in zip(seen, ends[:, 0]) if e < ends[:, 0].min() + EXTENT_GROUP_M])
+    high = np.isin(wall, [k for k, e in zip(seen, ends[:, 1]) if e > ends[:, 1].max() - EXTENT_GROUP_M])
+    return _extent(z[low])[0], _extent(z[high])[1]
 
 
 def _side_planes(points, wall_dir, k: int, u, step, sel_lo, sel_up, thr, rng):

@@ -54,7 +54,7 @@ MIN_SHARE_WALLS = 0.2  # below this share of the wall-like patches the cloud is 
 MIN_SHARE_POINTS = 0.02  # ... or below this share of the points
 MARGIN_M, MARGIN_REL = 0.8, 0.15  # the tower's points: inside its polygon inflated by this
 BELOW_M = 1.5  # ... from this far below its walls' foot (the ground there is the tower's context)
-REGULARITY = 0.6  # share of on-polygon patches within SNAP/2 of their direction; lower: curved walls
+MAX_WALL_DEV, MIN_WALL_DEV = 0.12, np.radians(2.0)  # a wall's patches face this far off its direction at most
 MAX_POINTS = 2_000_000  # the tower is found on a subsample of at most this many points
 
 
@@ -435,6 +435,7 @@ def find_tower(points: np.ndarray, n_sides: int, rng: np.random.Generator) -> To
     shift = int(np.rint((theta0 - refined) / step))
     cell_dir[on] = np.mod(cell_dir[on] + shift, n_sides)
     theta0 = refined
+    _check_directions(cells, cell_dir, theta0, n_sides)
     z_on = cells.mean[on, 2]
     tower = Tower(n_sides=n_sides, theta0=theta0,
                   band_z=np.array([0.5 * (edges_z[b] + edges_z[b + 1]) for b, _ in stack]),
@@ -456,6 +457,24 @@ def _refine_orientation(cells, on, cell_dir, theta0, n_sides, stack) -> float:
     dev = np.where(np.abs(dev) > np.pi / 2, _wrap(dev + np.pi), dev)  # sign-free normals
     th = theta0 + float(np.angle(np.mean(np.exp(1j * dev))))
     return float(_wrap(n_sides * th) / n_sides)
+
+
+def _check_directions(cells: Cells, cell_dir: np.ndarray, theta0: float, n_sides: int) -> None:
+    """Each wall's patches must face its polygon direction: a wrong N snaps walls 2 pi / N'
+    apart onto directions 2 pi / N apart, each a consistent angle off (an octagon read as a
+    9-gon: 5, 10, 15 deg)."""
+    step = 2 * np.pi / n_sides
+    on = cell_dir >= 0
+    n2 = cells.normal[on, :2] / np.linalg.norm(cells.normal[on, :2], axis=1, keepdims=True)
+    dev = _wrap(np.arctan2(n2[:, 1], n2[:, 0]) - theta0 - cell_dir[on] * step)
+    dev = np.where(np.abs(dev) > np.pi / 2, _wrap(dev + np.pi), dev)
+    for k in range(n_sides):
+        dk = dev[cell_dir[on] == k]
+        if len(dk) >= 10 and abs(np.median(dk)) > max(MAX_WALL_DEV * step, MIN_WALL_DEV):
+            az = np.degrees(theta0 + k * step) % 360
+            raise NotATowerError(
+                f"the walls do not face the directions of a regular {n_sides}-gon (the wall near {az:.0f} deg is "
+                f"{np.degrees(np.median(dk)):+.1f} deg off its direction): check n_sides.")
 
 
 def _with_share(tower: Tower, sub: np.ndarray) -> Tower:

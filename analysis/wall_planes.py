@@ -254,7 +254,8 @@ def _require_seen(fitted, theta0: float, what: str) -> None:
         raise HiddenWallsError(
             f"{what}: the walls facing {_azimuths(theta0, n_sides, missing)} are unseen (no plane, or inliers on less "
             f"than {100 * PARTIAL:.0f} % of their panel); at least {need} of the {n_sides} walls must be measured to "
-            "imply the others. Scan the hidden walls, or give segment_bounds that leave them out of this segment.")
+            "imply the others. Scan the hidden walls, give segment_bounds that leave them out of this segment, or "
+            "check n_sides.")
 
 
 def _check_planar_walls(points, labels, normals, d, fitted, wall_like: int, what: str) -> None:

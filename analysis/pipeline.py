@@ -32,7 +32,7 @@ from analysis.segment import auto_segments, manual_segments, walls_extent
 from analysis.tower import find_tower
 from analysis.topology import topology
 from analysis.verticalize import segment_rotation, verticalize
-from analysis.wall_planes import fit_wall_planes, restrict, surface_agrees
+from analysis.wall_planes import away_from_ends, fit_wall_planes, restrict, surface_agrees
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -103,9 +103,8 @@ def _fit_segments(points, wall_dir, patch_normals, tower, seg, params, origin, r
                                      patch_normals=patch_normals[sel], threshold=params.ransac_threshold, what=what))
         seg_points.append(sp)
         timings.mark("wall_planes")
-    lo, hi = walls[0], walls[-1]
-    z_min = walls_extent(seg_points[0][lo.labels >= 0, 2], lo.labels[lo.labels >= 0], n)[0]
-    z_max = walls_extent(seg_points[-1][hi.labels >= 0, 2], hi.labels[hi.labels >= 0], n)[1]
+    z_min = _wall_ends(walls[0], seg_points[0], n)[0]
+    z_max = _wall_ends(walls[-1], seg_points[-1], n)[1]
     if auto:
         bounds = seg.bounds.copy()
         bounds[0], bounds[-1] = z_min, z_max
@@ -116,6 +115,16 @@ def _fit_segments(points, wall_dir, patch_normals, tower, seg, params, origin, r
             seg_points[k] = seg_points[k][keep]
             seg_normals[k] = seg_normals[k][keep]
     return walls, seg_points, seg_normals, seg, z_min, z_max
+
+
+def _wall_ends(wp, points, n_sides: int) -> tuple[float, float]:
+    """The lowest foot and highest top (m) of a segment's walls (spec 7), from the points within
+    the threshold of each wall's plane, read on each side of it (:func:`walls_extent`)."""
+    has = wp.reach >= 0
+    lab = wp.reach[has]
+    pts = points[has]
+    signed = np.einsum("ij,ij->i", pts, wp.normals[lab]) + wp.d[lab]
+    return walls_extent(pts[:, 2], lab, n_sides, signed=signed)
 
 
 def _wall_warnings(walls, origin, seg) -> list[tuple]:
@@ -238,7 +247,7 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
         lab = partition(sp, p, v, topo.po[i], wp.normals, wp.d)
         timings.mark("partition")
         eta_pt = etas[i][lab]
-        agrees = surface_agrees(seg_normals[i], wp.normals, lab)
+        agrees = surface_agrees(seg_normals[i], wp.normals, lab) & away_from_ends(sp, *_limits(seg, i), wp.threshold_m)
         # verticalize + cardinal in one rigid map (spec 9-10)
         rot = r_card @ rots[i]
         pp = pcse(verticalize(sp, rot, topo.bot[i], topo.heights[i]), eta_pt, n, a_side, h_apo)

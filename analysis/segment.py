@@ -35,9 +35,15 @@ MIN_TILT_CHANGE = np.tan(np.radians(0.25))  # smallest change of wall inclinatio
 QUANTILE = 0.5  # the profile's statistic: the median of the wall patches' points (clutter is already out)
 PROFILE_POINTS = 2_000_000  # the profile is built from at most this many points
 STEP_POINTS = 20_000  # a local plane near a transition is found from at most this many patch points
+EDGE_BIN_POINTS = 4  # a half-density edge's bins hold at least this many points on average inside
 NEAR_M = 0.25  # local planes near a transition start this far from the profile's break
 LOCAL_M = 2.5  # ... and reach this far
-MAX_SHIFT_M = 0.3  # a wall's step point farther than this from the profile's break is not used
+MAX_SHIFT_M = 0.7  # a wall's step point farther than this from the profile's break is not used (the
+# profile has a gap of a patch or two at every step: its break can be half a metre off, ALS)
+EDGE_INNER_M = (0.8, 1.5)  # a wall's density is measured this far inside it from the profile's break
+EDGE_REACH_M = 1.0  # ... and its end searched this far beyond the break
+LEDGE_MIN_POINTS = 30  # a ledge is read where this many points lie on it (in a wall's sector)
+LEDGE_FLAT_M = 0.06  # ... within this of their median height (ALS noise: 2 cm)
 SECTOR_MIDDLE = 0.7  # step heights are read on the middle of each wall's sector (not its corners)
 EXTENT_GROUP_M = 0.05  # walls whose foot (top) is within this of the lowest foot (highest top) fix the end
 STEP_OUTLIER_M = 0.03  # per-wall step heights this far beyond 3 MAD of their median are left out
@@ -199,6 +205,9 @@ def half_density_edge(z: np.ndarray, inner: tuple[float, float], outer: float, b
     up = outer > inner[1]
     lo = min(inner[0], outer)
     hi = max(inner[1], outer)
+    # sparse points (ALS walls): bins wide enough to hold a few points each inside
+    n_in = np.count_nonzero((z >= inner[0]) & (z < inner[1]))
+    bin_m = max(bin_m, EDGE_BIN_POINTS * (inner[1] - inner[0]) / max(n_in, 1))
     n_b = max(int(np.ceil((hi - lo) / bin_m)), 1)
     sel = (z >= lo) & (z < hi)
     hist = np.bincount(((z[sel] - lo) / bin_m).astype(np.int64).clip(0, n_b - 1), minlength=n_b).astype(float)
@@ -212,35 +221,57 @@ def half_density_edge(z: np.ndarray, inner: tuple[float, float], outer: float, b
     off = (smooth < 0.5 * ref) | (smooth > 2.0 * ref)
     if up:
         beyond = np.flatnonzero(off[i1:])
-        return lo + (i1 + (beyond[0] if beyond.size else n_b - i1)) * bin_m
-    beyond = np.flatnonzero(off[:i0])
-    return lo + ((beyond[-1] + 1) if beyond.size else 0) * bin_m
+        k = i1 + (beyond[0] if beyond.size else n_b - i1)
+        edge = lo + k * bin_m
+    else:
+        beyond = np.flatnonzero(off[:i0])
+        k = (beyond[-1] + 1) if beyond.size else 0
+        edge = lo + k * bin_m
+    return edge
 
 
-def _extent(zw: np.ndarray) -> tuple[float, float]:
-    """Bottom and top (m) of a wall from the heights (K,) of its points: half-density edges."""
+def _halves(z: np.ndarray, signed: np.ndarray | None):
+    """The heights of a wall's inliers outside and inside its plane (or all of them)."""
+    if signed is None:
+        return (z,)
+    return z[signed > 0], z[signed <= 0]
+
+
+def _extent(zw: np.ndarray, signed: np.ndarray | None = None) -> tuple[float, float]:
+    """Bottom and top (m) of a wall from the heights (K,) of its points: half-density edges.
+
+    A horizontal surface meeting the wall (the ground outside its foot, a roof inside its top)
+    adds points on one side of the inlier band only: read with ``signed`` (the points' signed
+    distances to the plane) on each half, the clean half's edge lies farther out (the lower
+    foot, the higher top), and that is the wall's."""
     lo, hi = np.percentile(zw, [0.05, 99.95])
     mid_lo, mid_hi = np.percentile(zw, [5, 95])
     r = min(1.0, 0.25 * (mid_hi - mid_lo))
-    z0 = half_density_edge(zw, (mid_lo, mid_lo + r), lo - 0.05)
-    z1 = half_density_edge(zw, (mid_hi - r, mid_hi), hi + 0.05)
-    return (float(lo) if z0 is None else z0), (float(hi) if z1 is None else z1)
+    ends0, ends1 = [], []
+    for zh in _halves(zw, signed):
+        ends0.append(half_density_edge(zh, (mid_lo, mid_lo + r), lo - 0.05))
+        ends1.append(half_density_edge(zh, (mid_hi - r, mid_hi), hi + 0.05))
+    e0 = [e for e in ends0 if e is not None]
+    e1 = [e for e in ends1 if e is not None]
+    return (min(e0) if e0 else float(lo)), (max(e1) if e1 else float(hi))
 
 
-def walls_extent(z: np.ndarray, wall: np.ndarray, n_sides: int, min_points: int = 50) -> tuple[float, float]:
+def walls_extent(z: np.ndarray, wall: np.ndarray, n_sides: int, min_points: int = 50,
+                 signed: np.ndarray | None = None) -> tuple[float, float]:
     """The tower's bottom and top (m): the lowest wall's foot and the highest wall's top, from
     per-wall half-density edges of the heights ``z`` (K,) of points of walls ``wall`` (K,).
     Per wall, because bushes, a neighbour or a lower roof hide the foot or top of some walls
     only; a combined histogram would put the tower's ends where most walls are hidden."""
     seen = [k for k in range(n_sides) if np.count_nonzero(wall == k) >= min_points]
     if not seen:
-        return _extent(z)
-    ends = np.array([_extent(z[wall == k]) for k in seen])
+        return _extent(z, signed)
+    part = (lambda m: None) if signed is None else (lambda m: signed[m])  # noqa: E731
+    ends = np.array([_extent(z[wall == k], part(wall == k)) for k in seen])
     # the walls that reach (nearly) the lowest foot, and the highest top, together: their
     # combined heights give a steadier edge than the lowest single wall's
     low = np.isin(wall, [k for k, e in zip(seen, ends[:, 0]) if e < ends[:, 0].min() + EXTENT_GROUP_M])
     high = np.isin(wall, [k for k, e in zip(seen, ends[:, 1]) if e > ends[:, 1].max() - EXTENT_GROUP_M])
-    return _extent(z[low])[0], _extent(z[high])[1]
+    return _extent(z[low], part(low))[0], _extent(z[high], part(high))[1]
 
 
 def _side_planes(points, wall_dir, k: int, u, step, sel_lo, sel_up, thr, rng):
@@ -254,12 +285,42 @@ def _side_planes(points, wall_dir, k: int, u, step, sel_lo, sel_up, thr, rng):
     return out
 
 
-def _edge_height(zs: np.ndarray, zb: float, up: bool) -> float | None:
+def _edge_height(zs: np.ndarray, signed: np.ndarray, zb: float, up: bool, clean: int = 0) -> float | None:
     """The half-density end of the heights of a wall's inliers near a transition at ``zb``:
-    the top of the wall below it (``up``) or the foot of the wall above it."""
-    if up:
-        return half_density_edge(zs, (zb - 1.0, zb - 0.3), zb + 0.5)
-    return half_density_edge(zs, (zb + 0.3, zb + 1.0), zb - 0.5)
+    the top of the wall below it (``up``) or the foot of the wall above it. The ledge (or the
+    soffit of an overhang) adds points to one half of the inlier band: ``clean`` +1 or -1 reads
+    the end on the other half (outside or inside the plane); 0, when it is not known which,
+    reads both and takes the farther end (see _extent)."""
+    ends = []
+    halves = _halves(zs, signed)
+    for zh in halves if clean == 0 else (halves[0] if clean > 0 else halves[1],):
+        if up:
+            ends.append(half_density_edge(zh, (zb - EDGE_INNER_M[1], zb - EDGE_INNER_M[0]), zb + EDGE_REACH_M))
+        else:
+            ends.append(half_density_edge(zh, (zb + EDGE_INNER_M[0], zb + EDGE_INNER_M[1]), zb - EDGE_REACH_M))
+    ends = [e for e in ends if e is not None]
+    if not ends:
+        return None
+    return max(ends) if up else min(ends)
+
+
+def _ledge_height(side: np.ndarray, low, upp, zb: float, thr: float) -> float | None:
+    """Height of the ledge of a set-back wall, where it is seen (from above: ALS, a drone, a
+    neighbouring roof): the median height of the points between the lower wall's plane and the
+    upper wall's, near the transition, when they are many and lie on one level. It is the
+    upper edge of the lower wall itself, and more precise than that edge's sparse points."""
+    sd_low = side @ low[0] + low[1]
+    sd_up = side @ upp[0] + upp[1]
+    z = side[:, 2]
+    on = (sd_low < -thr) & (sd_up > thr) & (np.abs(z - zb) < EDGE_REACH_M)
+    if on.sum() < LEDGE_MIN_POINTS:
+        return None
+    zl = z[on]
+    med = float(np.median(zl))
+    zl = zl[np.abs(zl - med) < LEDGE_FLAT_M]
+    if len(zl) < LEDGE_MIN_POINTS or 1.4826 * np.median(np.abs(zl - np.median(zl))) > LEDGE_FLAT_M / 2:
+        return None
+    return float(np.median(zl))
 
 
 def _wall_step(near, planes, u, centre, zb: float, thr: float, n_sides: int) -> float | None:
@@ -275,13 +336,22 @@ def _wall_step(near, planes, u, centre, zb: float, thr: float, n_sides: int) -> 
     side = near[ang < SECTOR_MIDDLE * np.pi / n_sides]
 
     def on(pl):
-        return side[np.abs(side @ pl[0] + pl[1]) < thr, 2]
+        sd = side @ pl[0] + pl[1]
+        keep = np.abs(sd) < thr
+        return side[keep, 2], sd[keep]
 
     if low is None or upp is None:
-        return _edge_height(on(ref), zb, up=low is not None)
+        return _edge_height(*on(ref), zb, up=low is not None)
     gap = upp[0] @ q + upp[1]  # > 0: the lower wall's point is outside the upper wall (set back)
+    if gap > 2 * thr:
+        ledge = _ledge_height(side, low, upp, zb, thr)
+        if ledge is not None:
+            return ledge
     if abs(gap) > 2 * thr:
-        top, bot = _edge_height(on(low), zb, True), _edge_height(on(upp), zb, False)
+        # set back: the ledge lies inside the lower wall's plane and outside the upper one's;
+        # an overhang's soffit the other way round
+        sgn = 1 if gap > 0 else -1
+        top, bot = _edge_height(*on(low), zb, True, clean=sgn), _edge_height(*on(upp), zb, False, clean=-sgn)
         first, second = (top, bot) if gap > 0 else (bot, top)
         return first if first is not None else second
     w = np.cross(low[0], upp[0])
@@ -300,7 +370,7 @@ def _refine_transition(points, wall_dir, tower, zb: float, z_below: float, z_abo
     z = points[:, 2]
     sel_lo = (z > max(z_below + NEAR_M, zb - LOCAL_M)) & (z < zb - NEAR_M)
     sel_up = (z > zb + NEAR_M) & (z < min(z_above - NEAR_M, zb + LOCAL_M))
-    near = points[(z > zb - 1.2) & (z < zb + 1.2)]
+    near = points[(z > zb - EDGE_INNER_M[1] - 0.1) & (z < zb + EDGE_INNER_M[1] + 0.1)]
     centre = tower.centre_at(zb)
     pts = []
     for k in range(n_sides):

@@ -327,11 +327,20 @@ def _stack(fits, n_sides: int):
     live = [f for f in fits if f[1] is not None and f[1][2] >= need]
     if not live:
         return []
-    cen = np.median([f[1][0][:2] for f in live], axis=0)
-    apo = float(np.median([f[1][0][2] for f in live]))
+    # the centre and apothem most of the walls' evidence agrees on: medians weighted by each
+    # band's support times its directions (a house's bands, with two or three directions, weigh less)
+    w = np.array([float(f[1][1].sum()) * f[1][2] for f in live])
+    cen = np.array([_weighted_median(np.array([f[1][0][a] for f in live]), w) for a in (0, 1)])
+    apo = _weighted_median(np.array([f[1][0][2] for f in live]), w)
     tol = max(CENTRE_TOL_M, CENTRE_TOL_REL * apo)
     return [f for f in live if np.linalg.norm(f[1][0][:2] - cen) < tol
             and APOTHEM_RATIO[0] * apo < f[1][0][2] < APOTHEM_RATIO[1] * apo]
+
+
+def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
+    order = np.argsort(x)
+    cum = np.cumsum(w[order])
+    return float(x[order][np.searchsorted(cum, 0.5 * cum[-1])])
 
 
 def _refit_on_axis(stack, cells, wl, edges_z, theta0: float, n_sides: int):
@@ -350,12 +359,14 @@ def _refit_on_axis(stack, cells, wl, edges_z, theta0: float, n_sides: int):
         coef = np.linalg.lstsq(a, c[keep] * np.sqrt(w[keep])[:, None], rcond=None)[0]
         res = np.linalg.norm(c - np.column_stack([np.ones(len(z)), z]) @ coef, axis=1)
         keep = res < max(LINE_TOL_M, 3 * 1.4826 * np.median(res))
+    apo = float(np.median([f[0][2] for _, f in stack]))
     out = []
-    for (b, f), zb in zip(stack, z):
+    for b in range(len(edges_z) - 1):  # every band, also those a house or a tree won on its own
+        zb = 0.5 * (edges_z[b] + edges_z[b + 1])
         centre = np.array([1.0, zb]) @ coef
         p = _patches(cells, wl, edges_z[b], edges_z[b + 1])
-        a_b = _apothem_about(p, centre, theta0, n_sides)
-        if a_b is None:
+        a_b = _apothem_about(p, centre, theta0, n_sides) if len(p.xy) >= 3 else None
+        if a_b is None or not APOTHEM_RATIO[0] * apo < a_b < APOTHEM_RATIO[1] * apo:
             continue
         poly = np.r_[centre, a_b]
         ok, k = _on_polygon(p.xy, p.n2, poly[None], theta0, n_sides)

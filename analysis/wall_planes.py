@@ -40,6 +40,7 @@ MIN_INLIERS = 30  # fewer inliers than this: no plane is fitted from data (imput
 MANY_SIDES = 16
 MIN_SHARE = 0.25  # the walls' inliers must hold this share of the wall-like points of the segment
 MIN_SPAN = 0.6  # ... and span this share of their walls' widths (tangent planes of a cylinder do not)
+END_SLACK_M = 0.02  # the strip left out at a wall's ends: the threshold plus this (vertical noise)
 SURFACE_SLACK_DEG = 30.0  # an inlier's patch faces within this of its wall (a ledge's faces 60-90 deg off)
 
 
@@ -64,6 +65,7 @@ class WallPlanes:
     noise_m: float
     status: tuple[str, ...] = ()
     coverage: np.ndarray | None = None
+    reach: np.ndarray | None = None  # (M,) wall of each point within the threshold, whatever its patch
 
     @property
     def fitted(self) -> np.ndarray:
@@ -132,6 +134,15 @@ def surface_agrees(patch_normals: np.ndarray | None, normals: np.ndarray, labels
     return np.isnan(dots) | (dots > np.cos(np.radians(SURFACE_SLACK_DEG)))
 
 
+def away_from_ends(points: np.ndarray, bottom, top, threshold: float) -> np.ndarray:
+    """(M,) points farther than the threshold (+ END_SLACK_M) from the segment's bottom and top
+    planes. A ledge, a roof's eave or the ground meets a wall at its ends and lies there within
+    the inlier distance of its plane, on one side of it; the least squares leave that strip out
+    (ALS sees ledges and roofs densely: the strip would tilt the walls by a tenth of a degree)."""
+    margin = threshold + END_SLACK_M
+    return (np.abs(points @ bottom[0] + bottom[1]) > margin) & (np.abs(points @ top[0] + top[1]) > margin)
+
+
 def _distance(points, normals, d, labels) -> np.ndarray:
     dist = np.empty(len(points))
     for s in range(0, len(points), CHUNK):
@@ -158,7 +169,7 @@ def _initial_planes(points, wall_dir, n_sides: int, theta0: float, coarse: float
 
 
 def _refine(points, patch_normals, normals, d, fitted, threshold, n_sides: int, z_mid: float, rng,
-            fixed_threshold: bool):
+            fixed_threshold: bool, ends):
     """Least squares of the fitted planes on their wedges' inliers: twice on a subsample, once
     on every point; the first round also measures the noise, which sets the threshold (3x,
     within THRESHOLD_BOUNDS_M) unless the caller fixed it. Returns normals, d, threshold, noise."""
@@ -169,7 +180,7 @@ def _refine(points, patch_normals, normals, d, fitted, threshold, n_sides: int, 
     for it, (pts, pn) in enumerate(((ref, ref_n), (ref, ref_n), (points, patch_normals))):
         labels = wedges(pts, normals, d, z_mid)
         dist = _distance(pts, normals, d, labels)
-        labels[(dist >= thr) | ~fitted[labels] | ~surface_agrees(pn, normals, labels)] = -1
+        labels[(dist >= thr) | ~fitted[labels] | ~surface_agrees(pn, normals, labels) | ~away_from_ends(pts, *ends, thr)] = -1
         shift = pts[:: max(1, len(pts) // 1000)].mean(axis=0)
         count, s1, s2 = group_moments(pts, labels, n_sides, shift)
         for j in np.flatnonzero(fitted & (count >= 3)):
@@ -321,32 +332,34 @@ def fit_wall_planes(points: np.ndarray, n_sides: int, rng: np.random.Generator, 
     d = np.array([f[1] if f is not None else 0.0 for f in found])
     normals, d = _impute(normals, d, fitted, z_mid)
     normals, d, thr, noise = _refine(points, patch_normals, normals, d, fitted, coarse, n_sides, z_mid, rng,
-                                     threshold is not None)
-    labels, counts, rms, cov = _final(points, patch_normals, normals, d, fitted, thr, bottom, top, z_mid)
+                                     threshold is not None, (bottom, top))
+    labels, counts, rms, cov, reach = _final(points, patch_normals, normals, d, fitted, thr, bottom, top, z_mid)
     status = _status(cov, counts)
     newly = fitted & ~np.array([s != "imputed" for s in status])
     if newly.any():  # walls too little seen to trust: imputed, and the others re-fitted around them
         fitted &= ~newly
         _require_seen(fitted, theta0, what)
         normals, d = _impute(normals, d, fitted, z_mid)
-        normals, d, thr, _ = _refine(points, patch_normals, normals, d, fitted, thr, n_sides, z_mid, rng, True)
-        labels, counts, rms, cov = _final(points, patch_normals, normals, d, fitted, thr, bottom, top, z_mid)
+        normals, d, thr, _ = _refine(points, patch_normals, normals, d, fitted, thr, n_sides, z_mid, rng, True, (bottom, top))
+        labels, counts, rms, cov, reach = _final(points, patch_normals, normals, d, fitted, thr, bottom, top, z_mid)
         status = tuple("imputed" if not f else s for f, s in zip(fitted, _status(cov, counts)))
     _check_regularity(normals, fitted, theta0, what)
     _check_planar_walls(points, labels, normals, d, fitted, int(np.count_nonzero(wall_dir >= 0)), what)
     return WallPlanes(normals=normals, d=d, labels=labels, rms_m=rms, inliers=counts, threshold_m=thr, noise_m=noise,
-                      status=status, coverage=cov)
+                      status=status, coverage=cov, reach=reach)
 
 
 def _final(points, patch_normals, normals, d, fitted, thr, bottom, top, z_mid):
     """Inliers of the final planes (labels, counts, RMS) and the panels' coverage."""
     labels = wedges(points, normals, d, z_mid)
     dist = _distance(points, normals, d, labels)
-    labels[(dist >= thr) | ~fitted[labels] | ~surface_agrees(patch_normals, normals, labels)] = -1
+    labels[(dist >= thr) | ~fitted[labels]] = -1
+    reach = labels.copy()  # the wall's points to its very ends (the extent is read on them)
+    labels[~surface_agrees(patch_normals, normals, labels) | ~away_from_ends(points, bottom, top, thr)] = -1
     has = labels >= 0
     counts = np.bincount(labels[has], minlength=len(d))
     rms = np.sqrt(np.bincount(labels[has], dist[has] ** 2, minlength=len(d)) / np.maximum(counts, 1))
-    return labels, counts, rms, coverage(points, labels, normals, d, bottom, top, z_mid)
+    return labels, counts, rms, coverage(points, labels, normals, d, bottom, top, z_mid), reach
 
 
 def _check_regularity(normals, fitted, theta0: float, what: str) -> None:
@@ -368,10 +381,11 @@ def restrict(wp: WallPlanes, points: np.ndarray, keep: np.ndarray) -> WallPlanes
     """The same planes over a subset ``keep`` (M,) bool of the segment's ``points``: labels,
     inlier counts and RMS recomputed for the kept points."""
     labels = wp.labels[keep]
+    reach = None if wp.reach is None else wp.reach[keep]
     pts = points[keep]
     has = labels >= 0
     dist = np.abs(np.einsum("ij,ij->i", pts[has], wp.normals[labels[has]]) + wp.d[labels[has]])
     n = len(wp.d)
     counts = np.bincount(labels[has], minlength=n)
     rms = np.sqrt(np.bincount(labels[has], dist**2, minlength=n) / np.maximum(counts, 1))
-    return replace(wp, labels=labels, inliers=counts, rms_m=rms)
+    return replace(wp, labels=labels, inliers=counts, rms_m=rms, reach=reach)

@@ -43,6 +43,12 @@ class EmptyCloudError(InputError):
     code = "empty_cloud"
 
 
+class TooManyPointsError(InputError):
+    """The file holds (or its header announces) more points than one analysis may take."""
+
+    code = "too_many_points"
+
+
 class ParameterError(InputError):
     """An analysis parameter is out of range or contradicts the data."""
 

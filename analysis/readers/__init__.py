@@ -11,25 +11,34 @@ import logging
 from pathlib import Path
 
 from analysis.errors import EmptyCloudError, UnsupportedFormatError
-from analysis.readers._common import Cloud, CloudMetadata, finish
+from analysis.readers._ascii import looks_like_xyz, read_xyz
+from analysis.readers._common import DEFAULT_MAX_POINTS, Cloud, CloudMetadata, finish
+from analysis.readers._e57 import read_e57
+from analysis.readers._las import read_las
+from analysis.readers._pcd import looks_like_pcd, read_pcd
+from analysis.readers._ply import read_ply
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
 FORMATS = ("las", "e57", "ply", "pcd", "xyz")
+# Sniffing reads this prefix and no more: enough for 20 text lines or any binary magic, and
+# constant work whatever the file.
+SNIFF_BYTES = 4096
+_READERS = {"las": read_las, "e57": read_e57, "ply": read_ply, "pcd": read_pcd, "xyz": read_xyz}
 
-__all__ = ["Cloud", "CloudMetadata", "read_cloud", "sniff_format", "FORMATS"]
+__all__ = ["Cloud", "CloudMetadata", "read_cloud", "sniff_format", "FORMATS", "DEFAULT_MAX_POINTS"]
 
 
 def sniff_format(path: str | Path) -> str:
-    """Name the reader for ``path`` from its first bytes.
+    """Name the reader for ``path`` from its first ``SNIFF_BYTES`` bytes (linear in them).
 
     Returns one of ``FORMATS``. Raises :class:`EmptyCloudError` for an empty file and
     :class:`UnsupportedFormatError` when no reader recognises the content.
     """
     path = Path(path)
     with open(path, "rb") as fh:
-        head = fh.read(4096)
+        head = fh.read(SNIFF_BYTES)
     if not head:
         raise EmptyCloudError(f"{path.name} is empty (0 bytes): upload the point cloud file itself.")
     if head[:4] == b"LASF":
@@ -38,12 +47,9 @@ def sniff_format(path: str | Path) -> str:
         return "e57"
     if head[:3] == b"ply" and head[3:4] in (b"\n", b"\r", b" ", b"\t"):
         return "ply"
-    from analysis.readers._pcd import looks_like_pcd
-    from analysis.readers._ascii import looks_like_xyz
-
     if looks_like_pcd(head):
         return "pcd"
-    if looks_like_xyz(head):
+    if looks_like_xyz(head, whole=len(head) < SNIFF_BYTES):
         return "xyz"
     raise UnsupportedFormatError(
         f"{path.name} is not a point cloud format this product reads "
@@ -51,13 +57,15 @@ def sniff_format(path: str | Path) -> str:
     )
 
 
-def read_cloud(path: str | Path, *, chunk_points: int = 2_000_000) -> Cloud:
-    """Read a point cloud file.
+def read_cloud(path: str | Path, *, chunk_points: int = 1_000_000, max_points: int = DEFAULT_MAX_POINTS) -> Cloud:
+    """Read a point cloud file, in time and memory bounded by its real content.
 
     Parameters
     ----------
     path : path of the file.
     chunk_points : points decoded per chunk for the formats read incrementally.
+    max_points : the most points accepted; a header that announces more, or a file that
+        holds more, raises TooManyPointsError before the points are allocated.
 
     Returns
     -------
@@ -66,17 +74,7 @@ def read_cloud(path: str | Path, *, chunk_points: int = 2_000_000) -> Cloud:
     """
     path = Path(path)
     fmt = sniff_format(path)
-    if fmt == "las":
-        from analysis.readers._las import read_las as reader
-    elif fmt == "e57":
-        from analysis.readers._e57 import read_e57 as reader
-    elif fmt == "ply":
-        from analysis.readers._ply import read_ply as reader
-    elif fmt == "pcd":
-        from analysis.readers._pcd import read_pcd as reader
-    else:
-        from analysis.readers._ascii import read_xyz as reader
-    points, meta = reader(path, chunk_points=chunk_points)
+    points, meta = _READERS[fmt](path, chunk_points=chunk_points, max_points=max_points)
     cloud = finish(points, meta, path)
     logger.info("read %s: %d points (%s)", path.name, len(cloud.points), fmt)
     return cloud

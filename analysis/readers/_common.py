@@ -5,7 +5,11 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.errors import EmptyCloudError
+from analysis.errors import CorruptFileError, EmptyCloudError, TooManyPointsError
+
+# Points one read may return unless the caller sets its own limit: 10^8 points are 2.4 GB of
+# float64 coordinates and ~9 GB through the analysis (85-97 B per point at 10-20M points).
+DEFAULT_MAX_POINTS = 100_000_000
 
 
 @dataclass(frozen=True)
@@ -48,6 +52,39 @@ class Cloud:
 
     def __len__(self) -> int:
         return len(self.points)
+
+
+def human_bytes(n: int) -> str:
+    """``n`` bytes for a message: "54 MB", "4 KiB", "880 bytes"."""
+    if n >= 1_000_000:
+        return f"{n / 1e6:,.0f} MB" if n >= 10_000_000 else f"{n / 1e6:.1f} MB"
+    if n >= 1024:
+        return f"{n / 1024:.0f} KiB"
+    return f"{n} bytes"
+
+
+def check_count(name: str, field: str, count: int, max_points: int, *, room: int | None = None,
+                per_point: float = 1.0) -> None:
+    """Refuse a declared point count before anything is allocated for it.
+
+    ``field`` names the header field that declares ``count``. ``room`` is the number of
+    bytes the file really has for the points, of which a point needs at least ``per_point``
+    (its record size; less for compressed data): a count they cannot hold is a lie
+    (CorruptFileError naming the field); a count above ``max_points`` is too many
+    (TooManyPointsError).
+    """
+    if count < 0:
+        raise CorruptFileError(f"{name}: the header's {field} is negative ({count}).")
+    if room is not None and count * per_point > max(room, 0):
+        raise CorruptFileError(
+            f"{name}: the header's {field} says {count:,} points, but the file has only {human_bytes(max(room, 0))} "
+            f"for them ({per_point:g} bytes or more per point): the header is wrong or the file is truncated."
+        )
+    if count > max_points:
+        raise TooManyPointsError(
+            f"{name}: the header's {field} says {count:,} points, more than the {max_points:,} one analysis takes; "
+            "thin the cloud (a 1 cm voxel filter) or split it."
+        )
 
 
 def short(exc: BaseException) -> str:

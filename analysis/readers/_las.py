@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import re
+import struct
 from pathlib import Path
 
 import numpy as np
 
 from analysis.errors import CorruptFileError, EmptyCloudError
-from analysis.readers._common import CloudMetadata
+from analysis.readers._common import DEFAULT_MAX_POINTS, CloudMetadata, check_count, human_bytes
 
 # GeoTIFF keys (GeoKeyDirectoryTag) used to name the CRS and its linear unit.
 _GT_MODEL_TYPE = 1024
@@ -16,6 +17,17 @@ _GEOGRAPHIC_TYPE = 2048
 _PROJECTED_CS_TYPE = 3072
 _PROJ_LINEAR_UNITS = 3076
 _LINEAR_UNITS = {9001: "metre", 9002: "foot", 9003: "US survey foot"}
+
+# Public header block (LAS 1.0-1.4): the fields that size what the libraries read next.
+_HEADER_MIN = 227  # a LAS 1.0-1.2 header; 1.3 has 235 bytes, 1.4 375
+_VLR_HEADER, _EVLR_HEADER = 54, 60
+# LASzip compresses constant points to 0.007 bytes each (140 points per byte, measured with
+# lazrs on 10^6 identical points); a file cannot hold more than 1000 points per byte.
+MAX_LAZ_POINTS_PER_BYTE = 1000
+# Every LAZ chunk starts with one raw point record (20 bytes or more).
+_MIN_LAZ_CHUNK_BYTES = 20
+# A real WKT CRS is a few KB; a longer one is ignored rather than scanned.
+MAX_WKT_CHARS = 65536
 
 
 def _block(wkt: str, keyword: str) -> str | None:
@@ -65,11 +77,67 @@ def parse_wkt(wkt: str) -> tuple[str | None, str | None]:
     return (f"EPSG:{codes[-1]}" if codes else None), unit
 
 
+def _u(data: bytes, offset: int, fmt: str) -> int:
+    return struct.unpack_from("<" + fmt, data, offset)[0]
+
+
+def check_header(path: Path, size: int, max_points: int) -> None:
+    """Check every count and offset of the LAS header against the file before laspy and
+    lazrs read anything: they trust them (4e9 VLRs loop for ever; 4e9 LAZ chunks abort the
+    process on a 64 GB allocation). Raises CorruptFileError naming the lying field."""
+    name = path.name
+    with open(path, "rb") as fh:
+        head = fh.read(375)
+        if len(head) < _HEADER_MIN:
+            raise CorruptFileError(f"{name} is truncated: its LAS header needs {_HEADER_MIN} bytes, the file has {len(head)}.")
+        minor, header_size, offset, n_vlrs = head[25], _u(head, 94, "H"), _u(head, 96, "I"), _u(head, 100, "I")
+        fmt_id, record, count = head[104], _u(head, 105, "H"), _u(head, 107, "I")
+        if not _HEADER_MIN <= header_size <= min(offset, size):
+            raise CorruptFileError(f"{name}: the LAS header's header_size ({header_size}) or offset_to_point_data "
+                                   f"({offset}) is impossible for a {human_bytes(size)} file.")
+        if n_vlrs * _VLR_HEADER > offset - header_size:
+            raise CorruptFileError(f"{name}: the LAS header's number_of_vlrs ({n_vlrs:,}) does not fit in the "
+                                   f"{offset - header_size} bytes before the points.")
+        end = size
+        if minor >= 4 and len(head) >= 255:
+            first_evlr, n_evlrs, count = _u(head, 235, "Q"), _u(head, 243, "I"), _u(head, 247, "Q")
+            if n_evlrs and not offset <= first_evlr <= size - n_evlrs * _EVLR_HEADER:
+                raise CorruptFileError(f"{name}: the LAS header's number_of_evlrs ({n_evlrs:,}) or start_of_first_evlr "
+                                       f"({first_evlr:,}) does not fit in the file ({human_bytes(size)}).")
+            end = first_evlr if n_evlrs else size
+        field = "number_of_point_records" + (" (64-bit, LAS 1.4)" if minor >= 4 else "")
+        if fmt_id & 0xC0:  # compressed (LAZ)
+            check_count(name, field, count, max_points, room=end - offset, per_point=1 / MAX_LAZ_POINTS_PER_BYTE)
+            _check_chunk_table(fh, name, offset, size)
+        else:
+            check_count(name, field, count, max_points, room=end - offset, per_point=max(record, 1))
+
+
+def _check_chunk_table(fh, name: str, offset: int, size: int) -> None:
+    """The LAZ chunk table: its offset inside the file, its chunk count no more than the
+    compressed bytes can hold (lazrs allocates 16 bytes per announced chunk)."""
+    fh.seek(offset)
+    raw = fh.read(8)
+    if len(raw) < 8:
+        raise CorruptFileError(f"{name} is truncated: the LAZ data ends before its chunk table offset.")
+    table = _u(raw, 0, "q")
+    if table == -1:  # written by a streaming compressor: lazrs rebuilds the table
+        return
+    if not offset + 8 <= table <= size - 8:
+        raise CorruptFileError(f"{name}: the LAZ chunk table offset ({table:,}) points outside the file "
+                               f"({human_bytes(size)}); the file is truncated or damaged.")
+    fh.seek(table)
+    version, n_chunks = struct.unpack("<II", fh.read(8))
+    if n_chunks > (table - offset - 8) // _MIN_LAZ_CHUNK_BYTES:
+        raise CorruptFileError(f"{name}: the LAZ chunk table announces {n_chunks:,} chunks, more than its "
+                               f"{human_bytes(table - offset - 8)} of compressed points can hold.")
+
+
 def _crs_from_vlrs(vlrs) -> tuple[str | None, str | None, str | None]:
     crs = wkt = unit = None
     for vlr in vlrs:
         name = type(vlr).__name__
-        if name == "WktCoordinateSystemVlr":
+        if name == "WktCoordinateSystemVlr" and len(vlr.string) <= MAX_WKT_CHARS:
             wkt = vlr.string.strip("\x00")
             c, u = parse_wkt(wkt)
             crs = crs or c
@@ -89,10 +157,17 @@ def _crs_from_vlrs(vlrs) -> tuple[str | None, str | None, str | None]:
     return crs, wkt, unit
 
 
-def read_las(path: Path, *, chunk_points: int) -> tuple[np.ndarray, CloudMetadata]:
-    """Decode a LAS/LAZ file chunk by chunk into a preallocated float64 (N, 3) array."""
-    import laspy
+def read_las(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POINTS) -> tuple[np.ndarray, CloudMetadata]:
+    """Decode a LAS/LAZ file chunk by chunk into a float64 (N, 3) array.
 
+    The header is checked against the file first (``check_header``). An uncompressed file's
+    count is then exact, so the output is allocated once; a compressed file's output grows
+    with what really decodes, so a count that lies costs nothing.
+    """
+    import laspy  # optional heavy dependency, loaded with the first LAS file
+
+    size = path.stat().st_size
+    check_header(path, size, max_points)
     try:
         reader = laspy.open(str(path))
     except Exception as exc:  # laspy raises several types for a damaged header
@@ -102,42 +177,17 @@ def read_las(path: Path, *, chunk_points: int) -> tuple[np.ndarray, CloudMetadat
         count = int(header.point_count)
         if count == 0:
             raise EmptyCloudError(f"{path.name} is a valid LAS file but its header says it holds 0 points.")
-        size = path.stat().st_size
-        record = header.point_format.size
-        if not header.are_points_compressed and header.offset_to_point_data + count * record > size:
-            raise CorruptFileError(
-                f"{path.name} is truncated: the header announces {count} points "
-                f"({header.offset_to_point_data + count * record} bytes) but the file has {size} bytes."
-            )
         vlrs = list(header.vlrs) + list(getattr(header, "evlrs", None) or [])
         try:
             vlrs += list(reader.evlrs or [])
         except Exception:  # evlrs are optional; a file without them is fine
             pass
         crs, wkt, unit = _crs_from_vlrs(vlrs)
-        out = np.empty((count, 3), dtype=np.float64)
-        filled = 0
-        try:
-            for chunk in reader.chunk_iterator(chunk_points):
-                n = len(chunk)
-                if filled + n > count:
-                    n = count - filled
-                # Scaled coordinates straight into the output rows: no per-chunk stacking copy.
-                out[filled : filled + n, 0] = chunk.x[:n]
-                out[filled : filled + n, 1] = chunk.y[:n]
-                out[filled : filled + n, 2] = chunk.z[:n]
-                filled += n
-                if filled >= count:
-                    break
-        except Exception as exc:
-            raise CorruptFileError(
-                f"{path.name}: decoding stopped after {filled} of {count} points ({exc}); the file is damaged or truncated."
-            ) from exc
-        if filled < count:
-            raise CorruptFileError(f"{path.name} is truncated: {filled} of the {count} announced points are present.")
+        compressed = header.are_points_compressed
+        out = _decode(reader, path.name, count, chunk_points, size if compressed else count)
         version = f"{header.version.major}.{header.version.minor}"
         meta = CloudMetadata(
-            source_format="laz" if header.are_points_compressed else "las",
+            source_format="laz" if compressed else "las",
             point_count=count,
             crs=crs,
             crs_wkt=wkt,
@@ -145,3 +195,30 @@ def read_las(path: Path, *, chunk_points: int) -> tuple[np.ndarray, CloudMetadat
             extra={"las_version": version, "point_format": int(header.point_format.id)},
         )
     return out, meta
+
+
+def _decode(reader, name: str, count: int, chunk_points: int, first_alloc: int) -> np.ndarray:
+    """Scaled coordinates of ``count`` points straight into the output rows (no stacking
+    copy); the output starts at ``first_alloc`` rows and doubles as real points arrive."""
+    out = np.empty((min(count, max(first_alloc, 1)), 3), dtype=np.float64)
+    filled = 0
+    try:
+        for chunk in reader.chunk_iterator(chunk_points):
+            n = min(len(chunk), count - filled)
+            if filled + n > len(out):
+                grown = np.empty((min(count, max(2 * len(out), filled + n)), 3), dtype=np.float64)
+                grown[:filled] = out[:filled]
+                out = grown
+            out[filled : filled + n, 0] = chunk.x[:n]
+            out[filled : filled + n, 1] = chunk.y[:n]
+            out[filled : filled + n, 2] = chunk.z[:n]
+            filled += n
+            if filled >= count:
+                break
+    except Exception as exc:
+        raise CorruptFileError(
+            f"{name}: decoding stopped after {filled} of {count} points ({exc}); the file is damaged or truncated."
+        ) from exc
+    if filled < count:
+        raise CorruptFileError(f"{name} is truncated: {filled} of the {count} announced points are present.")
+    return out

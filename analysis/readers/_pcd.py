@@ -8,10 +8,19 @@ from pathlib import Path
 import numpy as np
 
 from analysis.errors import CorruptFileError, EmptyCloudError, UnsupportedFormatError
-from analysis.readers._common import CloudMetadata
-from analysis.readers._ascii import parse_numeric_lines
+from analysis.readers._ascii import parse_numeric_lines, read_line
+from analysis.readers._common import DEFAULT_MAX_POINTS, CloudMetadata, check_count
 
 _KEYS = ("VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT", "POINTS", "DATA")
+# A PCL header has its ten keys and a few comments.
+MAX_HEADER_LINES = 64
+# PCL's widest point types (a VFH signature: one field of COUNT 308) stay far below these.
+MAX_FIELDS, MAX_FIELD_COUNT, MAX_RECORD_BYTES = 256, 4096, 1 << 20
+# LZF's best case is a 3-byte back-reference that copies 264 bytes: 88 raw bytes per
+# compressed byte at most, so a raw size beyond that is a lie.
+LZF_MAX_RATIO = 88
+_DTYPES = {("F", 4): "<f4", ("F", 8): "<f8", ("I", 1): "<i1", ("I", 2): "<i2", ("I", 4): "<i4", ("I", 8): "<i8",
+           ("U", 1): "<u1", ("U", 2): "<u2", ("U", 4): "<u4", ("U", 8): "<u8"}
 
 
 def looks_like_pcd(head: bytes) -> bool:
@@ -22,8 +31,8 @@ def looks_like_pcd(head: bytes) -> bool:
 def _header(path: Path):
     hdr: dict[str, list[str]] = {}
     with open(path, "rb") as fh:
-        while True:
-            raw = fh.readline()
+        for line_no in range(1, MAX_HEADER_LINES + 1):
+            raw = read_line(fh, path.name, line_no, max_cols=MAX_FIELDS)
             if not raw:
                 raise CorruptFileError(f"{path.name}: the PCD header has no DATA line.")
             line = raw.decode("latin-1").strip()
@@ -31,56 +40,71 @@ def _header(path: Path):
                 continue
             words = line.split()
             if words[0] not in _KEYS:
-                raise CorruptFileError(f"{path.name}: unexpected PCD header line {line!r}.")
+                raise CorruptFileError(f"{path.name}: unexpected PCD header line {line[:80]!r}.")
             hdr[words[0]] = words[1:]
             if words[0] == "DATA":
                 return hdr, fh.tell()
+    raise CorruptFileError(f"{path.name}: the PCD header has no DATA line in its first {MAX_HEADER_LINES} lines.")
 
 
-def read_pcd(path: Path, *, chunk_points: int) -> tuple[np.ndarray, CloudMetadata]:
-    name = path.name
-    hdr, start = _header(path)
+def _ints(name: str, hdr: dict, key: str, default: list[str]) -> list[int]:
+    words = hdr.get(key) or default
+    if not all(w.isdigit() and len(w) <= 19 for w in words):
+        raise CorruptFileError(f"{name}: the PCD header's {key} must be whole numbers, got {' '.join(words)[:80]!r}.")
+    return [int(w) for w in words]
+
+
+def _layout(name: str, hdr: dict):
+    """(fields, dtypes, counts, points) of the header, every field checked."""
     fields = hdr.get("FIELDS", [])
+    if not 1 <= len(fields) <= MAX_FIELDS or len(set(fields)) != len(fields):
+        raise CorruptFileError(f"{name}: the PCD header's FIELDS must name 1 to {MAX_FIELDS} distinct fields.")
     for axis in "xyz":
         if axis not in fields:
             raise UnsupportedFormatError(f"{name}: the PCD file has no {axis} field.")
     n_f = len(fields)
-    sizes = [int(s) for s in hdr.get("SIZE", ["4"] * n_f)]
-    types = hdr.get("TYPE", ["F"] * n_f)
-    counts = [int(c) for c in hdr.get("COUNT", ["1"] * n_f)]
+    sizes = _ints(name, hdr, "SIZE", ["4"] * n_f)
+    types = hdr.get("TYPE") or ["F"] * n_f
+    counts = _ints(name, hdr, "COUNT", ["1"] * n_f)
     if not (len(sizes) == len(types) == len(counts) == n_f):
         raise CorruptFileError(f"{name}: FIELDS, SIZE, TYPE and COUNT of the PCD header disagree in length.")
-    width = int(hdr.get("WIDTH", ["0"])[0])
-    height = int(hdr.get("HEIGHT", ["1"])[0])
-    n = int(hdr.get("POINTS", [str(width * height)])[0])
+    if any(not 1 <= c <= MAX_FIELD_COUNT for c in counts):
+        raise CorruptFileError(f"{name}: a PCD COUNT is outside 1..{MAX_FIELD_COUNT}.")
+    try:
+        dtypes = [np.dtype(_DTYPES[(t, s)]) for t, s in zip(types, sizes)]
+    except KeyError as exc:
+        raise CorruptFileError(f"{name}: unknown PCD field type/size {exc.args[0]} (TYPE F/I/U with SIZE 1, 2, 4 or 8).") from exc
+    if sum(dt.itemsize * c for dt, c in zip(dtypes, counts)) > MAX_RECORD_BYTES:
+        raise CorruptFileError(f"{name}: the PCD header describes points of more than {MAX_RECORD_BYTES} bytes.")
+    width = _ints(name, hdr, "WIDTH", ["0"])[0]
+    height = _ints(name, hdr, "HEIGHT", ["1"])[0]
+    n = _ints(name, hdr, "POINTS", [str(width * height)])[0]
+    return fields, dtypes, counts, n, width, height
+
+
+def read_pcd(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POINTS) -> tuple[np.ndarray, CloudMetadata]:
+    name = path.name
+    hdr, start = _header(path)
+    fields, dtypes, counts, n, width, height = _layout(name, hdr)
     if n == 0:
         raise EmptyCloudError(f"{name} is a valid PCD file but holds 0 points.")
     data = hdr["DATA"][0].lower() if hdr.get("DATA") else ""
-    kind = {"F": "f", "I": "i", "U": "u"}
-    try:
-        dtypes = [np.dtype(f"<{kind[t]}{s}") for t, s in zip(types, sizes)]
-    except (KeyError, TypeError) as exc:
-        raise CorruptFileError(f"{name}: unknown PCD field type/size ({exc}).") from exc
-    # column offsets (in values, for ascii) of x, y, z
-    col_of = {}
-    col = 0
+    col_of, col = {}, 0  # column offsets (in values, for ascii) of x, y, z
     for f, c in zip(fields, counts):
         col_of[f] = col
         col += c
     meta = CloudMetadata(source_format="pcd", point_count=n, extra={"pcd_data": data, "width": width, "height": height})
     size = path.stat().st_size
+    rec = np.dtype([(f"{f}_{i}" if c > 1 else f, (dt, (c,)) if c > 1 else dt) for i, (f, dt, c) in enumerate(zip(fields, dtypes, counts))])
     if data == "ascii":
-        if n * 6 > size - start + 6:
-            raise CorruptFileError(f"{name} is truncated: it announces {n} points but has only {size} bytes.")
+        # a value is one character and a separator at least
+        check_count(name, "POINTS", n, max_points, room=size - start + 1, per_point=2 * col)
         with open(path, "rb") as fh:
             fh.seek(start)
-            pts = parse_numeric_lines(fh, n, [col_of[a] for a in "xyz"], name=name, chunk_lines=chunk_points)
+            pts = parse_numeric_lines(fh, n, [col_of[a] for a in "xyz"], name=name, max_cols=col, max_points=max_points)
         return pts, meta
-    rec = np.dtype([(f"{f}_{i}" if c > 1 else f, (dt, (c,)) if c > 1 else dt) for i, (f, dt, c) in enumerate(zip(fields, dtypes, counts))])
     if data == "binary":
-        need = start + n * rec.itemsize
-        if need > size:
-            raise CorruptFileError(f"{name} is truncated: {n} points need {need} bytes, the file has {size}.")
+        check_count(name, "POINTS", n, max_points, room=size - start, per_point=rec.itemsize)
         arr = np.memmap(path, dtype=rec, mode="r", offset=start, shape=(n,))
         out = np.empty((n, 3), dtype=np.float64)
         for k, axis in enumerate("xyz"):
@@ -88,29 +112,34 @@ def read_pcd(path: Path, *, chunk_points: int) -> tuple[np.ndarray, CloudMetadat
         del arr
         return out, meta
     if data == "binary_compressed":
-        return _read_compressed(path, start, n, fields, dtypes, counts), meta
+        return _read_compressed(path, start, n, fields, dtypes, counts, max_points), meta
     raise UnsupportedFormatError(f"{name}: PCD DATA type {data!r} is not ascii, binary or binary_compressed.")
 
 
-def _read_compressed(path: Path, start: int, n: int, fields, dtypes, counts) -> np.ndarray:
+def _read_compressed(path: Path, start: int, n: int, fields, dtypes, counts, max_points: int) -> np.ndarray:
     """binary_compressed: uint32 compressed size, uint32 raw size, then LZF data whose raw
-    layout is field after field (all x, then all y, ...)."""
+    layout is field after field (all x, then all y, ...). Both sizes are checked against the
+    file and against each other before anything is allocated."""
+    name, size = path.name, path.stat().st_size
     with open(path, "rb") as fh:
         fh.seek(start)
         sizes = np.frombuffer(fh.read(8), dtype="<u4")
         if len(sizes) < 2:
-            raise CorruptFileError(f"{path.name}: the compressed PCD block is missing.")
+            raise CorruptFileError(f"{name}: the compressed PCD block is missing.")
         comp, raw = int(sizes[0]), int(sizes[1])
+        if comp > size - start - 8:
+            raise CorruptFileError(f"{name}: the compressed PCD block's compressed size field says {comp:,} bytes, "
+                                   f"but the file has {max(size - start - 8, 0):,} after the header: it is truncated.")
+        record = sum(dt.itemsize * c for dt, c in zip(dtypes, counts))
+        if raw != n * record:
+            raise CorruptFileError(f"{name}: the compressed PCD block's uncompressed size field ({raw:,} bytes) "
+                                   f"disagrees with the header's POINTS ({n:,} points of {record} bytes).")
+        check_count(name, "POINTS", n, max_points, room=comp, per_point=record / LZF_MAX_RATIO)
         payload = fh.read(comp)
-    expected = sum(n * dt.itemsize * c for dt, c in zip(dtypes, counts))
-    if len(payload) < comp or raw != expected:
-        raise CorruptFileError(
-            f"{path.name}: the compressed PCD block is truncated or its size ({raw}) disagrees with the header ({expected})."
-        )
     fast = _open3d_xyz(path, n)
     if fast is not None:
         return fast
-    buf = lzf_decompress(payload, raw, name=path.name)  # names the damage when open3d fails
+    buf = lzf_decompress(payload, raw, name=name)  # names the damage when open3d fails
     out = np.empty((n, 3), dtype=np.float64)
     offset = 0
     for f, dt, c in zip(fields, dtypes, counts):
@@ -124,7 +153,7 @@ def _read_compressed(path: Path, start: int, n: int, fields, dtypes, counts) -> 
 def _open3d_xyz(path: Path, n: int) -> np.ndarray | None:
     """open3d's C++ PCD reader (LZF included), NaNs kept; None when it fails or disagrees."""
     try:
-        import open3d as o3d
+        import open3d as o3d  # optional heavy dependency (C++ LZF); the pure-Python decoder is the fallback
 
         o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
         pc = o3d.io.read_point_cloud(str(path), format="pcd", remove_nan_points=False, remove_infinite_points=False)

@@ -9,6 +9,7 @@ numpy's C parser in blocks of ``BLOCK_BYTES``, so memory is one block plus the p
 from __future__ import annotations
 
 import io
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -186,8 +187,10 @@ def parse_numeric_lines(fh, count: int | None, cols, *, name: str, delimiter=Non
     for block, line_no in _blocks(fh, name, first_line, max_cols, block_bytes):
         want = None if count is None else count - read
         try:
-            part = np.loadtxt(io.StringIO(block.decode("utf-8", errors="replace")), delimiter=delimiter,
-                              usecols=cols, dtype=np.float64, ndmin=2, comments="#", max_rows=want)
+            with warnings.catch_warnings():  # "no data" and "empty line not counted" are no news here
+                warnings.simplefilter("ignore", UserWarning)
+                part = np.loadtxt(io.StringIO(block.decode("utf-8", errors="replace")), delimiter=delimiter,
+                                  usecols=cols, dtype=np.float64, ndmin=2, comments="#", max_rows=want)
         except ValueError as exc:
             raise CorruptFileError(
                 f"{name}: in the rows from line {line_no}, a row is not numeric or has fewer than {max(cols) + 1} "

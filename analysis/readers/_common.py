@@ -87,6 +87,13 @@ def check_count(name: str, field: str, count: int, max_points: int, *, room: int
         )
 
 
+def reraise_fatal(exc: BaseException) -> None:
+    """Re-raise what no reader may turn into a file error: running out of memory (the job's
+    memory cap) and interpreter exits. Native libraries' panics and the rest are file errors."""
+    if isinstance(exc, (MemoryError, KeyboardInterrupt, SystemExit, GeneratorExit)):
+        raise exc
+
+
 def short(exc: BaseException) -> str:
     """The first line of a library's exception text (libE57 appends pages of debug info)."""
     text = str(exc).strip().splitlines()

@@ -84,7 +84,7 @@ def _tree(xml: bytes) -> ElementTree.Element | None:
             if depth > MAX_XML_DEPTH:
                 return None
             root = elem
-    except ElementTree.ParseError:
+    except (ElementTree.ParseError, LookupError, ValueError):  # malformed, or an unknown encoding
         return None
     return root
 
@@ -118,7 +118,7 @@ def check_scans(path: Path, max_points: int) -> None:
         for index, points in enumerate(e for e in root.iter() if _local(e.tag) == "points"):
             field = f"recordCount of scan {index}"
             count_text, offset_text = points.get("recordCount", "0"), points.get("fileOffset", "0")
-            if not (count_text.isdigit() and offset_text.isdigit() and len(count_text) <= 19 and len(offset_text) <= 19):
+            if not all(t.isascii() and t.isdigit() and len(t) <= 19 for t in (count_text, offset_text)):
                 raise CorruptFileError(f"{name}: scan {index}'s recordCount or fileOffset is not a whole number.")
             count, offset = int(count_text), int(offset_text)
             if count == 0:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis.errors import CorruptFileError, EmptyCloudError
-from analysis.readers._common import DEFAULT_MAX_POINTS, CloudMetadata, check_count, human_bytes
+from analysis.readers._common import DEFAULT_MAX_POINTS, CloudMetadata, check_count, human_bytes, reraise_fatal, short
 
 # GeoTIFF keys (GeoKeyDirectoryTag) used to name the CRS and its linear unit.
 _GT_MODEL_TYPE = 1024
@@ -26,6 +26,18 @@ _VLR_HEADER, _EVLR_HEADER = 54, 60
 MAX_LAZ_POINTS_PER_BYTE = 1000
 # Every LAZ chunk starts with one raw point record (20 bytes or more).
 _MIN_LAZ_CHUNK_BYTES = 20
+# LASzip writes 50,000 points per chunk; lazrs allocates a whole chunk of records from this
+# field (36 MB at 10^6 points of format 7) even for a 200-point file, so larger chunks are
+# refused (variable-size chunks, as COPC writes them, say 2^32 - 1).
+MAX_LAZ_CHUNK_POINTS = 1_000_000
+_VARIABLE_CHUNKS = 0xFFFFFFFF
+# A LAZ point is made of a few items (point, GPS time, RGB, NIR, wave packet, extra bytes).
+MAX_LAZ_ITEMS = 16
+# LASzip item types (laszip.h): fixed record sizes, and the layers a LAZ 1.4 (layered)
+# chunk stores for each (lazrs allocates each layer at its announced size).
+_ITEM_SIZES = {6: 20, 7: 8, 8: 6, 9: 29, 10: 30, 11: 6, 12: 8, 13: 29}
+_ITEM_LAYERS = {10: 9, 11: 1, 12: 2, 13: 1}
+_BYTE_ITEMS, _BYTE14 = (0, 14), 14
 # A real WKT CRS is a few KB; a longer one is ignored rather than scanned.
 MAX_WKT_CHARS = 65536
 
@@ -133,6 +145,66 @@ def _check_chunk_table(fh, name: str, offset: int, size: int) -> None:
                                f"{human_bytes(table - offset - 8)} of compressed points can hold.")
 
 
+def check_laz(path: Path, header, size: int) -> None:
+    """The LASzip VLR (chunk size, items) and the chunk table's entries (their byte counts
+    within the compressed data, their point counts covering the header's count), checked
+    before lazrs decodes: it sizes its buffers from them."""
+    import lazrs  # optional heavy dependency, present whenever laspy reads LAZ
+
+    name, count = path.name, int(header.point_count)
+    try:
+        vlr = header.vlrs.get("LasZipVlr")[0]
+    except (IndexError, AttributeError) as exc:
+        raise CorruptFileError(f"{name}: a compressed LAS file without its LASzip VLR cannot be decoded.") from exc
+    data = bytes(vlr.record_data)
+    if len(data) < 34:
+        raise CorruptFileError(f"{name}: the LASzip VLR is {len(data)} bytes long, too short.")
+    chunk, n_items = _u(data, 12, "I"), _u(data, 32, "H")
+    if chunk != _VARIABLE_CHUNKS and not 1 <= chunk <= MAX_LAZ_CHUNK_POINTS:
+        raise CorruptFileError(f"{name}: the LASzip VLR's chunk_size ({chunk:,} points) is outside 1..{MAX_LAZ_CHUNK_POINTS:,}.")
+    if not 1 <= n_items <= MAX_LAZ_ITEMS or len(data) < 34 + 6 * n_items:
+        raise CorruptFileError(f"{name}: the LASzip VLR's num_items ({n_items}) is impossible.")
+    items = [struct.unpack_from("<HHH", data, 34 + 6 * i) for i in range(n_items)]
+    if any(t not in _ITEM_SIZES and t not in _BYTE_ITEMS or t in _ITEM_SIZES and n != _ITEM_SIZES[t]
+           for t, n, _ in items) or sum(n for _, n, _ in items) != header.point_format.size:
+        raise CorruptFileError(f"{name}: the LASzip VLR's items {[(t, n) for t, n, _ in items]} do not make the "
+                               f"{header.point_format.size}-byte records of point format {header.point_format.id}.")
+    offset = header.offset_to_point_data
+    try:
+        with open(path, "rb") as fh:
+            fh.seek(offset)
+            table = lazrs.read_chunk_table(fh, lazrs.LazVlr(data))
+    except BaseException as exc:  # lazrs raises LazrsError or panics (pyo3 PanicException)
+        reraise_fatal(exc)
+        raise CorruptFileError(f"{name}: the LAZ chunk table cannot be read ({short(exc)}).") from exc
+    if table is None:
+        return
+    points = sum(int(t[0]) for t in table) if chunk == _VARIABLE_CHUNKS else len(table) * chunk
+    if sum(int(t[1]) for t in table) > size - offset or points < count:
+        raise CorruptFileError(f"{name}: the LAZ chunk table's {len(table)} chunks hold {points:,} points in "
+                               f"{sum(int(t[1]) for t in table):,} bytes, which disagrees with the header's "
+                               f"{count:,} points and the file's {human_bytes(size - offset)} of point data.")
+    if any(t in _ITEM_LAYERS or t == _BYTE14 for t, _, _ in items):
+        _check_layers(path, offset + 8, table, items, header.point_format.size)
+
+
+def _check_layers(path: Path, start: int, table, items, record: int) -> None:
+    """LAZ 1.4 (layered) chunks: a raw first point, its point count, then one byte size per
+    layer; the sizes must fit in the chunk's bytes from the chunk table."""
+    layers = sum(_ITEM_LAYERS.get(t, n if t == _BYTE14 else 0) for t, n, _ in items)
+    with open(path, "rb") as fh:
+        for index, (points, nbytes) in enumerate(table):
+            fh.seek(start + record)
+            head = fh.read(4 + 4 * layers)
+            if len(head) < 4 + 4 * layers:
+                raise CorruptFileError(f"{path.name} is truncated: LAZ chunk {index} ends in its layer table.")
+            in_chunk, *sizes = struct.unpack(f"<{1 + layers}I", head)
+            if in_chunk > points or record + len(head) + sum(sizes) > nbytes:
+                raise CorruptFileError(f"{path.name}: LAZ chunk {index} announces {in_chunk:,} points in layers of "
+                                       f"{sum(sizes):,} bytes; the chunk table gives it {points:,} points in {nbytes:,} bytes.")
+            start += int(nbytes)
+
+
 def _crs_from_vlrs(vlrs) -> tuple[str | None, str | None, str | None]:
     crs = wkt = unit = None
     for vlr in vlrs:
@@ -170,8 +242,9 @@ def read_las(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POI
     check_header(path, size, max_points)
     try:
         reader = laspy.open(str(path))
-    except Exception as exc:  # laspy raises several types for a damaged header
-        raise CorruptFileError(f"{path.name}: the LAS header cannot be read ({exc}).") from exc
+    except BaseException as exc:  # laspy raises several types for a damaged header, lazrs panics
+        reraise_fatal(exc)
+        raise CorruptFileError(f"{path.name}: the LAS header cannot be read ({short(exc)}).") from exc
     with reader:
         header = reader.header
         count = int(header.point_count)
@@ -184,6 +257,8 @@ def read_las(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POI
             pass
         crs, wkt, unit = _crs_from_vlrs(vlrs)
         compressed = header.are_points_compressed
+        if compressed:
+            check_laz(path, header, size)
         out = _decode(reader, path.name, count, chunk_points, size if compressed else count)
         version = f"{header.version.major}.{header.version.minor}"
         meta = CloudMetadata(
@@ -215,7 +290,8 @@ def _decode(reader, name: str, count: int, chunk_points: int, first_alloc: int) 
             filled += n
             if filled >= count:
                 break
-    except Exception as exc:
+    except BaseException as exc:  # laspy and lazrs raise many types, lazrs panics too
+        reraise_fatal(exc)
         raise CorruptFileError(
             f"{name}: decoding stopped after {filled} of {count} points ({exc}); the file is damaged or truncated."
         ) from exc

@@ -3,6 +3,7 @@ NaN placeholders until the common step drops (and counts) them."""
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -49,7 +50,7 @@ def _header(path: Path):
 
 def _ints(name: str, hdr: dict, key: str, default: list[str]) -> list[int]:
     words = hdr.get(key) or default
-    if not all(w.isdigit() and len(w) <= 19 for w in words):
+    if not all(w.isascii() and w.isdigit() and len(w) <= 19 for w in words):
         raise CorruptFileError(f"{name}: the PCD header's {key} must be whole numbers, got {' '.join(words)[:80]!r}.")
     return [int(w) for w in words]
 
@@ -70,6 +71,8 @@ def _layout(name: str, hdr: dict):
         raise CorruptFileError(f"{name}: FIELDS, SIZE, TYPE and COUNT of the PCD header disagree in length.")
     if any(not 1 <= c <= MAX_FIELD_COUNT for c in counts):
         raise CorruptFileError(f"{name}: a PCD COUNT is outside 1..{MAX_FIELD_COUNT}.")
+    if any(counts[fields.index(axis)] != 1 for axis in "xyz"):
+        raise CorruptFileError(f"{name}: the PCD fields x, y and z must have COUNT 1.")
     try:
         dtypes = [np.dtype(_DTYPES[(t, s)]) for t, s in zip(types, sizes)]
     except KeyError as exc:
@@ -107,8 +110,9 @@ def read_pcd(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POI
         check_count(name, "POINTS", n, max_points, room=size - start, per_point=rec.itemsize)
         arr = np.memmap(path, dtype=rec, mode="r", offset=start, shape=(n,))
         out = np.empty((n, 3), dtype=np.float64)
-        for k, axis in enumerate("xyz"):
-            out[:, k] = arr[axis]
+        with np.errstate(invalid="ignore"):  # NaN placeholders are dropped and counted later
+            for k, axis in enumerate("xyz"):
+                out[:, k] = arr[axis]
         del arr
         return out, meta
     if data == "binary_compressed":
@@ -123,10 +127,10 @@ def _read_compressed(path: Path, start: int, n: int, fields, dtypes, counts, max
     name, size = path.name, path.stat().st_size
     with open(path, "rb") as fh:
         fh.seek(start)
-        sizes = np.frombuffer(fh.read(8), dtype="<u4")
-        if len(sizes) < 2:
+        sizes = fh.read(8)
+        if len(sizes) < 8:
             raise CorruptFileError(f"{name}: the compressed PCD block is missing.")
-        comp, raw = int(sizes[0]), int(sizes[1])
+        comp, raw = struct.unpack("<II", sizes)
         if comp > size - start - 8:
             raise CorruptFileError(f"{name}: the compressed PCD block's compressed size field says {comp:,} bytes, "
                                    f"but the file has {max(size - start - 8, 0):,} after the header: it is truncated.")
@@ -180,6 +184,8 @@ def lzf_decompress(data: bytes, out_size: int, *, name: str = "file") -> bytes:
             ip += 1
             if ctrl < 32:
                 length = ctrl + 1
+                if ip + length > n_in or op + length > out_size:
+                    raise ValueError(f"a literal run of {length} bytes at input byte {ip} runs past the end")
                 out[op : op + length] = data[ip : ip + length]
                 ip += length
                 op += length
@@ -192,8 +198,8 @@ def lzf_decompress(data: bytes, out_size: int, *, name: str = "file") -> bytes:
                 ref -= data[ip]
                 ip += 1
                 length += 2
-                if ref < 0:
-                    raise ValueError("back-reference before the start")
+                if ref < 0 or op + length > out_size:
+                    raise ValueError(f"a back-reference at input byte {ip} points outside the output")
                 if ref + length <= op:
                     out[op : op + length] = out[ref : ref + length]
                 else:  # overlapping copy: repeat the pattern byte by byte

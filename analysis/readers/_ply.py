@@ -52,7 +52,7 @@ def _parse_header(fh, name: str):
                 raise CorruptFileError(f"{name}: unknown PLY format line {line.strip()!r}.")
             fmt = words[1]
         elif key == "element":
-            if len(words) != 3 or not words[2].isdigit() or len(words[2]) > _MAX_COUNT_DIGITS:
+            if len(words) != 3 or not (words[2].isascii() and words[2].isdigit()) or len(words[2]) > _MAX_COUNT_DIGITS:
                 raise CorruptFileError(f"{name}: malformed PLY element line {line.strip()[:80]!r}.")
             if len(elements) == MAX_ELEMENTS:
                 raise CorruptFileError(f"{name}: the PLY header declares more than {MAX_ELEMENTS} elements.")

@@ -10,7 +10,11 @@ paths:
       summary: Submit
       description: 'Upload a cloud and queue its analysis. The upload is streamed to disk, size-limited,
 
-        hashed and its format sniffed; the job exists (durably) before this answers 202.'
+        hashed and its format sniffed; the job exists (durably) before this answers 202.
+
+        429 when the key has its uploads in flight or its active jobs already; 507 when the
+
+        server''s disk is nearly full.'
       operationId: submit_v1_jobs_post
       security:
       - HTTPBearer: []
@@ -23,46 +27,81 @@ paths:
                 $ref: '#/components/schemas/JobOut'
         '400':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Bad Request
         '401':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Unauthorized
         '404':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Not Found
+        '422':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Unprocessable Entity
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Too Many Requests
         '413':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Request Entity Too Large
         '415':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Unsupported Media Type
-        '422':
+        '507':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
-          description: Unprocessable Entity
+          description: Insufficient Storage
       requestBody:
         required: true
         content:
@@ -127,46 +166,54 @@ paths:
                 $ref: '#/components/schemas/JobList'
         '400':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Bad Request
         '401':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Unauthorized
         '404':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Not Found
-        '413':
-          content:
-            application/problem+json: {}
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemOut'
-          description: Request Entity Too Large
-        '415':
-          content:
-            application/problem+json: {}
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemOut'
-          description: Unsupported Media Type
         '422':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Unprocessable Entity
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Too Many Requests
   /v1/jobs/{job_id}:
     get:
       summary: Get Job
@@ -189,46 +236,54 @@ paths:
                 $ref: '#/components/schemas/JobOut'
         '400':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Bad Request
         '401':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Unauthorized
         '404':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Not Found
-        '413':
-          content:
-            application/problem+json: {}
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemOut'
-          description: Request Entity Too Large
-        '415':
-          content:
-            application/problem+json: {}
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemOut'
-          description: Unsupported Media Type
         '422':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Unprocessable Entity
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Too Many Requests
     delete:
       summary: Delete Job
       description: Cancel the job (stopping its worker) and delete it with its files.
@@ -247,46 +302,54 @@ paths:
           description: Successful Response
         '400':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Bad Request
         '401':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Unauthorized
         '404':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Not Found
-        '413':
-          content:
-            application/problem+json: {}
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemOut'
-          description: Request Entity Too Large
-        '415':
-          content:
-            application/problem+json: {}
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemOut'
-          description: Unsupported Media Type
         '422':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Unprocessable Entity
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Too Many Requests
   /v1/jobs/{job_id}/events:
     get:
       summary: Events
@@ -310,46 +373,54 @@ paths:
             text/event-stream: {}
         '400':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Bad Request
         '401':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Unauthorized
         '404':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Not Found
-        '413':
-          content:
-            application/problem+json: {}
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemOut'
-          description: Request Entity Too Large
-        '415':
-          content:
-            application/problem+json: {}
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemOut'
-          description: Unsupported Media Type
         '422':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Unprocessable Entity
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Too Many Requests
   /v1/jobs/{job_id}/artifacts:
     get:
       summary: Artifacts
@@ -372,50 +443,60 @@ paths:
                 $ref: '#/components/schemas/ArtifactList'
         '400':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Bad Request
         '401':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Unauthorized
         '404':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Not Found
-        '413':
-          content:
-            application/problem+json: {}
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemOut'
-          description: Request Entity Too Large
-        '415':
-          content:
-            application/problem+json: {}
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemOut'
-          description: Unsupported Media Type
         '422':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Unprocessable Entity
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Too Many Requests
   /v1/jobs/{job_id}/artifacts/{name}:
     get:
       summary: Artifact
-      description: One artifact; ETag (If-None-Match gives 304) and Range requests supported.
+      description: 'One artifact: ETag and If-None-Match (weak comparison, ``*``: 304), Range (206; an
+
+        invalid range is ignored, an unsatisfiable one is 416), cacheable (immutable).'
       operationId: artifact_v1_jobs__job_id__artifacts__name__get
       security:
       - HTTPBearer: []
@@ -441,52 +522,67 @@ paths:
             application/octet-stream: {}
         '400':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Bad Request
         '401':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Unauthorized
         '404':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Not Found
-        '413':
-          content:
-            application/problem+json: {}
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemOut'
-          description: Request Entity Too Large
-        '415':
-          content:
-            application/problem+json: {}
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemOut'
-          description: Unsupported Media Type
         '422':
           content:
-            application/problem+json: {}
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Unprocessable Entity
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Too Many Requests
+        '416':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Requested Range Not Satisfiable
         '206':
           description: Partial Content
         '304':
           description: Not Modified
-        '416':
-          description: Range Not Satisfiable
   /v1/jobs/{job_id}/viewer:
     get:
       summary: Job Viewer
@@ -510,16 +606,56 @@ paths:
             text/html:
               schema:
                 type: string
+        '400':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            text/html:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Bad Request
         '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            text/html:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
           description: Unauthorized
         '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            text/html:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
           description: Not Found
         '422':
-          description: Validation Error
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/HTTPValidationError'
+                $ref: '#/components/schemas/ProblemOut'
+            text/html:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Unprocessable Entity
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            text/html:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Too Many Requests
   /v1/health:
     get:
       summary: Health
@@ -547,13 +683,18 @@ paths:
         '503':
           description: Service Unavailable
           content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
             application/json:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
   /metrics:
     get:
       summary: Metrics
-      description: 'Prometheus text: jobs by status, queue depth, job durations.'
+      description: 'Prometheus text: jobs by status, queue depth, job durations (a key is needed unless
+
+        HBIM_PUBLIC_METRICS is set).'
       operationId: metrics_metrics_get
       responses:
         '200':
@@ -562,6 +703,26 @@ paths:
             text/plain:
               schema:
                 type: string
+        '401':
+          description: Unauthorized
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            text/plain:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+        '429':
+          description: Too Many Requests
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            text/plain:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+      security:
+      - HTTPBearer: []
 components:
   schemas:
     ArtifactList:
@@ -596,15 +757,6 @@ components:
       - media_type
       - url
       title: ArtifactOut
-    HTTPValidationError:
-      properties:
-        detail:
-          items:
-            $ref: '#/components/schemas/ValidationError'
-          type: array
-          title: Detail
-      type: object
-      title: HTTPValidationError
     JobError:
       properties:
         code:
@@ -704,6 +856,12 @@ components:
             type: string
           type: array
           title: Artifacts
+        peak_rss_mb:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Peak Rss Mb
+          description: peak resident memory of the last run's analysis process (MB)
       type: object
       required:
       - id
@@ -748,32 +906,6 @@ components:
       - detail
       - code
       title: ProblemOut
-    ValidationError:
-      properties:
-        loc:
-          items:
-            anyOf:
-            - type: string
-            - type: integer
-          type: array
-          title: Location
-        msg:
-          type: string
-          title: Message
-        type:
-          type: string
-          title: Error Type
-        input:
-          title: Input
-        ctx:
-          type: object
-          title: Context
-      type: object
-      required:
-      - loc
-      - msg
-      - type
-      title: ValidationError
   securitySchemes:
     HTTPBearer:
       type: http

@@ -26,6 +26,7 @@ app.conf.update(
     broker_transport_options={"visibility_timeout": _settings.JOB_TIMEOUT_S + 600},
     broker_connection_retry_on_startup=True,
     task_ignore_result=True,
+    task_default_queue=_settings.CELERY_QUEUE,
     task_soft_time_limit=_settings.JOB_TIMEOUT_S + 30,
     task_time_limit=_settings.JOB_TIMEOUT_S + 60,
 )

@@ -1,8 +1,14 @@
 """The work of one job, as a worker process (local pool or Celery) runs it: no HTTP here.
 
-It receives a job id and the settings, claims the job in the store, renews its lease from a
-heartbeat thread (which also notices a cancellation), runs the analysis and the exports into
-a temporary folder that becomes the artifacts folder only on success, and records the end.
+A worker claims a job (a lease of one generation), then forks the analysis into a child
+process and stays the lease holder: it renews the lease every ``LEASE_S/3`` from its own
+loop (the child's CPU-bound, GIL-holding code cannot starve it), relays the child's progress,
+enforces the job timeout and notices a cancellation, and writes the result. The child reads
+the cloud, analyses it and writes the exports into ``jobs/<id>/<generation>/`` under an
+address space cap (``JOB_MEMORY_MB``), and reports back through a pipe; it never touches the
+store. Every write the worker makes names its lease generation, so a worker that was frozen
+while another took the job over writes nothing (the store fences it) and removes only its
+own generation's folder.
 """
 
 from __future__ import annotations
@@ -11,23 +17,34 @@ import logging
 import os
 import shutil
 import socket
-import threading
 import time
 import traceback
+from dataclasses import dataclass
 from pathlib import Path
 
+from analysis.errors import HBIMError
+from analysis.params import AnalysisParams, parse_bounds
+from service.ifc_export import ExportOptions
+from service.proc import Child, cap_address_space, status_kb
 from service.settings import Settings
-from service.store import Job, Store
+from service.store import Job, Lease, Store
 
 logger = logging.getLogger(__name__)
-
-
-class Cancelled(Exception):
-    """The job was cancelled or deleted while it ran."""
+# The lease holder wakes at least this often (progress relay, cancellation, timeout).
+TICK_S = 0.25
+# Progress is reported to the store at most this often by the child (it is relayed at the
+# next heartbeat anyway).
+PROGRESS_EVERY_S = 0.2
 
 
 def artifacts_dir(settings: Settings, job_id: str) -> Path:
+    """The job's folder: one subfolder per run (lease generation), the live one is the
+    generation the store records."""
     return settings.DATA_DIR / "jobs" / job_id
+
+
+def run_dir(settings: Settings, job_id: str, gen: int) -> Path:
+    return artifacts_dir(settings, job_id) / str(gen)
 
 
 def upload_dir(settings: Settings, job_id: str) -> Path:
@@ -38,33 +55,9 @@ def worker_name(tag: str = "") -> str:
     return f"{socket.gethostname()}:{os.getpid()}{':' + tag if tag else ''}"
 
 
-class _Heartbeat(threading.Thread):
-    def __init__(self, store_url: str, job: Job, worker: str, lease_s: float):
-        super().__init__(daemon=True)
-        self.store = Store(store_url)
-        self.job, self.worker, self.lease_s = job, worker, lease_s
-        self.progress, self.stage = 0.0, "starting"
-        self.cancelled = threading.Event()
-        self.stop = threading.Event()
-
-    def run(self) -> None:
-        while not self.stop.wait(self.lease_s / 3):
-            try:
-                status = self.store.heartbeat(self.job.id, self.worker, self.lease_s, self.progress, self.stage)
-            except Exception:  # a transient database error: the next beat retries
-                logger.exception("heartbeat failed")
-                continue
-            if status != "running":
-                self.cancelled.set()
-                return
-
-
 def options_from(p: dict):
     """AnalysisParams and ExportOptions from one parameter dict, the vocabulary shared by the
     API's ``params``, the stored job and the CLI. Raises ParameterError."""
-    from analysis.params import AnalysisParams, parse_bounds
-    from service.ifc_export import ExportOptions
-
     ap = AnalysisParams(
         n_sides=p.get("n_sides", 8), segment_bounds=parse_bounds(p.get("segment_bounds", "auto")),
         cardinal_shift=p.get("cardinal_shift", 0), reference_radius=p.get("reference_radius"),
@@ -76,60 +69,154 @@ def options_from(p: dict):
     return ap, eo
 
 
-def execute(settings: Settings, store: Store, job: Job, worker: str) -> None:
-    """Run a job this worker has claimed, to its end (succeeded, failed or cancelled)."""
-    from analysis.errors import HBIMError
-    from analysis.pipeline import analyze
+@dataclass
+class Outcome:
+    """How a run ended, as the lease holder saw it."""
+
+    kind: str  # "result" (the child reported), "died", "timeout", "cancelled", "lost"
+    result: dict | None = None
+    peak_rss_mb: float | None = None
+    signal: str | None = None
+
+
+# --- the child: the analysis itself --------------------------------------------------------
+def analyse(settings: Settings, job: Job, folder: Path, send) -> None:
+    """Read, analyse, export into ``folder``; report progress and the result with ``send``.
+    Runs in the forked child, under the job's address space cap."""
+    from analysis.pipeline import analyze  # the heavy modules are imported by the worker at start
     from analysis.readers import read_cloud
     from service.export import export_all
 
-    hb = _Heartbeat(settings.database_url, job, worker, settings.LEASE_S)
-    hb.start()
-    final = artifacts_dir(settings, job.id)
-    tmp = final.with_name(final.name + f".tmp-{os.getpid()}")
-    started = time.monotonic()
+    cap_address_space(settings.JOB_MEMORY_MB)
+    last = [0.0]
 
     def progress(stage: str, frac: float) -> None:
-        hb.stage, hb.progress = stage, round(0.05 + 0.85 * frac, 3)
-        if hb.cancelled.is_set():
-            raise Cancelled()
-        if time.monotonic() - started > settings.JOB_TIMEOUT_S:
-            raise TimeoutError()
+        if time.monotonic() - last[0] >= PROGRESS_EVERY_S:
+            last[0] = time.monotonic()
+            send({"stage": stage, "progress": round(0.05 + 0.85 * frac, 3)})
 
+    result: dict
     try:
         params, opts = options_from(job.params)
-        hb.stage, hb.progress = "read", 0.01
-        cloud = read_cloud(job.input_path)
-        progress("read", 0.0)
+        send({"stage": "read", "progress": 0.01})
+        cloud = read_cloud(job.input_path, max_points=settings.MAX_POINTS)
         report = analyze(cloud, params, progress=progress)
-        hb.stage, hb.progress = "export", 0.92
-        shutil.rmtree(tmp, ignore_errors=True)
-        paths = export_all(report, tmp, opts, points=cloud.points)
-        if hb.cancelled.is_set():
-            raise Cancelled()
-        shutil.rmtree(final, ignore_errors=True)
-        os.replace(tmp, final)
-        names = sorted(p.name for p in paths.values())
-        if not store.finish(job.id, worker, "succeeded", artifacts=names):
-            shutil.rmtree(final, ignore_errors=True)  # cancelled or deleted meanwhile
-    except Cancelled:
-        shutil.rmtree(tmp, ignore_errors=True)
+        send({"stage": "export", "progress": 0.92})
+        paths = export_all(report, folder, opts, points=cloud.points)
+        result = {"status": "succeeded", "artifacts": sorted(p.name for p in paths.values())}
     except HBIMError as exc:
-        store.finish(job.id, worker, "failed", error_code=exc.code, error_message=exc.message)
-    except TimeoutError:
-        store.finish(job.id, worker, "failed", error_code="timeout",
-                     error_message=f"the analysis ran longer than the job timeout ({settings.JOB_TIMEOUT_S} s); "
-                                   "raise voxel_size or give segment_bounds to make it faster")
+        result = {"status": "failed", "code": exc.code, "message": exc.message}
     except MemoryError:
-        store.finish(job.id, worker, "failed", error_code="out_of_memory",
-                     error_message="the cloud does not fit in a worker's memory: raise voxel_size or split the cloud")
+        result = {"status": "failed", "code": "out_of_memory", "message": _oom_message(settings)}
     except Exception as exc:  # a bug: say so, keep the trace in the log
         logger.error("job %s: internal error\n%s", job.id, traceback.format_exc())
-        store.finish(job.id, worker, "failed", error_code="internal_error",
-                     error_message=f"internal error ({type(exc).__name__}); the job's log has the details")
-    finally:
-        hb.stop.set()
-        shutil.rmtree(tmp, ignore_errors=True)
+        result = {"status": "failed", "code": "internal_error",
+                  "message": f"internal error ({type(exc).__name__}); the job's log has the details"}
+    result["peak_rss_mb"] = round((status_kb("VmHWM") or 0) / 1024, 1)
+    send({"result": result})
+
+
+def _oom_message(settings: Settings) -> str:
+    return (f"the analysis needed more memory than one job may use (HBIM_JOB_MEMORY_MB = {settings.JOB_MEMORY_MB}): "
+            "raise voxel_size, split the cloud, or give jobs more memory")
+
+
+# --- the lease holder ----------------------------------------------------------------------
+def execute(settings: Settings, store: Store, job: Job, worker: str) -> None:
+    """Run a job this worker has claimed, to its end (succeeded, failed or cancelled), or
+    until it loses the lease."""
+    lease = Lease(job.id, worker, job.lease_gen)
+    folder = run_dir(settings, job.id, lease.gen)
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    child = Child(lambda send: analyse(settings, job, folder, send))
+    try:
+        outcome = _hold(settings, store, lease, child)
+    except BaseException:
+        child.kill()
+        shutil.rmtree(folder, ignore_errors=True)
+        raise
+    _record(settings, store, lease, outcome, folder)
+
+
+def _hold(settings: Settings, store: Store, lease: Lease, child: Child) -> Outcome:
+    """Hold the lease while the child works: relay progress, renew, watch for the end."""
+    started = time.monotonic()
+    beat_every = settings.LEASE_S / 3
+    next_beat = started + beat_every
+    stage, progress, result = "read", 0.01, None
+    while True:
+        for msg in child.poll(min(TICK_S, beat_every)):
+            if "result" in msg:
+                result = msg["result"]
+            else:
+                stage, progress = msg.get("stage", stage), msg.get("progress", progress)
+        if child.eof:
+            child.wait()
+            kind = "result" if result is not None else "died"
+            peak = (result or {}).get("peak_rss_mb") or child.maxrss_mb
+            return Outcome(kind, result, peak, child.signal_name())
+        now = time.monotonic()
+        if now - started > settings.JOB_TIMEOUT_S:
+            child.kill()
+            return Outcome("timeout", peak_rss_mb=child.maxrss_mb)
+        if now >= next_beat:
+            next_beat = now + beat_every
+            status = _beat(store, lease, settings.LEASE_S, progress, stage)
+            if status is None or status == "cancelled":
+                child.kill()
+                return Outcome("lost" if status is None else "cancelled", peak_rss_mb=child.maxrss_mb)
+
+
+def _beat(store: Store, lease: Lease, lease_s: float, progress: float, stage: str) -> str | None:
+    try:
+        status = store.heartbeat(lease, lease_s, progress, stage)
+    except Exception:  # a transient database error: the next beat retries
+        logger.exception("job %s: heartbeat failed", lease.job_id)
+        return "running"
+    if status is None:
+        logger.warning("job %s: heartbeat fenced: lease generation %d is no longer live (another worker holds the "
+                       "job, or it was requeued or deleted); stopping this run, nothing written", lease.job_id, lease.gen)
+    return status
+
+
+def _record(settings: Settings, store: Store, lease: Lease, outcome: Outcome, folder: Path) -> None:
+    """Write the end of the run (fenced by the lease generation); remove the run's folder
+    unless it holds the live result."""
+    kept = False
+    if outcome.kind == "result":
+        r = outcome.result
+        ok = r["status"] == "succeeded"
+        written = store.finish(lease, r["status"], error_code=r.get("code"), error_message=r.get("message"),
+                               artifacts=r.get("artifacts") if ok else None, peak_rss_mb=outcome.peak_rss_mb)
+        kept = ok and written
+        if not written:
+            logger.warning("job %s: result fenced: lease generation %d is no longer live; the %s result was not "
+                           "written", lease.job_id, lease.gen, r["status"])
+    elif outcome.kind == "timeout":
+        store.finish(lease, "failed", error_code="timeout", peak_rss_mb=outcome.peak_rss_mb,
+                     error_message=f"the analysis ran longer than the job timeout ({settings.JOB_TIMEOUT_S} s); "
+                                   "raise voxel_size or give segment_bounds to make it faster")
+    elif outcome.kind == "died":
+        logger.warning("job %s: the analysis process died (%s); the lease is given up for a retry",
+                       lease.job_id, outcome.signal or "no report")
+        store.release(lease, outcome.peak_rss_mb)
+    if not kept:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def warm_up() -> None:
+    """Import what every analysis needs once, in the worker, so that each forked child
+    starts with it loaded (and shares its pages): the pipeline, the LAS/E57 libraries and
+    the exporters' (ifcopenshell, ifctester, pxr). open3d (compressed PCD only) is left to
+    the child that needs it."""
+    import analysis.pipeline  # noqa: F401 - heavy modules, imported for the children
+    import ifcopenshell.api  # noqa: F401
+    import laspy  # noqa: F401
+    import pxr.Usd  # noqa: F401
+    import pye57  # noqa: F401
+    import service.export  # noqa: F401
+    from ifctester import ids  # noqa: F401
 
 
 def run_job(job_id: str, settings: Settings | None = None) -> str:

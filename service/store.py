@@ -5,6 +5,13 @@ atomically and holds a lease it renews while it works (heartbeat); a job whose l
 (its worker was killed or ran out of memory) goes back to the queue until MAX_ATTEMPTS runs,
 then fails with a reason. Nothing is lost: the row is written, with its upload on disk,
 before the API answers 202.
+
+Fencing: every claim gives the run a new lease generation (``lease_gen``), and every write a
+worker makes (heartbeat, progress, result) names the generation it holds. A worker that was
+frozen (SIGSTOP, a suspended VM) while its lease expired and another worker took the job
+finds its generation stale: its writes change nothing, and it learns it lost the job. The
+artifacts of a run live in a folder named after its generation, so a stale run cannot touch
+the files of the live one either.
 """
 
 from __future__ import annotations
@@ -37,6 +44,8 @@ CREATE TABLE IF NOT EXISTS jobs (
     attempts INTEGER NOT NULL DEFAULT 0,
     worker TEXT,
     lease_until DOUBLE PRECISION,
+    lease_gen INTEGER NOT NULL DEFAULT 0,
+    peak_rss_mb DOUBLE PRECISION,
     error_code TEXT,
     error_message TEXT,
     artifacts TEXT NOT NULL DEFAULT '[]',
@@ -48,6 +57,18 @@ CREATE TABLE IF NOT EXISTS jobs (
 """
 _INDEX = "CREATE INDEX IF NOT EXISTS jobs_status_created ON jobs (status, created_at)"
 _INDEX2 = "CREATE INDEX IF NOT EXISTS jobs_owner_created ON jobs (owner, created_at)"
+# Columns added after the first release: (name, definition) for ALTER TABLE on an old store.
+_ADDED = (("lease_gen", "INTEGER NOT NULL DEFAULT 0"), ("peak_rss_mb", "DOUBLE PRECISION"))
+ACTIVE = ("queued", "running")
+
+
+@dataclass(frozen=True)
+class Lease:
+    """What a worker holds while it runs a job: the right to write it, for one generation."""
+
+    job_id: str
+    worker: str
+    gen: int
 
 
 @dataclass
@@ -66,6 +87,8 @@ class Job:
     attempts: int = 0
     worker: str | None = None
     lease_until: float | None = None
+    lease_gen: int = 0
+    peak_rss_mb: float | None = None
     error_code: str | None = None
     error_message: str | None = None
     artifacts: list = field(default_factory=list)
@@ -80,6 +103,10 @@ class Job:
         d["params"] = json.loads(d["params"])
         d["artifacts"] = json.loads(d["artifacts"])
         return cls(**d)
+
+    @property
+    def lease(self) -> Lease:
+        return Lease(self.id, self.worker or "", self.lease_gen)
 
 
 def new_id() -> str:
@@ -97,6 +124,11 @@ class Store:
             cur.execute(_SCHEMA)
             cur.execute(_INDEX)
             cur.execute(_INDEX2)
+            cur.execute("SELECT * FROM jobs WHERE 1 = 0")
+            have = cur.columns()
+            for name, definition in _ADDED:
+                if name not in have:
+                    cur.execute(f"ALTER TABLE jobs ADD COLUMN {name} {definition}")
 
     # --- connections ------------------------------------------------------------------------
     def _connect(self):
@@ -152,16 +184,35 @@ class Store:
             self._local.conn = None
 
     # --- jobs -----------------------------------------------------------------------------
-    def create(self, job: Job) -> Job:
+    def create(self, job: Job, max_active: int | None = None) -> Job | None:
+        """Store a new job; None (and nothing stored) when its owner already has
+        ``max_active`` queued or running jobs. Exact on SQLite (one writer at a time); on
+        PostgreSQL concurrent uploads of one key can each see the other's job uncommitted,
+        so the cap may be passed by the uploads in flight (themselves capped per key)."""
         now = time.time()
         job.created_at = job.updated_at = now
         d = asdict(job)
         d["params"] = json.dumps(job.params)
         d["artifacts"] = json.dumps(job.artifacts)
         cols = ", ".join(d)
-        with self._tx() as cur:
-            cur.execute(f"INSERT INTO jobs ({cols}) VALUES ({', '.join('?' for _ in d)})", tuple(d.values()))
+        try:
+            with self._tx() as cur:
+                cur.execute(f"INSERT INTO jobs ({cols}) VALUES ({', '.join('?' for _ in d)})", tuple(d.values()))
+                if max_active is not None and self._active(cur, job.owner) > max_active:
+                    raise _Full()
+        except _Full:
+            return None
         return job
+
+    def active(self, owner: str) -> int:
+        """The owner's queued and running jobs."""
+        with self._tx() as cur:
+            return self._active(cur, owner)
+
+    @staticmethod
+    def _active(cur, owner: str) -> int:
+        cur.execute("SELECT COUNT(*) AS n FROM jobs WHERE owner = ? AND status IN ('queued', 'running')", (owner,))
+        return int(cur.fetchone()["n"])
 
     def get(self, job_id: str, owner: str | None = None) -> Job | None:
         with self._tx() as cur:
@@ -198,8 +249,9 @@ class Store:
             if row is None:
                 return None
             cur.execute(
-                "UPDATE jobs SET status = 'running', worker = ?, lease_until = ?, attempts = attempts + 1, "
-                "started_at = ?, updated_at = ?, stage = 'starting', progress = 0 WHERE id = ? AND status = 'queued'",
+                "UPDATE jobs SET status = 'running', worker = ?, lease_until = ?, lease_gen = lease_gen + 1, "
+                "attempts = attempts + 1, started_at = ?, updated_at = ?, stage = 'starting', progress = 0 "
+                "WHERE id = ? AND status = 'queued'",
                 (worker, now + lease_s, now, now, row["id"]),
             )
             if cur.rowcount != 1:
@@ -207,10 +259,11 @@ class Store:
             cur.execute("SELECT * FROM jobs WHERE id = ?", (row["id"],))
             return Job.from_row(cur.fetchone())
 
-    def heartbeat(self, job_id: str, worker: str, lease_s: float, progress: float | None = None,
+    def heartbeat(self, lease: Lease, lease_s: float, progress: float | None = None,
                   stage: str | None = None) -> str | None:
         """Renew the lease (and record progress); returns the job's status, so a worker learns
-        of a cancellation, or None when the job is no longer this worker's."""
+        of a cancellation, or None when the lease is lost (another generation holds the job,
+        or it was requeued or deleted): the caller must stop and write nothing more."""
         now = time.time()
         with self._tx() as cur:
             sets, args = ["lease_until = ?", "updated_at = ?"], [now + lease_s, now]
@@ -220,30 +273,35 @@ class Store:
             if stage is not None:
                 sets.append("stage = ?")
                 args.append(stage)
-            cur.execute(f"UPDATE jobs SET {', '.join(sets)} WHERE id = ? AND worker = ? AND status = 'running'",
-                        (*args, job_id, worker))
-            cur.execute("SELECT status, worker FROM jobs WHERE id = ?", (job_id,))
+            cur.execute(f"UPDATE jobs SET {', '.join(sets)} WHERE id = ? AND lease_gen = ? AND status = 'running'",
+                        (*args, lease.job_id, lease.gen))
+            cur.execute("SELECT status, lease_gen FROM jobs WHERE id = ?", (lease.job_id,))
             row = cur.fetchone()
-        if row is None or row["worker"] != worker:
+        if row is None or row["lease_gen"] != lease.gen or row["status"] not in ("running", "cancelled"):
             return None
         return row["status"]
 
-    def finish(self, job_id: str, worker: str | None, status: str, *, error_code: str | None = None,
-               error_message: str | None = None, artifacts: list | None = None) -> bool:
-        """Record the end of a run (only the worker holding the job, or anyone when None)."""
+    def finish(self, lease: Lease, status: str, *, error_code: str | None = None, error_message: str | None = None,
+               artifacts: list | None = None, peak_rss_mb: float | None = None) -> bool:
+        """Record the end of a run; only the holder of the live lease generation can."""
         assert status in FINAL
         now = time.time()
         with self._tx() as cur:
-            cond, args = "id = ? AND status = 'running'", [job_id]
-            if worker is not None:
-                cond += " AND worker = ?"
-                args.append(worker)
             cur.execute(
-                f"UPDATE jobs SET status = ?, error_code = ?, error_message = ?, artifacts = ?, finished_at = ?, "
-                f"updated_at = ?, lease_until = NULL, progress = CASE WHEN ? = 'succeeded' THEN 1 ELSE progress END, "
-                f"stage = ? WHERE {cond}",
-                (status, error_code, error_message, json.dumps(artifacts or []), now, now, status, status, *args),
+                "UPDATE jobs SET status = ?, error_code = ?, error_message = ?, artifacts = ?, finished_at = ?, "
+                "updated_at = ?, lease_until = NULL, progress = CASE WHEN ? = 'succeeded' THEN 1 ELSE progress END, "
+                "stage = ?, peak_rss_mb = ? WHERE id = ? AND lease_gen = ? AND status = 'running'",
+                (status, error_code, error_message, json.dumps(artifacts or []), now, now, status, status, peak_rss_mb,
+                 lease.job_id, lease.gen),
             )
+            return cur.rowcount == 1
+
+    def release(self, lease: Lease, peak_rss_mb: float | None = None) -> bool:
+        """Give a run up (its analysis process died): its lease expires now and a new
+        generation fences the holder out; the reaper requeues or fails the job."""
+        with self._tx() as cur:
+            cur.execute("UPDATE jobs SET lease_until = 0, lease_gen = lease_gen + 1, peak_rss_mb = ? "
+                        "WHERE id = ? AND lease_gen = ? AND status = 'running'", (peak_rss_mb, lease.job_id, lease.gen))
             return cur.rowcount == 1
 
     def cancel(self, job_id: str, owner: str) -> Job | None:
@@ -271,12 +329,14 @@ class Store:
             for r in rows:
                 if r["attempts"] < max_attempts:
                     cur.execute("UPDATE jobs SET status = 'queued', worker = NULL, lease_until = NULL, stage = 'requeued', "
-                                "progress = 0, updated_at = ? WHERE id = ? AND status = 'running'", (now, r["id"]))
+                                "lease_gen = lease_gen + 1, progress = 0, updated_at = ? WHERE id = ? AND status = 'running'",
+                                (now, r["id"]))
                     requeued.append(r["id"])
                 else:
                     cur.execute(
                         "UPDATE jobs SET status = 'failed', error_code = 'worker_lost', error_message = ?, finished_at = ?, "
-                        "updated_at = ?, lease_until = NULL, stage = 'failed' WHERE id = ? AND status = 'running'",
+                        "updated_at = ?, lease_until = NULL, lease_gen = lease_gen + 1, stage = 'failed' "
+                        "WHERE id = ? AND status = 'running'",
                         (f"the worker stopped (killed or out of memory) in each of {r['attempts']} attempts; the cloud "
                          "may be too large for a worker's memory: raise voxel_size or split the cloud", now, now, r["id"]),
                     )
@@ -284,9 +344,18 @@ class Store:
         return requeued, failed
 
     def expire_running(self, job_id: str) -> None:
-        """Make a running job's lease expire now (its worker was stopped on purpose)."""
+        """Make a running job's lease expire now, whoever holds it (its worker was stopped
+        on purpose, or a restarted server takes over): the new generation fences the old
+        holder out, and the reaper requeues or fails the job."""
         with self._tx() as cur:
-            cur.execute("UPDATE jobs SET lease_until = 0 WHERE id = ? AND status = 'running'", (job_id,))
+            cur.execute("UPDATE jobs SET lease_until = 0, lease_gen = lease_gen + 1 WHERE id = ? AND status = 'running'",
+                        (job_id,))
+
+    def files_of(self) -> dict[str, tuple[str, int]]:
+        """id -> (status, lease generation) of every job: which artifact folder is live."""
+        with self._tx() as cur:
+            cur.execute("SELECT id, status, lease_gen FROM jobs")
+            return {r["id"]: (r["status"], int(r["lease_gen"])) for r in cur.fetchall()}
 
     def running(self) -> list[Job]:
         with self._tx() as cur:
@@ -303,6 +372,10 @@ class Store:
         with self._tx() as cur:
             cur.execute("SELECT finished_at - started_at AS d FROM jobs WHERE status = 'succeeded' AND started_at IS NOT NULL")
             return [float(r["d"]) for r in cur.fetchall()]
+
+
+class _Full(Exception):
+    """Raised inside a transaction to roll a job's insertion back (its owner is at the cap)."""
 
 
 class _Cursor:
@@ -326,3 +399,7 @@ class _Cursor:
     @property
     def rowcount(self) -> int:
         return self.cur.rowcount
+
+    def columns(self) -> set[str]:
+        """The column names of the last SELECT."""
+        return {d[0] for d in self.cur.description or ()}

@@ -1,13 +1,37 @@
-"""Streaming multipart upload straight to its final file: bounded memory, size limit,
-sha256 on the fly, fsync before the job exists."""
+"""Streaming multipart upload: complete or rejected, bounded in memory and in work.
+
+The 'file' part is streamed to ``input.part`` beside its final name, hashed on the way, in
+batches written from a thread (the event loop only parses); the 'params' part is kept in
+memory, capped. The body must end with its closing boundary and agree with its
+Content-Length; then the file is fsynced, renamed to ``input`` and its folder fsynced, all
+before the job exists. Anything else raises UploadError, and the caller removes the folder.
+"""
 
 from __future__ import annotations
 
+import asyncio
+import errno
 import hashlib
 import os
+import shutil
 from pathlib import Path
 
+from python_multipart.exceptions import MultipartParseError
 from python_multipart.multipart import MultipartParser, parse_options_header
+from starlette.requests import ClientDisconnect
+
+# The form is 'file' and 'params'; nothing else is read.
+FIELDS = ("file", "params")
+# Non-file parts: at most this many, each at most this long (params is a small JSON object).
+MAX_FORM_FIELDS = 4
+MAX_FIELD_BYTES = 64 * 1024
+# Multipart framing and the params part ride on top of the file's own limit.
+BODY_SLACK = 1024 * 1024
+# File bytes gathered before one write (and hash update) in a worker thread.
+WRITE_BATCH = 1024 * 1024
+# Free disk space is checked again after this many bytes (other uploads fill it too).
+DISK_CHECK_EVERY = 64 * 1024 * 1024
+MB = 1024 * 1024
 
 
 class UploadError(Exception):
@@ -16,23 +40,33 @@ class UploadError(Exception):
         self.status, self.code, self.message = status, code, message
 
 
+def check_disk(folder: Path, need: int, min_free: int) -> None:
+    """507 when writing ``need`` more bytes would leave less than ``min_free`` free."""
+    free = shutil.disk_usage(folder).free
+    if free - need < min_free:
+        raise UploadError(507, "insufficient_storage",
+                          f"the server's disk is nearly full ({free // MB} MB free, {min_free // MB} MB kept free): "
+                          "try again later or upload a smaller file")
+
+
 class _Parts:
     """Receives the parser's callbacks: the 'file' part goes to ``dest``, 'params' to memory."""
 
-    MAX_FIELD = 64 * 1024
-
     def __init__(self, dest: Path, max_bytes: int):
-        self.dest, self.max_bytes = dest, max_bytes
+        self.dest, self.part = dest, dest.with_name(dest.name + ".part")
+        self.max_bytes = max_bytes
         self.fields: dict[str, str] = {}
         self.filename: str | None = None
         self.size = 0
         self.sha = hashlib.sha256()
+        self.ended = False
+        self.pending = bytearray()
         self._fh = None
-        self._hdr_name = b""
-        self._hdr_value = b""
+        self._hdr_name, self._hdr_value = b"", b""
         self._headers: dict[bytes, bytes] = {}
         self._name: str | None = None
         self._buf = bytearray()
+        self._n_fields = 0
 
     def on_part_begin(self):
         self._headers, self._name, self._buf = {}, None, bytearray()
@@ -50,62 +84,120 @@ class _Parts:
     def on_headers_finished(self):
         _, opts = parse_options_header(self._headers.get(b"content-disposition", b""))
         name = opts.get(b"name", b"").decode("utf-8", "replace")
+        if name not in FIELDS:
+            raise UploadError(400, "bad_request", f"unexpected form field {name[:40]!r}: send 'file' and 'params' only")
         self._name = name
         if name == "file":
             if self._fh is not None:
                 raise UploadError(400, "bad_request", "send one 'file' part only")
             self.filename = opts.get(b"filename", b"upload").decode("utf-8", "replace")
-            self._fh = open(self.dest, "wb")
+            self._fh = open(self.part, "wb")
+            return
+        self._n_fields += 1
+        if self._n_fields > MAX_FORM_FIELDS or name in self.fields:
+            raise UploadError(400, "bad_request", f"send one {name!r} part only")
 
     def on_part_data(self, data, start, end):
-        chunk = data[start:end]
         if self._name == "file":
-            self.size += len(chunk)
+            self.size += end - start
             if self.size > self.max_bytes:
-                raise UploadError(413, "too_large", f"the upload exceeds the limit of {self.max_bytes // (1024 * 1024)} MB")
-            self.sha.update(chunk)
-            self._fh.write(chunk)
+                raise UploadError(413, "too_large", f"the upload exceeds the limit of {self.max_bytes // MB} MB")
+            self.pending += data[start:end]
         else:
-            self._buf += chunk
-            if len(self._buf) > self.MAX_FIELD:
+            self._buf += data[start:end]
+            if len(self._buf) > MAX_FIELD_BYTES:
                 raise UploadError(400, "bad_request", f"form field {self._name!r} is longer than 64 KiB")
 
     def on_part_end(self):
-        if self._name == "file" and self._fh is not None:
-            self._fh.flush()
-            os.fsync(self._fh.fileno())
-            self._fh.close()
-        elif self._name:
+        if self._name and self._name != "file":
             self.fields[self._name] = self._buf.decode("utf-8", "replace")
+
+    def on_end(self):
+        self.ended = True
+
+    def write_pending(self) -> None:
+        """Write and hash the gathered file bytes (in a worker thread)."""
+        if self.pending:
+            data, self.pending = bytes(self.pending), bytearray()
+            self.sha.update(data)
+            self._fh.write(data)
+
+    def commit(self) -> None:
+        """The rest of the file, fsync, rename into place, fsync the folder (a thread)."""
+        self.write_pending()
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+        self._fh.close()
+        os.replace(self.part, self.dest)
+        fd = os.open(self.dest.parent, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
 
     def close(self):
         if self._fh is not None and not self._fh.closed:
             self._fh.close()
 
 
-async def receive(request, dest: Path, max_bytes: int) -> _Parts:
+def _declared_length(request, max_bytes: int) -> int | None:
+    length = request.headers.get("content-length")
+    if length is None:
+        return None
+    if not (length.isascii() and length.isdigit()) or len(length) > 19:
+        raise UploadError(400, "bad_request", f"Content-Length {length[:40]!r} is not a byte count")
+    if int(length) > max_bytes + BODY_SLACK:
+        raise UploadError(413, "too_large", f"the upload exceeds the limit of {max_bytes // MB} MB")
+    return int(length)
+
+
+async def receive(request, dest: Path, max_bytes: int, min_free: int = 0) -> _Parts:
     """Parse the request body as multipart/form-data, streaming; raises UploadError."""
     ctype, opts = parse_options_header(request.headers.get("content-type", ""))
     if ctype != b"multipart/form-data" or b"boundary" not in opts:
         raise UploadError(415, "unsupported_media_type", "send multipart/form-data with a 'file' part and a 'params' part")
-    length = request.headers.get("content-length")
-    if length and length.isdigit() and int(length) > max_bytes + 1024 * 1024:
-        raise UploadError(413, "too_large", f"the upload exceeds the limit of {max_bytes // (1024 * 1024)} MB")
+    declared = _declared_length(request, max_bytes)
+    await asyncio.to_thread(check_disk, dest.parent, declared or 0, min_free)
     parts = _Parts(dest, max_bytes)
     cb = {k: getattr(parts, k) for k in ("on_part_begin", "on_part_data", "on_part_end", "on_header_field",
-                                         "on_header_value", "on_header_end", "on_headers_finished")}
+                                         "on_header_value", "on_header_end", "on_headers_finished", "on_end")}
     parser = MultipartParser(opts[b"boundary"], cb)
     try:
-        async for chunk in request.stream():
-            parser.write(chunk)
-        parser.finalize()
-    except UploadError:
-        parts.close()
-        raise
-    except Exception as exc:
-        parts.close()
+        await _stream(request, parser, parts, max_bytes, declared, min_free)
+        if not parts.ended:
+            raise UploadError(400, "incomplete_upload", "the multipart body ends before its closing boundary: the upload "
+                                                        "was cut short; send it again")
+        if parts.filename is None:
+            raise UploadError(400, "bad_request", "the form has no 'file' part (the point cloud)")
+        await asyncio.to_thread(parts.commit)
+    except ClientDisconnect as exc:
+        raise UploadError(400, "incomplete_upload", "the client went away before the upload ended") from exc
+    except MultipartParseError as exc:
         raise UploadError(400, "bad_request", f"the multipart body is malformed ({exc})") from exc
-    parts.close()
-    if parts.filename is None:
-        raise UploadError(400, "bad_request", "the form has no 'file' part (the point cloud)")
+    except OSError as exc:
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+            raise UploadError(507, "insufficient_storage", "the server's disk is full: try again later") from exc
+        raise
+    finally:
+        parts.close()
     return parts
+
+
+async def _stream(request, parser, parts: _Parts, max_bytes: int, declared: int | None, min_free: int) -> None:
+    """Feed the body to the parser; file bytes are written from a thread in batches."""
+    total, checked = 0, 0
+    async for chunk in request.stream():
+        total += len(chunk)
+        if total > max_bytes + BODY_SLACK or (declared is not None and total > declared):
+            if declared is not None and total > declared:
+                raise UploadError(400, "bad_request", f"the body is longer than its Content-Length ({declared} bytes)")
+            raise UploadError(413, "too_large", f"the upload exceeds the limit of {max_bytes // MB} MB")
+        parser.write(chunk)
+        if len(parts.pending) >= WRITE_BATCH:
+            await asyncio.to_thread(parts.write_pending)
+        if parts.size - checked >= DISK_CHECK_EVERY:
+            checked = parts.size
+            await asyncio.to_thread(check_disk, parts.dest.parent, 0, min_free)
+    parser.finalize()
+    if declared is not None and total != declared:
+        raise UploadError(400, "incomplete_upload", f"the body has {total} bytes, its Content-Length says {declared}")

@@ -78,24 +78,24 @@ def viewer_router() -> APIRouter:
     """``GET /v1/jobs/{id}/viewer``: the job's model.ifc in the viewer page (same auth as the
     job's other routes); app.py mounts it. (No ``from __future__ import annotations`` in this
     module: FastAPI reads the route's dependency annotations, imported here, as objects.)"""
-    from service.app import Owner, Problem, St
-    from service.jobs import artifacts_dir
+    from service.app import ERRORS, Owner, Problem, St
+    from service.jobs import run_dir
 
     router = APIRouter()
 
     @router.get("/v1/jobs/{job_id}/viewer", response_class=HTMLResponse,
-                responses={200: {"content": {"text/html": {}}}, 401: {"description": "Unauthorized"},
-                           404: {"description": "Not Found"}})
+                responses={**ERRORS, 200: {"content": {"text/html": {}}}})
     def job_viewer(job_id: str, who: Owner, st: St, request: Request) -> HTMLResponse:
         """The job's model.ifc in an offline web IFC viewer (walls coloured by a chosen property,
         a click shows an element's properties and sigmas). 404 until the job has a model."""
         job = st.get(job_id, who) if len(job_id) == 32 and job_id.isalnum() else None
         if job is None:
             raise Problem(404, "not_found", f"no job {job_id}")
-        path = artifacts_dir(request.app.state.settings, job_id) / "model.ifc"
-        if "model.ifc" not in job.artifacts or not path.is_file():
+        path = run_dir(request.app.state.settings, job_id, job.lease_gen) / "model.ifc"
+        if job.status != "succeeded" or "model.ifc" not in job.artifacts or not path.is_file():
             raise Problem(404, "not_found", f"job {job_id} has no model.ifc to show (the job is {job.status})")
         pset = (job.params or {}).get("pset_name") or "Pset_HBIMSymmetry"
-        return HTMLResponse(viewer_html(path.read_bytes(), pset, f"HBIM Symmetry: {job.filename}"))
+        return HTMLResponse(viewer_html(path.read_bytes(), pset, f"HBIM Symmetry: {job.filename}"),
+                            headers={"Content-Security-Policy": CSP})
 
     return router

@@ -107,6 +107,12 @@ class CeleryWorker:
         self._fh.close()
 
 
+def celery_env() -> dict:
+    """Broker settings of one test session: its own queue on a Redis database of its own, so
+    test sessions running at once (other worktrees) never take each other's tasks."""
+    return {"HBIM_BROKER_URL": "redis://127.0.0.1:6379/13", "HBIM_CELERY_QUEUE": f"hbim-test-{uuid.uuid4().hex[:12]}"}
+
+
 def postgres_database() -> tuple[str, callable]:
     """A fresh database on the machine's PostgreSQL, and its dropper."""
     import psycopg

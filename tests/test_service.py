@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from analysis import synthetic as sy
-from service_helpers import CeleryWorker, Server, postgres_database, submit, wait
+from service_helpers import CeleryWorker, Server, celery_env, postgres_database, submit, wait
 
 PARAMS = {"n_sides": 6, "segment_bounds": [120.0, 126.0, 131.0], "sensor": "ALS"}
 
@@ -31,14 +31,9 @@ def server(request, tmp_path_factory):
     cleanup = []
     env = {}
     if request.param == "celery":
-        import redis
-
-        r = redis.Redis(host="127.0.0.1", port=6379, db=14)
-        r.flushdb()
         url, drop = postgres_database()
         cleanup.append(drop)
-        env = {"HBIM_QUEUE": "celery", "HBIM_DATABASE_URL": url, "HBIM_BROKER_URL": "redis://127.0.0.1:6379/14",
-               "HBIM_DATA_DIR": str(data)}
+        env = {"HBIM_QUEUE": "celery", "HBIM_DATABASE_URL": url, **celery_env(), "HBIM_DATA_DIR": str(data)}
     srv = Server(data, env).start()
     worker = None
     if request.param == "celery":

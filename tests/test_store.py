@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from service.store import Job, Store, new_id
+from service.store import Job, Lease, Store, new_id
 from service_helpers import postgres_database
 
 
@@ -60,22 +60,77 @@ def test_lease_expiry_requeues_then_fails_with_a_reason(store):
 
 def test_heartbeat_keeps_the_lease_and_reports_cancellation(store):
     job = store.create(_job())
-    store.claim("w", 0.2)
+    lease = store.claim("w", 0.2).lease
     for _ in range(3):
         time.sleep(0.1)
-        assert store.heartbeat(job.id, "w", 0.2, progress=0.5, stage="axis") == "running"
+        assert store.heartbeat(lease, 0.2, progress=0.5, stage="axis") == "running"
         assert store.reap(3) == ([], [])
     assert store.get(job.id).stage == "axis"
     store.cancel(job.id, "alice")
-    assert store.heartbeat(job.id, "w", 0.2) == "cancelled"
-    assert store.finish(job.id, "w", "succeeded") is False  # a cancelled job stays cancelled
+    assert store.heartbeat(lease, 0.2) == "cancelled"
+    assert store.finish(lease, "succeeded") is False  # a cancelled job stays cancelled
 
 
 def test_only_the_holder_finishes_and_owners_are_separate(store):
     job = store.create(_job())
-    store.claim("w1", 30)
-    assert store.finish(job.id, "w2", "succeeded") is False
-    assert store.finish(job.id, "w1", "succeeded", artifacts=["report.json"]) is True
+    lease = store.claim("w1", 30).lease
+    assert store.finish(Lease(job.id, "w2", lease.gen + 1), "succeeded") is False
+    assert store.finish(lease, "succeeded", artifacts=["report.json"]) is True
     assert store.get(job.id, "bob") is None and store.get(job.id, "alice").artifacts == ["report.json"]
     assert store.list("bob", 10, 0) == ([], 0)
     assert store.delete(job.id, "alice") and store.get(job.id) is None
+
+
+def test_a_stale_lease_generation_writes_nothing(store):
+    """Fencing: worker A's lease expires (it was frozen), B claims the job; A's heartbeat,
+    progress and result change nothing, and A learns it lost the job."""
+    job = store.create(_job())
+    stale = store.claim("A", 0.05).lease
+    time.sleep(0.1)
+    assert store.reap(3) == ([job.id], [])
+    live = store.claim("B", 30).lease
+    assert live.gen > stale.gen
+    assert store.heartbeat(stale, 30, progress=0.9, stage="export") is None
+    assert store.finish(stale, "succeeded", artifacts=["report.json"]) is False
+    assert store.release(stale) is False
+    j = store.get(job.id)
+    assert (j.status, j.worker, j.stage, j.progress, j.artifacts) == ("running", "B", "starting", 0, [])
+    assert store.heartbeat(live, 30, progress=0.5) == "running"
+    assert store.finish(live, "failed", error_code="x", error_message="y") is True
+
+
+def test_release_and_expiry_fence_the_holder(store):
+    job = store.create(_job())
+    lease = store.claim("A", 30).lease
+    assert store.release(lease) is True  # its analysis died: the lease is given up
+    assert store.heartbeat(lease, 30) is None
+    assert store.reap(3) == ([job.id], [])
+    lease = store.claim("A", 30).lease
+    store.expire_running(job.id)  # a restarted server takes the job back
+    assert store.finish(lease, "succeeded") is False
+
+
+def test_active_jobs_cap_per_owner(store):
+    for _ in range(2):
+        assert store.create(_job(), max_active=2) is not None
+    assert store.create(_job(), max_active=2) is None
+    assert store.active("alice") == 2 and store.create(_job("bob"), max_active=2) is not None
+    assert store.list("alice", 10, 0)[1] == 2  # the refused job left nothing
+
+
+def test_an_old_store_gains_the_new_columns(tmp_path):
+    import sqlite3
+
+    path = tmp_path / "old.db"
+    conn = sqlite3.connect(path)
+    conn.execute("CREATE TABLE jobs (id TEXT PRIMARY KEY, owner TEXT NOT NULL, status TEXT NOT NULL, progress "
+                 "DOUBLE PRECISION NOT NULL DEFAULT 0, stage TEXT, params TEXT NOT NULL, filename TEXT NOT NULL, "
+                 "input_path TEXT NOT NULL, input_size BIGINT NOT NULL, input_sha256 TEXT NOT NULL, input_format TEXT "
+                 "NOT NULL, attempts INTEGER NOT NULL DEFAULT 0, worker TEXT, lease_until DOUBLE PRECISION, error_code "
+                 "TEXT, error_message TEXT, artifacts TEXT NOT NULL DEFAULT '[]', created_at DOUBLE PRECISION NOT NULL, "
+                 "started_at DOUBLE PRECISION, finished_at DOUBLE PRECISION, updated_at DOUBLE PRECISION NOT NULL)")
+    conn.commit()
+    conn.close()
+    st = Store(f"sqlite:///{path}")
+    job = st.create(_job())
+    assert st.claim("w", 30).lease_gen == 1 and st.get(job.id).peak_rss_mb is None

@@ -1,0 +1,253 @@
+"""The API's edge: what every request meets before (and after) a route.
+
+- ``load_json``: a JSON parser with limits (size, nesting depth, digits of an integer,
+  magnitude of a number; NaN and Infinity refused), so no client JSON can cost more than its
+  bytes or reach a route as a value the analysis cannot use.
+- ``EdgeMiddleware`` (pure ASGI): in open mode (no API keys) only loopback Host names and
+  loopback or allowed Origins are served (no DNS rebinding, no cross-site form posts);
+  security headers on every response (nosniff, a deny-all CSP unless the route sets its own,
+  no-store unless the route sets its caching).
+- ``RateLimiter`` and ``Slots``: per-key request rate (token bucket) and uploads in flight.
+- ``etag_matches`` and ``parse_range``: If-None-Match and Range as RFC 9110 reads them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from urllib.parse import urlsplit
+
+from service.settings import LOOPBACK_HOSTS, Settings, is_loopback
+
+# params is a small object: a few keys, a list of heights. 16 levels is generous; Python's
+# parser recurses per level, so the depth is checked before parsing.
+MAX_JSON_DEPTH = 16
+MAX_JSON_BYTES = 64 * 1024
+# A 64-bit integer has 19 digits; longer ones are refused before int() sees them.
+MAX_INT_DIGITS = 19
+# Beyond 1e15 a float64 has no millimetre left (its spacing is 0.125 at 1e15): no parameter
+# of a tower (metres, degrees, counts) is that large.
+MAX_JSON_MAGNITUDE = 1e15
+# Headers every response carries.
+SECURITY_HEADERS = [(b"x-content-type-options", b"nosniff"), (b"referrer-policy", b"no-referrer"),
+                    (b"x-frame-options", b"DENY")]
+DENY_ALL_CSP = b"default-src 'none'; frame-ancestors 'none'; base-uri 'none'; form-action 'none'"
+
+
+class JSONLimitError(ValueError):
+    """The JSON text breaks a limit or is not JSON; the message says which and where."""
+
+
+def _depth(text: str) -> int:
+    """The deepest nesting of arrays and objects in ``text`` (strings skipped); linear."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for ch in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth -= 1
+    return deepest
+
+
+def _constant(name: str):
+    raise JSONLimitError(f"{name} is not a number JSON allows; send a finite number")
+
+
+def _integer(text: str) -> int:
+    if len(text.lstrip("-")) > MAX_INT_DIGITS:
+        raise JSONLimitError(f"an integer of {len(text.lstrip('-'))} digits; at most {MAX_INT_DIGITS} are accepted")
+    value = int(text)
+    if abs(value) > MAX_JSON_MAGNITUDE:
+        raise JSONLimitError(f"the number {value} is larger than {MAX_JSON_MAGNITUDE:g}")
+    return value
+
+
+def _float(text: str) -> float:
+    if len(text) > 64:
+        raise JSONLimitError("a number written with more than 64 characters")
+    value = float(text)
+    if not math.isfinite(value) or abs(value) > MAX_JSON_MAGNITUDE:
+        raise JSONLimitError(f"the number {text} is larger than {MAX_JSON_MAGNITUDE:g}")
+    return value
+
+
+def load_json(text: str):
+    """Parse ``text`` as JSON within the limits above; raises JSONLimitError."""
+    if len(text) > MAX_JSON_BYTES:
+        raise JSONLimitError(f"the JSON is longer than {MAX_JSON_BYTES // 1024} KiB")
+    depth = _depth(text)
+    if depth > MAX_JSON_DEPTH:
+        raise JSONLimitError(f"the JSON nests {depth} levels deep; at most {MAX_JSON_DEPTH} are accepted")
+    try:
+        return json.loads(text, parse_constant=_constant, parse_int=_integer, parse_float=_float)
+    except JSONLimitError:
+        raise
+    except (ValueError, RecursionError) as exc:
+        raise JSONLimitError(f"not valid JSON: {exc}") from exc
+
+
+# --- rate and concurrency ------------------------------------------------------------------
+class RateLimiter:
+    """A token bucket per key: ``per_minute`` requests a minute, bursts of a tenth of it."""
+
+    def __init__(self, per_minute: int):
+        self.rate = per_minute / 60.0
+        self.burst = max(1.0, per_minute / 10.0)
+        self.buckets: dict[str, tuple[float, float]] = {}
+        self.lock = threading.Lock()
+
+    def retry_after(self, key: str) -> int | None:
+        """Take a token for ``key``; None if there was one, else seconds until there is."""
+        if self.rate <= 0:
+            return None
+        now = time.monotonic()
+        with self.lock:
+            tokens, since = self.buckets.get(key, (self.burst, now))
+            tokens = min(self.burst, tokens + (now - since) * self.rate)
+            if tokens >= 1.0:
+                self.buckets[key] = (tokens - 1.0, now)
+                return None
+            self.buckets[key] = (tokens, now)
+        return max(1, math.ceil((1.0 - tokens) / self.rate))
+
+
+class Slots:
+    """At most ``limit`` concurrent holders per key (uploads in flight)."""
+
+    def __init__(self, limit: int):
+        self.limit = limit
+        self.held: dict[str, int] = {}
+        self.lock = threading.Lock()
+
+    def take(self, key: str) -> bool:
+        with self.lock:
+            if self.held.get(key, 0) >= self.limit:
+                return False
+            self.held[key] = self.held.get(key, 0) + 1
+            return True
+
+    def give(self, key: str) -> None:
+        with self.lock:
+            self.held[key] -= 1
+            if not self.held[key]:
+                del self.held[key]
+
+
+# --- conditional and range requests (RFC 9110 sections 13.1.2 and 14) ----------------------
+def _entity_tags(header: str) -> list[str] | None:
+    """The opaque tags of an If-None-Match list (weakness dropped); None for ``*``."""
+    if header.strip() == "*":
+        return None
+    tags, rest = [], header
+    while rest.strip(" \t,"):
+        rest = rest.lstrip(" \t,")
+        if rest.startswith("W/"):
+            rest = rest[2:]
+        if not rest.startswith('"'):
+            break  # not an entity tag: the rest of the list is ignored
+        end = rest.find('"', 1)
+        if end < 0:
+            break
+        tags.append(rest[: end + 1])
+        rest = rest[end + 1 :]
+    return tags
+
+
+def etag_matches(if_none_match: str, etag: str) -> bool:
+    """If-None-Match by weak comparison: ``*`` matches any current representation."""
+    tags = _entity_tags(if_none_match)
+    opaque = etag[2:] if etag.startswith("W/") else etag
+    return tags is None or opaque in tags
+
+
+def parse_range(header: str, size: int) -> list[tuple[int, int]] | str | None:
+    """A Range header against a representation of ``size`` bytes: a list of inclusive
+    (first, last) byte ranges to serve; ``"unsatisfiable"`` (416); or None to ignore it and
+    serve the whole representation (an invalid or non-bytes range, RFC 9110 14.2)."""
+    unit, sep, spec = header.partition("=")
+    if not sep or unit.strip().lower() != "bytes" or len(spec) > 1024:
+        return None
+    ranges = []
+    for part in spec.split(","):
+        first, dash, last = part.strip().partition("-")
+        if not dash or not (first.isdigit() or not first) or not (last.isdigit() or not last) or not (first or last):
+            return None
+        if first and last and int(last) < int(first):
+            return None
+        if not first:  # a suffix: the last N bytes
+            n = int(last)
+            if n:
+                ranges.append((max(size - n, 0), size - 1))
+        elif int(first) < size:
+            ranges.append((int(first), min(int(last), size - 1) if last else size - 1))
+    return ranges or "unsatisfiable"
+
+
+# --- the ASGI middleware -------------------------------------------------------------------
+def _host_of(value: str) -> str:
+    """``host`` of ``host[:port]`` (IPv6 in brackets kept)."""
+    if value.startswith("["):
+        return value[: value.find("]") + 1] if "]" in value else value
+    return value.rsplit(":", 1)[0] if value.count(":") == 1 else value
+
+
+class EdgeMiddleware:
+    """Open-mode Host/Origin checks and security headers, around the whole app."""
+
+    def __init__(self, app, settings: Settings, refuse):
+        self.app, self.settings, self.refuse = app, settings, refuse
+        self.allowed_origins = set(settings.cors_origins)
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        if self.settings.open_mode:
+            why = self._open_mode_refusal(scope)
+            if why:
+                return await self.refuse(why)(scope, receive, send)
+
+        async def send_with_headers(message):
+            if message["type"] == "http.response.start":
+                headers = list(message.get("headers", []))
+                names = {k.lower() for k, _ in headers}
+                headers += [h for h in SECURITY_HEADERS if h[0] not in names]
+                if b"content-security-policy" not in names:
+                    headers.append((b"content-security-policy", DENY_ALL_CSP))
+                if b"cache-control" not in names:
+                    headers.append((b"cache-control", b"no-store"))
+                message = {**message, "headers": headers}
+            await send(message)
+
+        await self.app(scope, receive, send_with_headers)
+
+    def _open_mode_refusal(self, scope) -> str | None:
+        headers = {k.lower(): v for k, v in scope.get("headers", [])}
+        host = _host_of(headers.get(b"host", b"").decode("latin-1").strip().lower())
+        if host not in LOOPBACK_HOSTS:
+            return (f"this service runs without API keys and answers only Host: {', '.join(LOOPBACK_HOSTS)} "
+                    f"(got {host[:60]!r}); set HBIM_API_KEYS to serve other names")
+        server = scope.get("server")
+        if server and not is_loopback(str(server[0])):
+            return "this service runs without API keys, so only on a loopback address; set HBIM_API_KEYS"
+        origin = headers.get(b"origin")
+        if origin is not None:
+            text = origin.decode("latin-1").strip()
+            origin_host = (urlsplit(text).hostname or "").lower()
+            bracketed = f"[{origin_host}]" if ":" in origin_host else origin_host
+            if text.rstrip("/") not in self.allowed_origins and bracketed not in LOOPBACK_HOSTS:
+                return (f"requests from the web page at {text[:80]!r} are refused: this service runs without API keys; "
+                        "list the page's origin in HBIM_CORS_ORIGINS")
+        return None

@@ -44,7 +44,10 @@ def artifacts_dir(settings: Settings, job_id: str) -> Path:
 
 
 def run_dir(settings: Settings, job_id: str, gen: int) -> Path:
-    return artifacts_dir(settings, job_id) / str(gen)
+    """One run's artifacts. Generation 0 is a job finished before runs had generations: its
+    files are in the job's folder itself (every run since has a generation of 1 or more)."""
+    folder = artifacts_dir(settings, job_id)
+    return folder / str(gen) if gen else folder
 
 
 def upload_dir(settings: Settings, job_id: str) -> Path:
@@ -151,7 +154,7 @@ def _hold(settings: Settings, store: Store, lease: Lease, child: Child) -> Outco
                 result = msg["result"]
             else:
                 stage, progress = msg.get("stage", stage), msg.get("progress", progress)
-        if child.eof:
+        if child.eof or result is not None:  # the result is the child's last word
             child.wait()
             kind = "result" if result is not None else "died"
             peak = (result or {}).get("peak_rss_mb") or child.maxrss_mb

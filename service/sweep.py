@@ -50,6 +50,8 @@ def _stale(settings: Settings, store: Store) -> list[Path]:
                 out.append(p)
                 continue
             status, gen = jobs[p.name]
+            if gen == 0 and status == "succeeded":
+                continue  # finished before runs had generations: its files are the folder itself
             live = str(gen) if status in ("running", "succeeded") else None
             out += [run for run in p.iterdir() if run.name != live]
     return out

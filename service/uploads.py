@@ -20,10 +20,9 @@ from python_multipart.exceptions import MultipartParseError
 from python_multipart.multipart import MultipartParser, parse_options_header
 from starlette.requests import ClientDisconnect
 
-# The form is 'file' and 'params'; nothing else is read.
+# The form is one 'file' and at most one 'params'; any other part is refused.
 FIELDS = ("file", "params")
-# Non-file parts: at most this many, each at most this long (params is a small JSON object).
-MAX_FORM_FIELDS = 4
+# params is a small JSON object.
 MAX_FIELD_BYTES = 64 * 1024
 # Multipart framing and the params part ride on top of the file's own limit.
 BODY_SLACK = 1024 * 1024
@@ -66,7 +65,6 @@ class _Parts:
         self._headers: dict[bytes, bytes] = {}
         self._name: str | None = None
         self._buf = bytearray()
-        self._n_fields = 0
 
     def on_part_begin(self):
         self._headers, self._name, self._buf = {}, None, bytearray()
@@ -93,8 +91,7 @@ class _Parts:
             self.filename = opts.get(b"filename", b"upload").decode("utf-8", "replace")
             self._fh = open(self.part, "wb")
             return
-        self._n_fields += 1
-        if self._n_fields > MAX_FORM_FIELDS or name in self.fields:
+        if name in self.fields:
             raise UploadError(400, "bad_request", f"send one {name!r} part only")
 
     def on_part_data(self, data, start, end):

@@ -131,7 +131,8 @@ class LocalPool:
         # now, and the new lease generation fences them out should one still write.
         host = socket.gethostname()
         for job in store.running():
-            if (job.worker or "").split(":")[0] == host:
+            pid = _pid_of(job.worker)
+            if (job.worker or "").split(":")[0] == host and not (pid and Path(f"/proc/{pid}").exists()):
                 store.expire_running(job.id)
         store.reap(self.settings.MAX_ATTEMPTS)
         for slot in range(self.settings.worker_count):

@@ -30,6 +30,15 @@ def test_committed_openapi_equals_the_generated_one():
         "openapi.yaml is stale: regenerate with `.venv/bin/python -m service.openapi > openapi.yaml`")
 
 
+def test_openapi_documents_the_limits():
+    doc = yaml.safe_load((ROOT / "openapi.yaml").read_text())
+    submit = doc["paths"]["/v1/jobs"]["post"]["responses"]
+    assert {"413", "415", "429", "507"} <= set(submit) and "Retry-After" in submit["429"]["headers"]
+    assert all("429" in op["responses"] for path, ops in doc["paths"].items() if path.startswith("/v1/jobs")
+               for op in ops.values())
+    assert "416" in doc["paths"]["/v1/jobs/{job_id}/artifacts/{name}"]["get"]["responses"]
+
+
 @schema.parametrize()
 @settings(max_examples=30, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 def test_schemathesis_finds_no_failure(case):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import struct
 
 import numpy as np
@@ -248,3 +249,124 @@ def test_compressed_pcd_fast_path_equals_reference_decoder(real_clouds, name):
     assert fast is not None
     assert np.array_equal(np.isnan(fast), np.isnan(ref))
     assert np.array_equal(fast[np.isfinite(fast)], ref[np.isfinite(ref)])
+
+
+# --- hostile files (issue 9): refused in bounded time and memory, the lying field named ----
+def _peak_mb_of(fn) -> tuple[float, BaseException | None]:
+    """Run ``fn``; (growth of this process's VmHWM in MB, its exception)."""
+    from pathlib import Path as _P
+
+    def field(name):
+        return int(next(l for l in _P("/proc/self/status").read_text().splitlines() if l.startswith(name)).split()[1])
+
+    _P("/proc/self/clear_refs").write_text("5")  # VmHWM := VmRSS
+    rest = field("VmRSS:")
+    try:
+        fn()
+        err = None
+    except BaseException as exc:  # returned to the caller
+        err = exc
+    return (field("VmHWM:") - rest) / 1024, err
+
+
+@pytest.mark.parametrize("tokens", [24, 34, 200])
+def test_backtracking_text_is_linear(tmp_path, tokens):
+    import time
+
+    import hostile_files as hf
+
+    path = hf.backtracking_text(tmp_path, tokens)
+    t0 = time.perf_counter()
+    with pytest.raises(UnsupportedFormatError):
+        read_cloud(path)
+    assert time.perf_counter() - t0 < 0.05
+
+
+@pytest.mark.parametrize("make,error,words", [
+    ("long_line", CorruptFileError, r"line 1 is 54 MB long; a point row has 3 to 30 numbers"),
+    ("wide_csv", CorruptFileError, r"line 1 is 2\.0 MB long; a point row has 3 to 30 numbers"),
+    ("lying_pcd", CorruptFileError, r"compressed size field says 600,000,000 bytes"),
+    ("laz_claiming", CorruptFileError, r"number_of_point_records says 4,000,000,000 points"),
+    ("las14_claiming", CorruptFileError, r"number_of_point_records \(64-bit, LAS 1\.4\) says 4,611,686,018,427,387,904"),
+])
+def test_hostile_files_fail_at_once_with_the_field_named(tmp_path, make, error, words):
+    import time
+
+    import hostile_files as hf
+
+    path = getattr(hf, make)(tmp_path)
+    t0 = time.perf_counter()
+    mb, err = _peak_mb_of(lambda: read_cloud(path))
+    assert isinstance(err, error) and re.search(words, err.message), err
+    assert time.perf_counter() - t0 < 1.0 and mb < 64, (mb, time.perf_counter() - t0)
+
+
+def test_point_cap_is_refused_before_allocation(tmp_path, pts):
+    from analysis.errors import TooManyPointsError
+
+    path = write_cloud(pts, tmp_path / "c.las")
+    with pytest.raises(TooManyPointsError, match="more than the 999 one analysis takes"):
+        read_cloud(path, max_points=999)
+    text = tmp_path / "c.xyz"
+    text.write_text("1 2 3\n" * 1000)
+    with pytest.raises(TooManyPointsError, match="more than 999 points"):
+        read_cloud(text, max_points=999)
+
+
+def test_text_rows_with_long_lines_later_in_the_file(tmp_path):
+    p = tmp_path / "c.xyz"
+    p.write_bytes(b"1 2 3\n" * 1000 + b"4 5 6 " * 2000 + b"\n" + b"7 8 9\n")
+    with pytest.raises(CorruptFileError, match="line 1001 is 12 KiB long"):
+        read_cloud(p)
+
+
+def test_text_blocks_equal_one_parse(tmp_path):
+    """Block boundaries (small blocks here) change nothing: comments, blank lines, CRLF."""
+    from analysis.readers._ascii import parse_numeric_lines
+
+    rng = np.random.default_rng(3)
+    rows = [f"{x:.4f} {y:.4f} {z:.4f}" for x, y, z in rng.uniform(-9, 9, (500, 3))]
+    text = "\r\n".join(rows[:200]) + "\n\n# a comment\n" + "\n".join(rows[200:]) + "\n"
+    p = tmp_path / "c.xyz"
+    p.write_text(text)
+    with open(p, "rb") as fh:
+        small = parse_numeric_lines(fh, None, (0, 1, 2), name="c", block_bytes=97)
+    assert np.array_equal(small, read_cloud(p).points)
+    assert np.allclose(small, [[float(v) for v in r.split()] for r in rows], atol=1e-4)
+
+
+def test_ply_and_pcd_header_limits(tmp_path):
+    p = tmp_path / "h.ply"
+    p.write_bytes(b"ply\nformat ascii 1.0\nelement vertex 1\n" + b"property float a\n" * 2000 + b"end_header\n")
+    with pytest.raises(CorruptFileError, match="more than 1024 properties"):
+        read_cloud(p)
+    p.write_bytes(b"ply\nformat ascii 1.0\nelement vertex " + b"9" * 40 + b"\nend_header\n")
+    with pytest.raises(CorruptFileError, match="malformed PLY element"):
+        read_cloud(p)
+    q = tmp_path / "h.pcd"
+    q.write_bytes(b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH \xb2\nPOINTS 1\nDATA ascii\n1 2 3\n")
+    with pytest.raises(CorruptFileError, match="WIDTH must be whole numbers"):
+        read_cloud(q)
+
+
+def test_e57_lying_record_count_and_dtd(tmp_path):
+    import pye57
+
+    from analysis.readers import _e57
+
+    path = tmp_path / "s.e57"
+    e57 = pye57.E57(str(path), mode="w")
+    xyz = np.random.default_rng(0).uniform(0, 1, (200, 3))
+    e57.write_scan_raw({"cartesianX": xyz[:, 0], "cartesianY": xyz[:, 1], "cartesianZ": xyz[:, 2]})
+    e57.close()
+    data = path.read_bytes()
+    assert len(read_cloud(path).points) == 200
+    # the same length, and the same place relative to the page checksums: less indentation
+    lying = data.replace(b'recordCount="200">\n        <', b'recordCount="900000000">\n  <', 1)
+    assert lying != data and len(lying) == len(data)
+    path.write_bytes(lying)
+    with pytest.raises(CorruptFileError, match="recordCount of scan 0 says 900,000,000 points"):
+        _e57.check_scans(path, 10**9)
+    path.write_bytes(data.replace(b'<?xml version="1.0" encoding="UTF-8"?>', b'<!DOCTYPE e [<!ENTITY a "x">]>'.ljust(38)))
+    with pytest.raises(CorruptFileError, match="DTD"):
+        read_cloud(path)

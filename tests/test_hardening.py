@@ -255,19 +255,21 @@ def test_memory_bomb_is_out_of_memory_for_that_job_alone(tmp_path, tower):
 # --- 2. workers cannot outlive or double-run -----------------------------------------------
 def test_kill_9_of_the_server_leaves_no_worker_and_a_restart_retries(tmp_path, slow_tower):
     s = Server(tmp_path / "k9", {"HBIM_WORKERS": "2"}).start()
-    with s.client() as c:
-        job = submit(c, slow_tower, SLOW_PARAMS).json()
-    workers = worker_pids(s, expect=2)
-    _wait_until(lambda: any(children(w) for w in workers), 60)
-    analysis = [p for w in workers for p in children(w)]
-    os.kill(s.proc.pid, signal.SIGKILL)  # the server alone, not its process group
-    s.proc.wait()
-    end = time.time() + 5
-    while time.time() < end and any(alive(p) for p in workers + analysis):
-        time.sleep(0.05)
-    left = [p for p in workers + analysis if alive(p)]
-    assert not left, f"processes outlived the server: {left}"
-    s._fh.close()
+    try:
+        with s.client() as c:
+            job = submit(c, slow_tower, SLOW_PARAMS).json()
+        workers = worker_pids(s, expect=2)
+        _wait_until(lambda: any(children(w) for w in workers), 60)
+        analysis = [p for w in workers for p in children(w)]
+        os.kill(s.proc.pid, signal.SIGKILL)  # the server alone, not its process group
+        s.proc.wait()
+        end = time.time() + 5
+        while time.time() < end and any(alive(p) for p in workers + analysis):
+            time.sleep(0.05)
+        left = [p for p in workers + analysis if alive(p)]
+        assert not left, f"processes outlived the server: {left}"
+    finally:
+        s.stop(signal.SIGKILL)
     s2 = Server(tmp_path / "k9", {"HBIM_WORKERS": "2"})
     s2.port, s2.url = s.port, s.url
     s2.start()
@@ -482,9 +484,11 @@ def test_no_json_gives_a_500(tmp_path):
 def test_start_up_sweep_removes_orphans_and_keeps_live_jobs(tmp_path, tower):
     data = tmp_path / "sweep"
     s = Server(data, {"HBIM_WORKERS": "1"}).start()
-    with s.client() as c:
-        job = wait(c, submit(c, tower, PARAMS).json()["id"])
-    s.stop()
+    try:
+        with s.client() as c:
+            job = wait(c, submit(c, tower, PARAMS).json()["id"])
+    finally:
+        s.stop()
     live, old = job["id"], time.time() - 3600
     planted = {
         "uploads/" + "a" * 32 + "/input.part": True,  # server died mid-upload

@@ -263,10 +263,12 @@ def test_kill_9_of_the_server_leaves_no_worker_and_a_restart_retries(tmp_path, s
         analysis = [p for w in workers for p in children(w)]
         os.kill(s.proc.pid, signal.SIGKILL)  # the server alone, not its process group
         s.proc.wait()
-        end = time.time() + 5
-        while time.time() < end and any(alive(p) for p in workers + analysis):
-            time.sleep(0.05)
+        t0 = time.time()
+        while time.time() < t0 + 5 and any(alive(p) for p in workers + analysis):
+            time.sleep(0.01)
         left = [p for p in workers + analysis if alive(p)]
+        print(f"\nkill -9 of the server: its {len(workers)} workers and {len(analysis)} analysis process(es) gone "
+              f"{(time.time() - t0) * 1000:.0f} ms after it")
         assert not left, f"processes outlived the server: {left}"
     finally:
         s.stop(signal.SIGKILL)

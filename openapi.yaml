@@ -75,6 +75,15 @@ paths:
               schema:
                 type: integer
           description: Too Many Requests
+        '408':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Request Timeout
         '413':
           content:
             application/problem+json:
@@ -353,7 +362,9 @@ paths:
   /v1/jobs/{job_id}/events:
     get:
       summary: Events
-      description: 'The job''s status as server-sent events (event: status), until it ends.'
+      description: 'The job''s status as server-sent events (event: status), until it ends. 429 when the
+
+        key already holds its streams open.'
       operationId: events_v1_jobs__job_id__events_get
       security:
       - HTTPBearer: []

@@ -26,6 +26,7 @@ from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, PlainTextResponse, Response, StreamingResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from starlette.background import BackgroundTask
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.middleware.cors import CORSMiddleware
 from starlette.routing import Match
@@ -58,6 +59,8 @@ ARTIFACT_CACHE = "private, max-age=86400, immutable"
 ACTIVE_RETRY_S = 30
 # Retry-After when a key has its uploads in flight: about one upload.
 UPLOAD_RETRY_S = 5
+# An event stream looks at its job this often.
+EVENTS_EVERY_S = 0.5
 # The celery reaper's period.
 REAPER_S = 2.0
 # The sweep runs at start-up and then at this period.
@@ -172,7 +175,7 @@ def _errors(*statuses: int) -> dict:
 RETRY = {"Retry-After": {"description": "seconds to wait", "schema": {"type": "integer"}}}
 ERRORS = _errors(400, 401, 404, 422, 429)
 ERRORS[429]["headers"] = RETRY
-SUBMIT_ERRORS = {**ERRORS, **_errors(413, 415, 507)}
+SUBMIT_ERRORS = {**ERRORS, **_errors(408, 413, 415, 507)}
 
 
 def validate_params(raw: str | None) -> dict:
@@ -272,6 +275,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.rate = RateLimiter(settings.REQUESTS_PER_MINUTE_PER_KEY)
     app.state.uploads = Slots(settings.MAX_UPLOADS_PER_KEY)
+    app.state.streams = Slots(settings.MAX_EVENT_STREAMS_PER_KEY)
     _handlers(app)
     _job_routes(app, settings)
     _artifact_routes(app, settings)
@@ -388,10 +392,17 @@ def _job_routes(app: FastAPI, settings: Settings) -> None:
 
     @app.get("/v1/jobs/{job_id}/events", responses={**ERRORS, 200: {"content": {"text/event-stream": {}}}})
     async def events(job_id: str, who: Owner, st: St, request: Request):
-        """The job's status as server-sent events (event: status), until it ends."""
+        """The job's status as server-sent events (event: status), until it ends. 429 when the
+        key already holds its streams open."""
         await asyncio.to_thread(the_job, job_id, who, st)
+        if not request.app.state.streams.take(who):
+            raise Problem(429, "too_many_streams", f"this key already has {settings.MAX_EVENT_STREAMS_PER_KEY} event "
+                          "streams open (HBIM_MAX_EVENT_STREAMS_PER_KEY); close one or poll the job",
+                          headers={"Retry-After": str(UPLOAD_RETRY_S)})
+        # the slot goes back when the response ends, by completion or by the client leaving
         return StreamingResponse(_events(st, job_id, who, request), media_type="text/event-stream",
-                                 headers={"Cache-Control": "no-cache"})
+                                 headers={"Cache-Control": "no-cache"},
+                                 background=BackgroundTask(request.app.state.streams.give, who))
 
     @app.delete("/v1/jobs/{job_id}", status_code=204, responses=ERRORS)
     def delete_job(job_id: str, who: Owner, st: St, request: Request) -> Response:
@@ -422,7 +433,8 @@ async def _accept(request: Request, settings: Settings, who: str, st: Store) -> 
     folder.mkdir(parents=True, exist_ok=True)
     dest = folder / "input"
     try:
-        parts = await receive(request, dest, settings.MAX_UPLOAD_MB * 1024 * 1024, settings.MIN_FREE_DISK_MB * 1024 * 1024)
+        parts = await receive(request, dest, settings.MAX_UPLOAD_MB * 1024 * 1024, settings.MIN_FREE_DISK_MB * 1024 * 1024,
+                              settings.UPLOAD_IDLE_S)
         params = validate_params(parts.fields.get("params"))
         try:
             fmt = await asyncio.to_thread(sniff_format, dest)
@@ -458,7 +470,7 @@ async def _events(st: Store, job_id: str, who: str, request: Request):
             last = body
         if job.status in FINAL or await request.is_disconnected():
             return
-        await asyncio.sleep(0.5)
+        await asyncio.sleep(EVENTS_EVERY_S)
 
 
 class _RangedFile(FileResponse):

@@ -30,6 +30,9 @@ MAX_INT_DIGITS = 19
 # Beyond 1e15 a float64 has no millimetre left (its spacing is 0.125 at 1e15): no parameter
 # of a tower (metres, degrees, counts) is that large.
 MAX_JSON_MAGNITUDE = 1e15
+# More ranges than this in one request are ignored (the whole artifact is served): a client
+# that needs more parts can ask again.
+MAX_RANGES = 16
 # Headers every response carries.
 SECURITY_HEADERS = [(b"x-content-type-options", b"nosniff"), (b"referrer-policy", b"no-referrer"),
                     (b"x-frame-options", b"DENY")]
@@ -193,6 +196,8 @@ def parse_range(header: str, size: int) -> list[tuple[int, int]] | str | None:
                 ranges.append((max(size - n, 0), size - 1))
         elif int(first) < size:
             ranges.append((int(first), min(int(last), size - 1) if last else size - 1))
+        if len(ranges) > MAX_RANGES:
+            return None
     return ranges or "unsatisfiable"
 
 

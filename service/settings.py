@@ -52,6 +52,9 @@ class Settings(BaseSettings):
                             "too_many_points before it is loaded")
     MAX_ACTIVE_JOBS_PER_KEY: int = Field(20, ge=1, description="queued + running jobs one key may have (429 beyond)")
     MAX_UPLOADS_PER_KEY: int = Field(8, ge=1, description="uploads one key may stream at once, per API process")
+    MAX_EVENT_STREAMS_PER_KEY: int = Field(8, ge=1, description="/events streams one key may hold open, per API "
+                                           "process (each polls the store twice a second)")
+    UPLOAD_IDLE_S: float = Field(60.0, gt=0, description="an upload that sends nothing for this long is dropped (408)")
     REQUESTS_PER_MINUTE_PER_KEY: int = Field(1200, ge=0, description="requests per key and minute, bursts of a "
                                              "tenth of it (429 beyond); 0 = no limit")
     MIN_FREE_DISK_MB: int = Field(1024, ge=0, description="free space the data dir keeps; an upload that would "

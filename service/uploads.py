@@ -148,8 +148,9 @@ def _declared_length(request, max_bytes: int) -> int | None:
     return int(length)
 
 
-async def receive(request, dest: Path, max_bytes: int, min_free: int = 0) -> _Parts:
-    """Parse the request body as multipart/form-data, streaming; raises UploadError."""
+async def receive(request, dest: Path, max_bytes: int, min_free: int = 0, idle_s: float = 60.0) -> _Parts:
+    """Parse the request body as multipart/form-data, streaming; raises UploadError. A
+    client that sends nothing for ``idle_s`` seconds is dropped (408)."""
     ctype, opts = parse_options_header(request.headers.get("content-type", ""))
     if ctype != b"multipart/form-data" or b"boundary" not in opts:
         raise UploadError(415, "unsupported_media_type", "send multipart/form-data with a 'file' part and a 'params' part")
@@ -160,7 +161,7 @@ async def receive(request, dest: Path, max_bytes: int, min_free: int = 0) -> _Pa
                                          "on_header_value", "on_header_end", "on_headers_finished", "on_end")}
     parser = MultipartParser(opts[b"boundary"], cb)
     try:
-        await _stream(request, parser, parts, max_bytes, declared, min_free)
+        await _stream(request, parser, parts, max_bytes, declared, min_free, idle_s)
         if not parts.ended:
             raise UploadError(400, "incomplete_upload", "the multipart body ends before its closing boundary: the upload "
                                                         "was cut short; send it again")
@@ -180,10 +181,24 @@ async def receive(request, dest: Path, max_bytes: int, min_free: int = 0) -> _Pa
     return parts
 
 
-async def _stream(request, parser, parts: _Parts, max_bytes: int, declared: int | None, min_free: int) -> None:
+async def _chunks(request, idle_s: float):
+    """The body's chunks; UploadError 408 when none comes for ``idle_s`` seconds."""
+    stream = request.stream().__aiter__()
+    while True:
+        try:
+            yield await asyncio.wait_for(stream.__anext__(), idle_s)
+        except StopAsyncIteration:
+            return
+        except asyncio.TimeoutError as exc:
+            raise UploadError(408, "upload_timeout", f"the upload sent nothing for {idle_s:g} s and was dropped; "
+                                                     "send it again") from exc
+
+
+async def _stream(request, parser, parts: _Parts, max_bytes: int, declared: int | None, min_free: int,
+                  idle_s: float) -> None:
     """Feed the body to the parser; file bytes are written from a thread in batches."""
     total, checked = 0, 0
-    async for chunk in request.stream():
+    async for chunk in _chunks(request, idle_s):
         total += len(chunk)
         if total > max_bytes + BODY_SLACK or (declared is not None and total > declared):
             if declared is not None and total > declared:

@@ -689,3 +689,29 @@ def test_nearly_full_disk_is_507_and_leaves_nothing(tmp_path, tower):
         assert nothing_left(s)
     finally:
         s.stop()
+
+
+def test_idle_uploads_and_event_streams_are_bounded(tmp_path, tower):
+    s = Server(tmp_path / "idle", {"HBIM_WORKERS": "1", "HBIM_UPLOAD_IDLE_S": "1",
+                                   "HBIM_MAX_EVENT_STREAMS_PER_KEY": "2"}).start()
+    try:
+        b = "IdLe"
+        body = part(b, "params", b"{}") + part(b, "file", b"1 2 3\n" * 100, "c.xyz") + f"--{b}--\r\n".encode()
+        t0 = time.time()
+        resp = raw_http(s.port, multipart_head(s.port, b, len(body)), body[:150])  # then silence
+        assert resp.startswith(b"HTTP/1.1 408") and b"upload_timeout" in resp, resp[:300]
+        assert time.time() - t0 < 5 and nothing_left(s)
+        with s.client() as c:
+            job = submit(c, tower, PARAMS).json()
+            url = f"{s.url}/v1/jobs/{job['id']}/events"
+            headers = {"Authorization": f"Bearer {KEYS['alice']}"}
+            with httpx.stream("GET", url, headers=headers, timeout=30) as one, \
+                    httpx.stream("GET", url, headers=headers, timeout=30) as two:
+                assert one.status_code == two.status_code == 200
+                third = c.get(f"/v1/jobs/{job['id']}/events")
+                assert third.status_code == 429 and third.json()["code"] == "too_many_streams"
+            wait(c, job["id"])
+            time.sleep(0.5)  # the two streams' slots come back when they close
+            assert c.get(f"/v1/jobs/{job['id']}/events").status_code == 200
+    finally:
+        s.stop()

@@ -5,13 +5,16 @@
 Tasks are acknowledged late and rejected when their worker is lost, so a message is not lost
 with a dying worker; the task is idempotent (service.jobs.run_job claims only a queued job);
 the visibility timeout is longer than the job timeout, so Redis does not hand a running job
-to a second worker.
+to a second worker. As in the local pool, the pool process holds the job's lease and the
+analysis runs in a child it forks (service.jobs.execute), which dies with it.
 """
 
 from __future__ import annotations
 
 from celery import Celery
+from celery.signals import worker_process_init
 
+from service.jobs import run_job, warm_up
 from service.settings import Settings
 
 _settings = Settings()
@@ -34,8 +37,6 @@ app.conf.update(
 
 @app.task(name="hbim.run_job")
 def run_job_task(job_id: str) -> str:
-    from service.jobs import run_job
-
     return run_job(job_id)
 
 
@@ -47,3 +48,9 @@ def broker_ok() -> bool:
     with app.connection_for_write() as conn:
         conn.ensure_connection(max_retries=1, timeout=2)
     return True
+
+
+@worker_process_init.connect
+def _warm(**_) -> None:
+    """Each pool process imports the analysis once; every job's forked child then starts warm."""
+    warm_up()

@@ -132,7 +132,12 @@ def execute(settings: Settings, store: Store, job: Job, worker: str) -> None:
     folder = run_dir(settings, job.id, lease.gen)
     shutil.rmtree(folder, ignore_errors=True)
     folder.parent.mkdir(parents=True, exist_ok=True)
-    child = Child(lambda send: analyse(settings, job, folder, send))
+    try:
+        child = Child(lambda send: analyse(settings, job, folder, send))
+    except OSError as exc:  # no process to be had (EAGAIN, ENOMEM): another run may do better
+        logger.error("job %s: cannot start the analysis process (%s); the lease is given up", job.id, exc)
+        store.release(lease)
+        return
     try:
         outcome = _hold(settings, store, lease, child)
     except BaseException:

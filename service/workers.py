@@ -61,7 +61,11 @@ def _worker_main(env: dict, tag: str, supervisor: tuple[int, int]) -> None:
         if job is None:
             time.sleep(IDLE_POLL_S)
             continue
-        execute(settings, store, job, me)
+        try:
+            execute(settings, store, job, me)
+        except Exception:  # a bug in the lease holder: the job is retried, the worker goes on
+            logger.exception("job %s: the worker failed while holding it; the lease is given up", job.id)
+            store.release(job.lease)
 
 
 def _pidfile(settings: Settings, pid: int) -> Path:

@@ -54,6 +54,7 @@ def make_seeds(folder: Path) -> list[Path]:
     """Small valid files of every format and dialect the readers take."""
     import laspy
     import pye57
+    import pyproj
 
     rng = np.random.default_rng(0)
     pts = rng.uniform(0, 10, (200, 3))
@@ -70,6 +71,13 @@ def make_seeds(folder: Path) -> list[Path]:
         las.x, las.y, las.z = pts.T
         las.write(str(folder / f"v{ver}-{fmt}.{ext}"))
         seeds.append(folder / f"v{ver}-{fmt}.{ext}")
+    h = laspy.LasHeader(point_format=6, version="1.4")  # a WKT CRS, as scanners' LAS 1.4 files carry
+    h.scales = [0.001] * 3
+    h.add_crs(pyproj.CRS.from_epsg(3346))
+    las = laspy.LasData(h)
+    las.x, las.y, las.z = pts.T
+    las.write(str(folder / "wkt.las"))
+    seeds.append(folder / "wkt.las")
     e57 = pye57.E57(str(folder / "s.e57"), mode="w")
     e57.write_scan_raw({"cartesianX": pts[:, 0], "cartesianY": pts[:, 1], "cartesianZ": pts[:, 2]})
     e57.close()
@@ -80,6 +88,8 @@ def make_seeds(folder: Path) -> list[Path]:
     put("le.ply", f"ply\nformat binary_little_endian 1.0\n{vert}element face 1\nproperty list uchar int v\nend_header\n".encode()
         + pts.astype("<f8").tobytes() + b"\x03" + np.array([0, 1, 2], "<i4").tobytes())
     put("be.ply", f"ply\nformat binary_big_endian 1.0\n{vert}end_header\n".encode() + pts.astype(">f8").tobytes())
+    put("faces-first.ply", f"ply\nformat ascii 1.0\nelement face 2\nproperty list uchar int vertex_indices\n{vert}"
+        "end_header\n3 0 1 2\n3 1 2 3\n".encode() + b"".join(b"%.3f %.3f %.3f\n" % tuple(p) for p in pts))
     head = "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 200\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 200\nDATA {}\n"
     f4 = pts.astype("<f4")
     put("a.pcd", head.format("ascii").encode() + b"".join(b"%.3f %.3f %.3f\n" % tuple(p) for p in pts))
@@ -87,6 +97,12 @@ def make_seeds(folder: Path) -> list[Path]:
     raw = np.ascontiguousarray(f4.T).tobytes()  # binary_compressed: field after field
     comp = _lzf_literals(raw)
     put("c.pcd", head.format("binary_compressed").encode() + struct.pack("<II", len(comp), len(raw)) + comp)
+    organised = ("VERSION 0.7\nFIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F U\nCOUNT 1 1 1 1\nWIDTH 20\nHEIGHT 10\n"
+                 "VIEWPOINT 0 0 0 1 0 0 0\nPOINTS 200\nDATA binary\n")
+    rec = np.zeros(200, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgb", "<u4")])
+    rec["x"], rec["y"], rec["z"] = f4.T
+    rec["x"][::7] = np.nan  # organised clouds' placeholders
+    put("o.pcd", organised.encode() + rec.tobytes())
     rows = b"".join(b"%.3f %.3f %.3f 12 200\n" % tuple(p) for p in pts)
     put("s.xyz", rows)
     put("c.csv", b"x,y,z,i\n" + rows.replace(b" ", b","))

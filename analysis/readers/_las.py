@@ -104,7 +104,7 @@ def check_header(path: Path, size: int, max_points: int) -> None:
             raise CorruptFileError(f"{name} is truncated: its LAS header needs {_HEADER_MIN} bytes, the file has {len(head)}.")
         minor, header_size, offset, n_vlrs = head[25], _u(head, 94, "H"), _u(head, 96, "I"), _u(head, 100, "I")
         fmt_id, record, count = head[104], _u(head, 105, "H"), _u(head, 107, "I")
-        if not _HEADER_MIN <= header_size <= min(offset, size):
+        if not _HEADER_MIN <= header_size <= offset <= size:
             raise CorruptFileError(f"{name}: the LAS header's header_size ({header_size}) or offset_to_point_data "
                                    f"({offset}) is impossible for a {human_bytes(size)} file.")
         if n_vlrs * _VLR_HEADER > offset - header_size:
@@ -116,6 +116,7 @@ def check_header(path: Path, size: int, max_points: int) -> None:
             if n_evlrs and not offset <= first_evlr <= size - n_evlrs * _EVLR_HEADER:
                 raise CorruptFileError(f"{name}: the LAS header's number_of_evlrs ({n_evlrs:,}) or start_of_first_evlr "
                                        f"({first_evlr:,}) does not fit in the file ({human_bytes(size)}).")
+            _check_evlrs(fh, name, first_evlr, n_evlrs, size)
             end = first_evlr if n_evlrs else size
         field = "number_of_point_records" + (" (64-bit, LAS 1.4)" if minor >= 4 else "")
         if fmt_id & 0xC0:  # compressed (LAZ)
@@ -123,6 +124,18 @@ def check_header(path: Path, size: int, max_points: int) -> None:
             _check_chunk_table(fh, name, offset, size)
         else:
             check_count(name, field, count, max_points, room=end - offset, per_point=max(record, 1))
+
+
+def _check_evlrs(fh, name: str, pos: int, count: int, size: int) -> None:
+    """Each EVLR's 64-bit record length within the file (laspy reads that many bytes at once)."""
+    for index in range(count):
+        fh.seek(pos + 20)
+        raw = fh.read(8)
+        length = _u(raw, 0, "Q") if len(raw) == 8 else size
+        if pos + _EVLR_HEADER + length > size:
+            raise CorruptFileError(f"{name}: EVLR {index}'s record_length_after_header ({length:,}) runs past the end "
+                                   f"of the file ({human_bytes(size)}).")
+        pos += _EVLR_HEADER + length
 
 
 def _check_chunk_table(fh, name: str, offset: int, size: int) -> None:

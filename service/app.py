@@ -33,7 +33,7 @@ from starlette.routing import Match
 
 from analysis import __version__
 from analysis.errors import EmptyCloudError, ParameterError, UnsupportedFormatError
-from analysis.readers import sniff_format
+from analysis.readers import sniff_head
 from service.edge import EdgeMiddleware, JSONLimitError, RateLimiter, Slots, etag_matches, load_json, parse_range
 from service.jobs import artifacts_dir, options_from, run_dir, upload_dir
 from service.metrics import render
@@ -434,14 +434,9 @@ async def _accept(request: Request, settings: Settings, who: str, st: Store) -> 
     dest = folder / "input"
     try:
         parts = await receive(request, dest, settings.MAX_UPLOAD_MB * 1024 * 1024, settings.MIN_FREE_DISK_MB * 1024 * 1024,
-                              settings.UPLOAD_IDLE_S)
-        params = validate_params(parts.fields.get("params"))
-        try:
-            fmt = await asyncio.to_thread(sniff_format, dest)
-        except EmptyCloudError as exc:
-            raise Problem(422, exc.code, exc.message) from exc
-        except UnsupportedFormatError as exc:
-            raise Problem(415, exc.code, exc.message) from exc
+                              settings.UPLOAD_IDLE_S, check_params=validate_params, check_head=_sniff)
+        params = parts.params if parts.params is not None else validate_params(None)
+        fmt = parts.format
         name = Path(parts.filename).name[:200] or "upload"
         job = Job(id=job_id, owner=who, status="queued", params=params, filename=name, input_path=str(dest.resolve()),
                   input_size=parts.size, input_sha256=parts.sha.hexdigest(), input_format=fmt)
@@ -455,6 +450,16 @@ async def _accept(request: Request, settings: Settings, who: str, st: Store) -> 
     except BaseException:
         shutil.rmtree(folder, ignore_errors=True)
         raise
+
+
+def _sniff(head: bytes, filename: str, whole: bool) -> str:
+    """The upload's format from its first bytes; 415 or 422 (empty) as a Problem."""
+    try:
+        return sniff_head(head, Path(filename).name[:200] or "upload", whole=whole)
+    except EmptyCloudError as exc:
+        raise Problem(422, exc.code, exc.message) from exc
+    except UnsupportedFormatError as exc:
+        raise Problem(415, exc.code, exc.message) from exc
 
 
 async def _events(st: Store, job_id: str, who: str, request: Request):

@@ -28,6 +28,8 @@ MAX_FIELD_BYTES = 64 * 1024
 BODY_SLACK = 1024 * 1024
 # File bytes gathered before one write (and hash update) in a worker thread.
 WRITE_BATCH = 1024 * 1024
+# The file's first bytes handed to the format check (the readers' sniffing prefix).
+HEAD_BYTES = 4096
 # Free disk space is checked again after this many bytes (other uploads fill it too).
 DISK_CHECK_EVERY = 64 * 1024 * 1024
 MB = 1024 * 1024
@@ -51,9 +53,13 @@ def check_disk(folder: Path, need: int, min_free: int) -> None:
 class _Parts:
     """Receives the parser's callbacks: the 'file' part goes to ``dest``, 'params' to memory."""
 
-    def __init__(self, dest: Path, max_bytes: int):
+    def __init__(self, dest: Path, max_bytes: int, check_params=None, check_head=None):
         self.dest, self.part = dest, dest.with_name(dest.name + ".part")
         self.max_bytes = max_bytes
+        self.check_params, self.check_head = check_params, check_head
+        self.params = self.format = None  # what the checks returned, once they ran
+        self.head = bytearray()
+        self.file_done = False
         self.fields: dict[str, str] = {}
         self.filename: str | None = None
         self.size = 0
@@ -100,14 +106,28 @@ class _Parts:
             if self.size > self.max_bytes:
                 raise UploadError(413, "too_large", f"the upload exceeds the limit of {self.max_bytes // MB} MB")
             self.pending += data[start:end]
+            if len(self.head) < HEAD_BYTES:
+                self.head += data[start : min(end, start + HEAD_BYTES - len(self.head))]
         else:
             self._buf += data[start:end]
             if len(self._buf) > MAX_FIELD_BYTES:
                 raise UploadError(400, "bad_request", f"form field {self._name!r} is longer than 64 KiB")
 
     def on_part_end(self):
-        if self._name and self._name != "file":
+        if self._name == "file":
+            self.file_done = True
+        elif self._name:
             self.fields[self._name] = self._buf.decode("utf-8", "replace")
+
+    async def run_checks(self) -> None:
+        """Validate params and the file's format as soon as each is known (a thread each),
+        so a bad upload is refused after its first kilobytes, not after its gigabytes."""
+        if self.check_params and self.params is None and "params" in self.fields:
+            self.params = await asyncio.to_thread(self.check_params, self.fields["params"])
+        if self.check_head and self.format is None and self.filename is not None and (
+                len(self.head) >= HEAD_BYTES or self.file_done):
+            whole = self.file_done and self.size == len(self.head)
+            self.format = await asyncio.to_thread(self.check_head, bytes(self.head), self.filename, whole)
 
     def on_end(self):
         self.ended = True
@@ -148,15 +168,18 @@ def _declared_length(request, max_bytes: int) -> int | None:
     return int(length)
 
 
-async def receive(request, dest: Path, max_bytes: int, min_free: int = 0, idle_s: float = 60.0) -> _Parts:
+async def receive(request, dest: Path, max_bytes: int, min_free: int = 0, idle_s: float = 60.0, *,
+                  check_params=None, check_head=None) -> _Parts:
     """Parse the request body as multipart/form-data, streaming; raises UploadError. A
-    client that sends nothing for ``idle_s`` seconds is dropped (408)."""
+    client that sends nothing for ``idle_s`` seconds is dropped (408). ``check_params(text)``
+    and ``check_head(first bytes, filename, whole)`` run as soon as their input is known;
+    what they raise ends the upload, what they return is ``parts.params``/``parts.format``."""
     ctype, opts = parse_options_header(request.headers.get("content-type", ""))
     if ctype != b"multipart/form-data" or b"boundary" not in opts:
         raise UploadError(415, "unsupported_media_type", "send multipart/form-data with a 'file' part and a 'params' part")
     declared = _declared_length(request, max_bytes)
     await asyncio.to_thread(check_disk, dest.parent, declared or 0, min_free)
-    parts = _Parts(dest, max_bytes)
+    parts = _Parts(dest, max_bytes, check_params, check_head)
     cb = {k: getattr(parts, k) for k in ("on_part_begin", "on_part_data", "on_part_end", "on_header_field",
                                          "on_header_value", "on_header_end", "on_headers_finished", "on_end")}
     parser = MultipartParser(opts[b"boundary"], cb)
@@ -167,6 +190,7 @@ async def receive(request, dest: Path, max_bytes: int, min_free: int = 0, idle_s
                                                         "was cut short; send it again")
         if parts.filename is None:
             raise UploadError(400, "bad_request", "the form has no 'file' part (the point cloud)")
+        await parts.run_checks()
         await asyncio.to_thread(parts.commit)
     except ClientDisconnect as exc:
         raise UploadError(400, "incomplete_upload", "the client went away before the upload ended") from exc
@@ -205,6 +229,7 @@ async def _stream(request, parser, parts: _Parts, max_bytes: int, declared: int 
                 raise UploadError(400, "bad_request", f"the body is longer than its Content-Length ({declared} bytes)")
             raise UploadError(413, "too_large", f"the upload exceeds the limit of {max_bytes // MB} MB")
         parser.write(chunk)
+        await parts.run_checks()
         if len(parts.pending) >= WRITE_BATCH:
             await asyncio.to_thread(parts.write_pending)
         if parts.size - checked >= DISK_CHECK_EVERY:

@@ -35,6 +35,16 @@ HANG_S = 20.0  # a worker silent this long is stuck in a case: it is killed and 
 ADDRESS_SPACE_SLACK = 4 << 30
 INTERESTING = [0, 1, 2, 3, 7, 8, 255, 256, 1023, 1024, 65535, 65536, 2**31 - 1, 2**31, 2**32 - 1, 2**32,
                2**53, 2**62, 2**63 - 1, 2**64 - 1]
+# Where the binary formats keep their sizes and counts: (offset, width) of the LAS header
+# (header size, offset to points, VLR count, format, record length, counts, EVLRs, the first
+# VLR's LASzip chunk size and items) and of the E57 header (length, XML offset and length,
+# page size). A third of the integer mutations aim at one of them.
+FIELDS = {
+    ".las": [(94, 2), (96, 4), (100, 4), (104, 1), (105, 2), (107, 4), (235, 8), (243, 4), (247, 8),
+             (227 + 54 + 12, 4), (227 + 54 + 32, 2), (227 + 54 + 36, 2), (375 + 54 + 12, 4), (375 + 54 + 32, 2)],
+    ".e57": [(16, 8), (24, 8), (32, 8), (40, 8)],
+}
+FIELDS[".laz"] = FIELDS[".las"]
 TEXT_NUMBERS = [b"0", b"-1", b"1", b"3", b"255", b"65536", b"4294967296", b"9" * 19, b"9" * 40, b"1e308", b"-1e308",
                 b"nan", b"inf", b"1.5", b"0x10", b"", b"a", b"1" * 5000]
 
@@ -118,12 +128,18 @@ def _flip(rnd: random.Random, b: bytearray, lo: int, hi: int) -> None:
             b[i] ^= 1 << rnd.randrange(8)
 
 
-def _integer(rnd: random.Random, b: bytearray, lo: int, hi: int) -> None:
-    width = rnd.choice((1, 2, 4, 8))
+def _integer(rnd: random.Random, b: bytearray, lo: int, hi: int, fields=()) -> None:
+    if fields and rnd.random() < 1 / 3:
+        i, width = rnd.choice(fields)
+        order = "little"
+    else:
+        width = rnd.choice((1, 2, 4, 8))
+        i = rnd.randrange(lo, max(hi - width, lo + 1))
+        order = rnd.choice(("little", "big"))
     value = rnd.choice(INTERESTING) if rnd.random() < 0.8 else rnd.getrandbits(8 * width)
     value = (value - rnd.choice((0, 1))) % (1 << (8 * width))
-    i = rnd.randrange(lo, max(hi - width, lo + 1))
-    b[i : i + width] = value.to_bytes(width, rnd.choice(("little", "big")))
+    if i + width <= len(b):
+        b[i : i + width] = value.to_bytes(width, order)
 
 
 def _text_number(rnd: random.Random, b: bytearray) -> bytearray:
@@ -151,8 +167,9 @@ def _lines(rnd: random.Random, b: bytearray) -> bytearray:
     return bytearray(b"\n".join(lines))
 
 
-def mutate(rnd: random.Random, seed: bytes, other: bytes) -> bytes:
-    """One to three mutations of ``seed``; ``other`` is another seed for splices."""
+def mutate(rnd: random.Random, seed: bytes, other: bytes, suffix: str = "") -> bytes:
+    """One to three mutations of ``seed`` (a file ending in ``suffix``); ``other`` is another
+    seed for splices."""
     b = bytearray(seed)
     header = min(len(b), 512)
     for _ in range(rnd.randint(1, 3)):
@@ -160,7 +177,7 @@ def mutate(rnd: random.Random, seed: bytes, other: bytes) -> bytes:
         if op == 0:
             _flip(rnd, b, 0, header)
         elif op == 1:
-            _integer(rnd, b, 0, header)
+            _integer(rnd, b, 0, header, FIELDS.get(suffix, ()))
         elif op == 2:
             _flip(rnd, b, header, len(b))
         elif op == 3 and len(b) > 1:
@@ -219,7 +236,7 @@ def fuzz_worker(conn, seed_paths: list[str], start: int, stop: int, folder: str)
     for i in range(start, stop):
         rnd = random.Random(SEED * 100_003 + i)
         k = i % len(seeds)
-        data = mutate(rnd, seeds[k], seeds[rnd.randrange(len(seeds))])
+        data = mutate(rnd, seeds[k], seeds[rnd.randrange(len(seeds))], Path(names[k]).suffix)
         path = Path(folder) / f"case{i}-{names[k]}"
         path.write_bytes(data)
         conn.send(("start", i))

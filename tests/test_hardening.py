@@ -90,17 +90,22 @@ def raw_http(port: int, head: bytes, body: bytes, *, close_write: bool = False, 
         s.sendall(head + body)
         if close_write:
             s.shutdown(socket.SHUT_WR)
-        got = b""
-        try:
-            while data := s.recv(65536):
-                got += data
-                head, sep, rest = got.partition(b"\r\n\r\n")
-                length = next((int(l.split(b":")[1]) for l in head.lower().split(b"\r\n")
-                               if l.startswith(b"content-length:")), None)
-                if sep and length is not None and len(rest) >= length:
-                    break
-        except (socket.timeout, ConnectionResetError):
-            pass
+        return read_response(s)
+
+
+def read_response(s: socket.socket) -> bytes:
+    """One HTTP response's bytes (head and Content-Length body) from ``s``."""
+    got = b""
+    try:
+        while data := s.recv(65536):
+            got += data
+            head, sep, rest = got.partition(b"\r\n\r\n")
+            length = next((int(l.split(b":")[1]) for l in head.lower().split(b"\r\n")
+                           if l.startswith(b"content-length:")), None)
+            if sep and length is not None and len(rest) >= length:
+                break
+    except (socket.timeout, ConnectionResetError):
+        pass
     return got
 
 
@@ -715,3 +720,19 @@ def test_idle_uploads_and_event_streams_are_bounded(tmp_path, tower):
             assert c.get(f"/v1/jobs/{job['id']}/events").status_code == 200
     finally:
         s.stop()
+
+
+def test_bad_uploads_are_refused_after_their_first_kilobytes(srv):
+    """An unsupported file or bad params are answered while the body still streams: the
+    server does not wait for (or store) the other 50 MB the Content-Length announces."""
+    b = "EaRlY"
+    for first, expect in ((part(b, "params", b"{}") + f"--{b}\r\nContent-Disposition: form-data; name=\"file\"; "
+                           f"filename=\"r.las\"\r\n\r\n".encode() + os.urandom(8192), b"unsupported_format"),
+                          (part(b, "params", b'{"n_sides": 99}') + f"--{b}\r\nContent-Disposition: form-data; "
+                           f"name=\"file\"; filename=\"c.xyz\"\r\n\r\n".encode() + b"1 2 3\n" * 2000, b"bad_params")):
+        t0 = time.perf_counter()
+        with socket.create_connection(("127.0.0.1", srv.port), timeout=10) as s:
+            s.sendall(multipart_head(srv.port, b, 50_000_000) + first)
+            resp = read_response(s)
+        assert expect in resp and time.perf_counter() - t0 < 2, resp[:300]
+        assert nothing_left(srv)

@@ -27,7 +27,8 @@ FORMATS = ("las", "e57", "ply", "pcd", "xyz")
 SNIFF_BYTES = 4096
 _READERS = {"las": read_las, "e57": read_e57, "ply": read_ply, "pcd": read_pcd, "xyz": read_xyz}
 
-__all__ = ["Cloud", "CloudMetadata", "read_cloud", "sniff_format", "FORMATS", "DEFAULT_MAX_POINTS"]
+__all__ = ["Cloud", "CloudMetadata", "read_cloud", "sniff_format", "sniff_head", "FORMATS", "DEFAULT_MAX_POINTS",
+           "SNIFF_BYTES"]
 
 
 def sniff_format(path: str | Path) -> str:
@@ -39,8 +40,15 @@ def sniff_format(path: str | Path) -> str:
     path = Path(path)
     with open(path, "rb") as fh:
         head = fh.read(SNIFF_BYTES)
+    return sniff_head(head, path.name, whole=len(head) < SNIFF_BYTES)
+
+
+def sniff_head(head: bytes, name: str, *, whole: bool) -> str:
+    """``sniff_format`` on the file's first bytes ``head`` (``whole``: the entire file), for
+    a caller that has them before the file is complete (the API, mid-upload)."""
+    head = head[:SNIFF_BYTES]
     if not head:
-        raise EmptyCloudError(f"{path.name} is empty (0 bytes): upload the point cloud file itself.")
+        raise EmptyCloudError(f"{name} is empty (0 bytes): upload the point cloud file itself.")
     if head[:4] == b"LASF":
         return "las"
     if head[:8] == b"ASTM-E57":
@@ -49,10 +57,10 @@ def sniff_format(path: str | Path) -> str:
         return "ply"
     if looks_like_pcd(head):
         return "pcd"
-    if looks_like_xyz(head, whole=len(head) < SNIFF_BYTES):
+    if looks_like_xyz(head, whole=whole):
         return "xyz"
     raise UnsupportedFormatError(
-        f"{path.name} is not a point cloud format this product reads "
+        f"{name} is not a point cloud format this product reads "
         "(LAS/LAZ/COPC, E57, PLY, PCD, or XYZ/TXT/CSV/PTS text with x y z columns)."
     )
 

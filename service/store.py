@@ -124,11 +124,25 @@ class Store:
             cur.execute(_SCHEMA)
             cur.execute(_INDEX)
             cur.execute(_INDEX2)
+        self._migrate()
+
+    def _columns(self) -> set[str]:
+        with self._tx() as cur:
             cur.execute("SELECT * FROM jobs WHERE 1 = 0")
-            have = cur.columns()
-            for name, definition in _ADDED:
-                if name not in have:
+            return cur.columns()
+
+    def _migrate(self) -> None:
+        """Add the columns an older store lacks (processes starting together may race: the
+        loser's ALTER fails and finds the column there)."""
+        for name, definition in _ADDED:
+            if name in self._columns():
+                continue
+            try:
+                with self._tx() as cur:
                     cur.execute(f"ALTER TABLE jobs ADD COLUMN {name} {definition}")
+            except Exception:
+                if name not in self._columns():
+                    raise
 
     # --- connections ------------------------------------------------------------------------
     def _connect(self):

@@ -48,8 +48,9 @@ class Settings(BaseSettings):
     WORKERS: int = Field(0, ge=0, description="local worker processes; 0 = as many as cores")
     JOB_MEMORY_MB: int = Field(8192, ge=0, description="address space one analysis may add to its worker "
                                "(RLIMIT_AS); beyond it the job fails as out_of_memory; 0 = no cap")
-    MAX_POINTS: int = Field(100_000_000, ge=1, description="points one job may read; a larger cloud fails as "
-                            "too_many_points before it is loaded")
+    MAX_POINTS: int = Field(60_000_000, ge=1, description="points one job may read; a larger cloud fails as "
+                            "too_many_points before it is loaded (the default fits the default JOB_MEMORY_MB: "
+                            "an analysis adds ~122 bytes of address space per point, measured at 9.4M points)")
     MAX_ACTIVE_JOBS_PER_KEY: int = Field(20, ge=1, description="queued + running jobs one key may have (429 beyond)")
     MAX_UPLOADS_PER_KEY: int = Field(8, ge=1, description="uploads one key may stream at once, per API process")
     MAX_EVENT_STREAMS_PER_KEY: int = Field(8, ge=1, description="/events streams one key may hold open, per API "

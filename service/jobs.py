@@ -24,6 +24,7 @@ from pathlib import Path
 
 from analysis.errors import HBIMError
 from analysis.params import AnalysisParams, parse_bounds
+from analysis.readers import read_cloud
 from service.ifc_export import ExportOptions
 from service.proc import Child, cap_address_space, status_kb
 from service.settings import Settings
@@ -86,8 +87,9 @@ class Outcome:
 def analyse(settings: Settings, job: Job, folder: Path, send) -> None:
     """Read, analyse, export into ``folder``; report progress and the result with ``send``.
     Runs in the forked child, under the job's address space cap."""
-    from analysis.pipeline import analyze  # the heavy modules are imported by the worker at start
-    from analysis.readers import read_cloud
+    # heavy (scipy, ifcopenshell, pxr): the API process imports this module without them;
+    # a worker has them loaded (warm_up) before it forks this child
+    from analysis.pipeline import analyze
     from service.export import export_all
 
     cap_address_space(settings.JOB_MEMORY_MB)

@@ -22,7 +22,6 @@ import traceback
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 CASES = 10_000
 SEED = int(os.environ.get("HBIM_FUZZ_SEED", "20261212"))

@@ -9,7 +9,6 @@ gigabytes before any error.
 from __future__ import annotations
 
 import io
-import math
 import struct
 from pathlib import Path
 from xml.etree import ElementTree

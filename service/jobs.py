@@ -213,6 +213,10 @@ def _record(settings: Settings, store: Store, lease: Lease, outcome: Outcome, fo
         store.release(lease, outcome.peak_rss_mb)
     if not kept:
         shutil.rmtree(folder, ignore_errors=True)
+        return
+    for other in folder.parent.iterdir():  # earlier runs' folders (killed or fenced runs): dead now
+        if other.is_dir() and other.name != folder.name:
+            shutil.rmtree(other, ignore_errors=True)
 
 
 def warm_up() -> None:

@@ -320,6 +320,9 @@ def test_a_frozen_worker_is_fenced(tmp_path, slow_tower):
         with s.client() as c:
             first = wait(c, submit(c, slow_tower, SLOW_PARAMS).json()["id"], timeout=180)
             assert first["status"] == "succeeded" and first["attempts"] == 1, first
+            # the probe: a 15 MB line with a 1 s lease ran twice at once; now refused, once
+            line = wait(c, submit(c, hf.long_line(tmp_path, 15), {}).json()["id"])
+            assert line["error"]["code"] == "corrupt_file" and line["attempts"] == 1, line
             job = submit(c, slow_tower, SLOW_PARAMS).json()
             _wait_for(c, job["id"], lambda j: j["status"] == "running" and j["progress"] > 0.06)
             a = _worker_of(st, job["id"])

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import re
+import struct
 from pathlib import Path
 
 import numpy as np
 
 from analysis.errors import CorruptFileError, EmptyCloudError
-from analysis.readers._common import CloudMetadata
+from analysis.readers._common import DEFAULT_MAX_POINTS, CloudMetadata, check_count, human_bytes, reraise_fatal, short
 
 # GeoTIFF keys (GeoKeyDirectoryTag) used to name the CRS and its linear unit.
 _GT_MODEL_TYPE = 1024
@@ -16,6 +17,29 @@ _GEOGRAPHIC_TYPE = 2048
 _PROJECTED_CS_TYPE = 3072
 _PROJ_LINEAR_UNITS = 3076
 _LINEAR_UNITS = {9001: "metre", 9002: "foot", 9003: "US survey foot"}
+
+# Public header block (LAS 1.0-1.4): the fields that size what the libraries read next.
+_HEADER_MIN = 227  # a LAS 1.0-1.2 header; 1.3 has 235 bytes, 1.4 375
+_VLR_HEADER, _EVLR_HEADER = 54, 60
+# LASzip compresses constant points to 0.007 bytes each (140 points per byte, measured with
+# lazrs on 10^6 identical points); a file cannot hold more than 1000 points per byte.
+MAX_LAZ_POINTS_PER_BYTE = 1000
+# Every LAZ chunk starts with one raw point record (20 bytes or more).
+_MIN_LAZ_CHUNK_BYTES = 20
+# LASzip writes 50,000 points per chunk; lazrs allocates a whole chunk of records from this
+# field (36 MB at 10^6 points of format 7) even for a 200-point file, so larger chunks are
+# refused (variable-size chunks, as COPC writes them, say 2^32 - 1).
+MAX_LAZ_CHUNK_POINTS = 1_000_000
+_VARIABLE_CHUNKS = 0xFFFFFFFF
+# A LAZ point is made of a few items (point, GPS time, RGB, NIR, wave packet, extra bytes).
+MAX_LAZ_ITEMS = 16
+# LASzip item types (laszip.h): fixed record sizes, and the layers a LAZ 1.4 (layered)
+# chunk stores for each (lazrs allocates each layer at its announced size).
+_ITEM_SIZES = {6: 20, 7: 8, 8: 6, 9: 29, 10: 30, 11: 6, 12: 8, 13: 29}
+_ITEM_LAYERS = {10: 9, 11: 1, 12: 2, 13: 1}
+_BYTE_ITEMS, _BYTE14 = (0, 14), 14
+# A real WKT CRS is a few KB; a longer one is ignored rather than scanned.
+MAX_WKT_CHARS = 65536
 
 
 def _block(wkt: str, keyword: str) -> str | None:
@@ -65,11 +89,140 @@ def parse_wkt(wkt: str) -> tuple[str | None, str | None]:
     return (f"EPSG:{codes[-1]}" if codes else None), unit
 
 
+def _u(data: bytes, offset: int, fmt: str) -> int:
+    return struct.unpack_from("<" + fmt, data, offset)[0]
+
+
+def check_header(path: Path, size: int, max_points: int) -> None:
+    """Check every count and offset of the LAS header against the file before laspy and
+    lazrs read anything: they trust them (4e9 VLRs loop for ever; 4e9 LAZ chunks abort the
+    process on a 64 GB allocation). Raises CorruptFileError naming the lying field."""
+    name = path.name
+    with open(path, "rb") as fh:
+        head = fh.read(375)
+        if len(head) < _HEADER_MIN:
+            raise CorruptFileError(f"{name} is truncated: its LAS header needs {_HEADER_MIN} bytes, the file has {len(head)}.")
+        minor, header_size, offset, n_vlrs = head[25], _u(head, 94, "H"), _u(head, 96, "I"), _u(head, 100, "I")
+        fmt_id, record, count = head[104], _u(head, 105, "H"), _u(head, 107, "I")
+        if not _HEADER_MIN <= header_size <= offset <= size:
+            raise CorruptFileError(f"{name}: the LAS header's header_size ({header_size}) or offset_to_point_data "
+                                   f"({offset}) is impossible for a {human_bytes(size)} file.")
+        if n_vlrs * _VLR_HEADER > offset - header_size:
+            raise CorruptFileError(f"{name}: the LAS header's number_of_vlrs ({n_vlrs:,}) does not fit in the "
+                                   f"{offset - header_size} bytes before the points.")
+        end = size
+        if minor >= 4 and len(head) >= 255:
+            first_evlr, n_evlrs, count = _u(head, 235, "Q"), _u(head, 243, "I"), _u(head, 247, "Q")
+            if n_evlrs and not offset <= first_evlr <= size - n_evlrs * _EVLR_HEADER:
+                raise CorruptFileError(f"{name}: the LAS header's number_of_evlrs ({n_evlrs:,}) or start_of_first_evlr "
+                                       f"({first_evlr:,}) does not fit in the file ({human_bytes(size)}).")
+            _check_evlrs(fh, name, first_evlr, n_evlrs, size)
+            end = first_evlr if n_evlrs else size
+        field = "number_of_point_records" + (" (64-bit, LAS 1.4)" if minor >= 4 else "")
+        if fmt_id & 0xC0:  # compressed (LAZ)
+            check_count(name, field, count, max_points, room=end - offset, per_point=1 / MAX_LAZ_POINTS_PER_BYTE)
+            _check_chunk_table(fh, name, offset, size)
+        else:
+            check_count(name, field, count, max_points, room=end - offset, per_point=max(record, 1))
+
+
+def _check_evlrs(fh, name: str, pos: int, count: int, size: int) -> None:
+    """Each EVLR's 64-bit record length within the file (laspy reads that many bytes at once)."""
+    for index in range(count):
+        fh.seek(pos + 20)
+        raw = fh.read(8)
+        length = _u(raw, 0, "Q") if len(raw) == 8 else size
+        if pos + _EVLR_HEADER + length > size:
+            raise CorruptFileError(f"{name}: EVLR {index}'s record_length_after_header ({length:,}) runs past the end "
+                                   f"of the file ({human_bytes(size)}).")
+        pos += _EVLR_HEADER + length
+
+
+def _check_chunk_table(fh, name: str, offset: int, size: int) -> None:
+    """The LAZ chunk table: its offset inside the file, its chunk count no more than the
+    compressed bytes can hold (lazrs allocates 16 bytes per announced chunk)."""
+    fh.seek(offset)
+    raw = fh.read(8)
+    if len(raw) < 8:
+        raise CorruptFileError(f"{name} is truncated: the LAZ data ends before its chunk table offset.")
+    table = _u(raw, 0, "q")
+    if table == -1:  # written by a streaming compressor: lazrs rebuilds the table
+        return
+    if not offset + 8 <= table <= size - 8:
+        raise CorruptFileError(f"{name}: the LAZ chunk table offset ({table:,}) points outside the file "
+                               f"({human_bytes(size)}); the file is truncated or damaged.")
+    fh.seek(table)
+    version, n_chunks = struct.unpack("<II", fh.read(8))
+    if n_chunks > (table - offset - 8) // _MIN_LAZ_CHUNK_BYTES:
+        raise CorruptFileError(f"{name}: the LAZ chunk table announces {n_chunks:,} chunks, more than its "
+                               f"{human_bytes(table - offset - 8)} of compressed points can hold.")
+
+
+def check_laz(path: Path, header, size: int) -> None:
+    """The LASzip VLR (chunk size, items) and the chunk table's entries (their byte counts
+    within the compressed data, their point counts covering the header's count), checked
+    before lazrs decodes: it sizes its buffers from them."""
+    import lazrs  # optional heavy dependency, present whenever laspy reads LAZ
+
+    name, count = path.name, int(header.point_count)
+    try:
+        vlr = header.vlrs.get("LasZipVlr")[0]
+    except (IndexError, AttributeError) as exc:
+        raise CorruptFileError(f"{name}: a compressed LAS file without its LASzip VLR cannot be decoded.") from exc
+    data = bytes(vlr.record_data)
+    if len(data) < 34:
+        raise CorruptFileError(f"{name}: the LASzip VLR is {len(data)} bytes long, too short.")
+    chunk, n_items = _u(data, 12, "I"), _u(data, 32, "H")
+    if chunk != _VARIABLE_CHUNKS and not 1 <= chunk <= MAX_LAZ_CHUNK_POINTS:
+        raise CorruptFileError(f"{name}: the LASzip VLR's chunk_size ({chunk:,} points) is outside 1..{MAX_LAZ_CHUNK_POINTS:,}.")
+    if not 1 <= n_items <= MAX_LAZ_ITEMS or len(data) < 34 + 6 * n_items:
+        raise CorruptFileError(f"{name}: the LASzip VLR's num_items ({n_items}) is impossible.")
+    items = [struct.unpack_from("<HHH", data, 34 + 6 * i) for i in range(n_items)]
+    if any(t not in _ITEM_SIZES and t not in _BYTE_ITEMS or t in _ITEM_SIZES and n != _ITEM_SIZES[t]
+           for t, n, _ in items) or sum(n for _, n, _ in items) != header.point_format.size:
+        raise CorruptFileError(f"{name}: the LASzip VLR's items {[(t, n) for t, n, _ in items]} do not make the "
+                               f"{header.point_format.size}-byte records of point format {header.point_format.id}.")
+    offset = header.offset_to_point_data
+    try:
+        with open(path, "rb") as fh:
+            fh.seek(offset)
+            table = lazrs.read_chunk_table(fh, lazrs.LazVlr(data))
+    except BaseException as exc:  # lazrs raises LazrsError or panics (pyo3 PanicException)
+        reraise_fatal(exc)
+        raise CorruptFileError(f"{name}: the LAZ chunk table cannot be read ({short(exc)}).") from exc
+    if table is None:
+        return
+    points = sum(int(t[0]) for t in table) if chunk == _VARIABLE_CHUNKS else len(table) * chunk
+    if sum(int(t[1]) for t in table) > size - offset or points < count:
+        raise CorruptFileError(f"{name}: the LAZ chunk table's {len(table)} chunks hold {points:,} points in "
+                               f"{sum(int(t[1]) for t in table):,} bytes, which disagrees with the header's "
+                               f"{count:,} points and the file's {human_bytes(size - offset)} of point data.")
+    if any(t in _ITEM_LAYERS or t == _BYTE14 for t, _, _ in items):
+        _check_layers(path, offset + 8, table, items, header.point_format.size)
+
+
+def _check_layers(path: Path, start: int, table, items, record: int) -> None:
+    """LAZ 1.4 (layered) chunks: a raw first point, its point count, then one byte size per
+    layer; the sizes must fit in the chunk's bytes from the chunk table."""
+    layers = sum(_ITEM_LAYERS.get(t, n if t == _BYTE14 else 0) for t, n, _ in items)
+    with open(path, "rb") as fh:
+        for index, (points, nbytes) in enumerate(table):
+            fh.seek(start + record)
+            head = fh.read(4 + 4 * layers)
+            if len(head) < 4 + 4 * layers:
+                raise CorruptFileError(f"{path.name} is truncated: LAZ chunk {index} ends in its layer table.")
+            in_chunk, *sizes = struct.unpack(f"<{1 + layers}I", head)
+            if in_chunk > points or record + len(head) + sum(sizes) > nbytes:
+                raise CorruptFileError(f"{path.name}: LAZ chunk {index} announces {in_chunk:,} points in layers of "
+                                       f"{sum(sizes):,} bytes; the chunk table gives it {points:,} points in {nbytes:,} bytes.")
+            start += int(nbytes)
+
+
 def _crs_from_vlrs(vlrs) -> tuple[str | None, str | None, str | None]:
     crs = wkt = unit = None
     for vlr in vlrs:
         name = type(vlr).__name__
-        if name == "WktCoordinateSystemVlr":
+        if name == "WktCoordinateSystemVlr" and len(vlr.string) <= MAX_WKT_CHARS:
             wkt = vlr.string.strip("\x00")
             c, u = parse_wkt(wkt)
             crs = crs or c
@@ -89,55 +242,40 @@ def _crs_from_vlrs(vlrs) -> tuple[str | None, str | None, str | None]:
     return crs, wkt, unit
 
 
-def read_las(path: Path, *, chunk_points: int) -> tuple[np.ndarray, CloudMetadata]:
-    """Decode a LAS/LAZ file chunk by chunk into a preallocated float64 (N, 3) array."""
-    import laspy
+def read_las(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POINTS) -> tuple[np.ndarray, CloudMetadata]:
+    """Decode a LAS/LAZ file chunk by chunk into a float64 (N, 3) array.
 
+    The header is checked against the file first (``check_header``). An uncompressed file's
+    count is then exact, so the output is allocated once; a compressed file's output grows
+    with what really decodes, so a count that lies costs nothing.
+    """
+    import laspy  # optional heavy dependency, loaded with the first LAS file
+
+    size = path.stat().st_size
+    check_header(path, size, max_points)
     try:
         reader = laspy.open(str(path))
-    except Exception as exc:  # laspy raises several types for a damaged header
-        raise CorruptFileError(f"{path.name}: the LAS header cannot be read ({exc}).") from exc
+    except BaseException as exc:  # laspy raises several types for a damaged header, lazrs panics
+        reraise_fatal(exc)
+        raise CorruptFileError(f"{path.name}: the LAS header cannot be read ({short(exc)}).") from exc
     with reader:
         header = reader.header
         count = int(header.point_count)
         if count == 0:
             raise EmptyCloudError(f"{path.name} is a valid LAS file but its header says it holds 0 points.")
-        size = path.stat().st_size
-        record = header.point_format.size
-        if not header.are_points_compressed and header.offset_to_point_data + count * record > size:
-            raise CorruptFileError(
-                f"{path.name} is truncated: the header announces {count} points "
-                f"({header.offset_to_point_data + count * record} bytes) but the file has {size} bytes."
-            )
         vlrs = list(header.vlrs) + list(getattr(header, "evlrs", None) or [])
         try:
             vlrs += list(reader.evlrs or [])
         except Exception:  # evlrs are optional; a file without them is fine
             pass
         crs, wkt, unit = _crs_from_vlrs(vlrs)
-        out = np.empty((count, 3), dtype=np.float64)
-        filled = 0
-        try:
-            for chunk in reader.chunk_iterator(chunk_points):
-                n = len(chunk)
-                if filled + n > count:
-                    n = count - filled
-                # Scaled coordinates straight into the output rows: no per-chunk stacking copy.
-                out[filled : filled + n, 0] = chunk.x[:n]
-                out[filled : filled + n, 1] = chunk.y[:n]
-                out[filled : filled + n, 2] = chunk.z[:n]
-                filled += n
-                if filled >= count:
-                    break
-        except Exception as exc:
-            raise CorruptFileError(
-                f"{path.name}: decoding stopped after {filled} of {count} points ({exc}); the file is damaged or truncated."
-            ) from exc
-        if filled < count:
-            raise CorruptFileError(f"{path.name} is truncated: {filled} of the {count} announced points are present.")
+        compressed = header.are_points_compressed
+        if compressed:
+            check_laz(path, header, size)
+        out = _decode(reader, path.name, count, chunk_points, size if compressed else count)
         version = f"{header.version.major}.{header.version.minor}"
         meta = CloudMetadata(
-            source_format="laz" if header.are_points_compressed else "las",
+            source_format="laz" if compressed else "las",
             point_count=count,
             crs=crs,
             crs_wkt=wkt,
@@ -145,3 +283,31 @@ def read_las(path: Path, *, chunk_points: int) -> tuple[np.ndarray, CloudMetadat
             extra={"las_version": version, "point_format": int(header.point_format.id)},
         )
     return out, meta
+
+
+def _decode(reader, name: str, count: int, chunk_points: int, first_alloc: int) -> np.ndarray:
+    """Scaled coordinates of ``count`` points straight into the output rows (no stacking
+    copy); the output starts at ``first_alloc`` rows and doubles as real points arrive."""
+    out = np.empty((min(count, max(first_alloc, 1)), 3), dtype=np.float64)
+    filled = 0
+    try:
+        for chunk in reader.chunk_iterator(chunk_points):
+            n = min(len(chunk), count - filled)
+            if filled + n > len(out):
+                grown = np.empty((min(count, max(2 * len(out), filled + n)), 3), dtype=np.float64)
+                grown[:filled] = out[:filled]
+                out = grown
+            out[filled : filled + n, 0] = chunk.x[:n]
+            out[filled : filled + n, 1] = chunk.y[:n]
+            out[filled : filled + n, 2] = chunk.z[:n]
+            filled += n
+            if filled >= count:
+                break
+    except BaseException as exc:  # laspy and lazrs raise many types, lazrs panics too
+        reraise_fatal(exc)
+        raise CorruptFileError(
+            f"{name}: decoding stopped after {filled} of {count} points ({exc}); the file is damaged or truncated."
+        ) from exc
+    if filled < count:
+        raise CorruptFileError(f"{name} is truncated: {filled} of the {count} announced points are present.")
+    return out

@@ -90,6 +90,7 @@ class AnalysisParams:
     seed: int = 0
     tower_id: str | None = None
     roi: Roi | None = None
+    uncertainty: str = "on"
 
     def __post_init__(self):
         if not isinstance(self.n_sides, int) or isinstance(self.n_sides, bool) or not MIN_SIDES <= self.n_sides <= MAX_SIDES:
@@ -117,6 +118,8 @@ class AnalysisParams:
             raise ParameterError(f"section_thickness must be between 0.005 and 1 m, got {self.section_thickness!r}.")
 
         object.__setattr__(self, "roi", Roi.of(self.roi))
+        if self.uncertainty not in ("on", "off"):
+            raise ParameterError(f"uncertainty must be 'on' or 'off', got {self.uncertainty!r}.")
         if self.tower_id is not None and not (
                 isinstance(self.tower_id, str) and 1 <= len(self.tower_id) <= TOWER_ID_MAX
                 and self.tower_id.isprintable() and self.tower_id.strip() == self.tower_id):

@@ -15,23 +15,23 @@ import numpy as np
 
 from analysis import axis as axis_mod
 from analysis import __version__
-from analysis._geometry import angle_between_deg
-from analysis.edges import edges as edge_lines
-from analysis._ransac import PlaneFit
+from analysis._polygon import fit_polygon, implied_plane
+from analysis.derive import Batch, Frame, _eta_order, derive, geometry
 from analysis.errors import InputError, NotATowerError, TooFewPointsError
-from analysis.factors import axial_factor, edge_factors, edge_values, panel_angles, reference_line, wall_panel_fit
-from analysis.orient import cardinal_angle, cardinal_rotation, wall_labels
+from analysis.moments import planes_from_moments, segment_moments
+from analysis.orient import cardinal_angle, wall_labels
 from analysis.params import AnalysisParams, default_tower_id
 from analysis.partition import partition
-from analysis.pcse import auto_reference_radius, pcse, reference_prism
+from analysis.pcse import auto_reference_radius, reference_prism
 from analysis.preprocess import prepare
+from analysis.quantities import at
 from analysis.readers import Cloud
 from analysis.results import (AnalysisWarning, AxisResult, EdgeResult, Report, SegmentResult, TransitionResult,
                               WallResult)
 from analysis.segment import auto_segments, manual_segments, walls_extent
 from analysis.tower import find_tower
-from analysis.topology import topology
-from analysis.verticalize import segment_rotation, verticalize
+from analysis.uncertainty import REPLICATES, replicate_batch, spread
+from analysis.verticalize import segment_rotation
 from analysis.wall_planes import away_from_ends, fit_wall_planes, restrict, surface_agrees
 
 logger = logging.getLogger(__name__)
@@ -39,6 +39,10 @@ logger.addHandler(logging.NullHandler())
 
 MIN_POINTS = 200
 AUTO_MARGIN_M = 1.0
+UNCERTAINTY_METHOD = f"block bootstrap ({REPLICATES} replicates of the walls' 0.25 m cells), imputed walls and transitions drawn from their models"
+UNCERTAINTY_STREAM = 1905  # the uncertainty step's own random stream, beside the analysis seed
+END_SIGMA_FLOOR_M = 0.003  # a half-density end (the tower's bottom, its top) is known to no better than this
+SIGMA_FLOOR = 1e-12  # a sigma is never written as exactly 0 (spec 19): exact-by-construction values get this
 Progress = Callable[[str, float], None]
 
 
@@ -141,13 +145,161 @@ def _wall_warnings(walls, origin, seg) -> list[tuple]:
     return out
 
 
-def _implied_panel(normal: np.ndarray, rot: np.ndarray, eta: int, n_sides: int) -> PlaneFit:
-    """The PCSE plane of an imputed wall: its implied plane's normal turned into the wall's
-    PCSE frame (x along the unrolled perimeter, y up, z the depth; spec 11)."""
-    nc = rot @ normal
-    ang = 2 * np.pi * eta / n_sides
-    big_n = np.array([-nc[0] * np.sin(ang) + nc[1] * np.cos(ang), nc[2], nc[0] * np.cos(ang) + nc[1] * np.sin(ang)])
-    return PlaneFit(normal=big_n if big_n[2] > 0 else -big_n, d=0.0, inliers=np.zeros(0, dtype=bool))
+@dataclass
+class _Final:
+    """The final fits (spec 3, 8, 13): per segment the inliers' cell moments, the planes
+    (azimuth order: least squares on those moments, imputed walls implied by the polygon),
+    which walls were fitted, the mid height, the points the partition gives each wall; the
+    frame every replicate shares, and the uncertainty of the tower's ends."""
+
+    moments: list
+    normals: list
+    d: list
+    fitted: list
+    z_mids: list
+    points: list
+    frame: Frame
+    end_sigma: float
+
+
+def _batch_of(normals, d, planes, z_min: float, z_max: float) -> Batch:
+    return Batch(normals=[nn[None] for nn in normals], d=[dd[None] for dd in d],
+                 trans_n=[n[None] for n, _ in planes], trans_d=[np.array([dd]) for _, dd in planes],
+                 z_min=np.array([z_min]), z_max=np.array([z_max]))
+
+
+def _segment_inliers(sp, pn, wp, p, v, po, limits):
+    """Partition labels (spec 8) and the inliers of the final fits: given to a fitted wall,
+    within its threshold, on a patch facing like it, away from its ends."""
+    lab = partition(sp, p, v, po, wp.normals, wp.d)
+    dist = np.abs(np.einsum("ij,ij->i", sp, wp.normals[lab]) + wp.d[lab])
+    ok = wp.fitted[lab] & (dist < wp.threshold_m) & surface_agrees(pn, wp.normals, lab)
+    ok &= away_from_ends(sp, *limits, wp.threshold_m)
+    return lab, np.where(ok, lab, -1)
+
+
+def _final_planes(mom, wp, z_mid: float):
+    """Least squares on the inliers' moments for the fitted walls; the polygon's implied plane
+    for the others (spec 20)."""
+    normals, d = wp.normals.copy(), wp.d.copy()
+    m = mom.per_wall()[0]
+    nn, dd, _ = planes_from_moments(m, mom.shift)
+    good = wp.fitted & (m[:, 0] >= 3)
+    flip = np.einsum("ij,ij->i", nn, normals) < 0
+    nn[flip], dd[flip] = -nn[flip], -dd[flip]
+    normals[good], d[good] = nn[good], dd[good]
+    if (~wp.fitted).any():
+        model = fit_polygon(normals, d, wp.fitted, z_mid)
+        for k in np.flatnonzero(~wp.fitted):
+            normals[k], d[k] = implied_plane(model, int(k), normals, wp.fitted)
+    return normals, d
+
+
+def _final_fits(walls, seg_points, seg_normals, seg, z_min: float, z_max: float, params) -> _Final:
+    n, s_count = params.n_sides, len(walls)
+    heights = [axis_mod.section_heights(seg.bounds[i], seg.bounds[i + 1], params.section_spacing) for i in range(s_count)]
+    fitted = [wp.fitted for wp in walls]
+    frame = Frame(n_sides=n, heights=heights, z_edges=[float(b) for b in seg.bounds[:-1]], fitted=fitted,
+                  numbering=[np.arange(n)] * s_count, shift=0, radius=1.0, a=1.0, h=1.0,
+                  thickness=params.section_thickness)
+    geo0 = geometry(_batch_of([wp.normals for wp in walls], [wp.d for wp in walls], seg.planes, z_min, z_max), frame)
+    moments, normals, ds, points, z_mids = [], [], [], [], []
+    for i, (wp, sp) in enumerate(zip(walls, seg_points)):
+        lab, inl = _segment_inliers(sp, seg_normals[i], wp, geo0.p[i][0], geo0.v[i][0], geo0.po[0, i], _limits(seg, i))
+        mom = segment_moments(sp, inl, wp.normals, heights[i], params.section_thickness)
+        z_mid = 0.5 * float(seg.bounds[i] + seg.bounds[i + 1])
+        nn, dd = _final_planes(mom, wp, z_mid)
+        moments.append(mom), normals.append(nn), ds.append(dd), z_mids.append(z_mid)
+        points.append(np.bincount(lab, minlength=n))
+    geo1 = geometry(_batch_of(normals, ds, seg.planes, z_min, z_max), frame)
+    rots = [segment_rotation(dirs[0]) for dirs in geo1.axis_dir]
+    phi = [np.arctan2(*(nn @ r.T)[:, [1, 0]].T) for nn, r in zip(normals, rots)]
+    try:
+        _, numbering = cardinal_angle(phi, n)
+    except ValueError as exc:
+        raise NotATowerError(f"the wall planes do not form a regular {n}-gon in every segment; check n_sides.") from exc
+    radius = (float(params.reference_radius) if params.reference_radius is not None
+              else auto_reference_radius(geo1.p[0][0], geo1.v[0][0], z_min, geo1.bot[0, 0]))
+    a_side, h_apo = reference_prism(radius, n)
+    frame = replace(frame, numbering=numbering, shift=params.cardinal_shift, radius=radius, a=float(a_side),
+                    h=float(h_apo))
+    end_sigma = max(END_SIGMA_FLOOR_M, 0.5 * float(np.nanmedian([walls[0].noise_m, walls[-1].noise_m])))
+    return _Final(moments=moments, normals=normals, d=ds, fitted=fitted, z_mids=z_mids, points=points, frame=frame,
+                  end_sigma=end_sigma)
+
+
+@dataclass
+class _Context:
+    """What the report is assembled from: the values of the estimate and its replicates."""
+
+    n: int
+    origin: np.ndarray
+    seg: object
+    walls: list
+    fin: _Final
+    geo: object
+    values: dict
+    count: int
+
+    def eta(self, i: int, k: int) -> int:
+        return int(np.mod(self.fin.frame.numbering[i][k] + self.fin.frame.shift, self.n))
+
+    def label(self, i: int, k: int) -> str:
+        return wall_labels(self.n)[self.eta(i, k)]
+
+
+def _fields(level: str, arrays: dict, column, count: int) -> dict:
+    """Report fields of one element from replicate arrays: every table quantity of ``level``
+    present in ``arrays`` (indexed by ``column`` after the replicate axis), with its sigma."""
+    out = {}
+    for q in at(level):
+        if q.key not in arrays:
+            continue
+        arr = arrays[q.key] if column is None else arrays[q.key][:, column]
+        est = arr[0]
+        out[q.key] = int(est) if q.kind == "int" else (np.asarray(est, dtype=float).tolist())
+        if q.sigma:
+            sig = spread(np.asarray(arr, dtype=float), q.wraps) if count else np.full(np.shape(est), np.nan)
+            sig = np.where(np.isfinite(sig), np.maximum(sig, SIGMA_FLOOR), np.nan)  # never an exact 0 (spec 19)
+            out[q.sigma_key] = sig.tolist()
+    return out
+
+
+def _tower_fields(ctx: _Context) -> dict:
+    f = ctx.fin.frame
+    return {"n_sides": ctx.n, "reference_radius_m": f.radius, "side_length_m": f.a, "apothem_m": f.h,
+            **_fields("tower", ctx.values["tower"], None, ctx.count)}
+
+
+def _segment_result(ctx: _Context, i: int) -> SegmentResult:
+    n, origin, fin = ctx.n, ctx.origin, ctx.fin
+    w, ax, wp = ctx.values["walls"][i], ctx.values["axes"][i], ctx.walls[i]
+    eta, perm = _eta_order(fin.frame, i)
+    labels = wall_labels(n)
+    counts = fin.moments[i].per_wall()[0][:, 0].astype(int)
+    wres = []
+    for e in range(n):
+        k = perm[e]
+        own = bool(wp.fitted[k])
+        wres.append(WallResult(eta=e, label=labels[e], status=wp.status[k], coverage=float(wp.coverage[k]),
+                               inliers=int(counts[k]) if own else 0, pcse_inliers=int(counts[k]) if own else 0,
+                               points=int(fin.points[i][k]), **_fields("wall", w, e, ctx.count)))
+    heights = fin.frame.heights[i]
+    axis = AxisResult(**_fields("axis", ax, None, ctx.count), sections_skipped=int(len(heights) - ax["sections_used"][0]))
+    edges = [EdgeResult(walls=[e, (e + 1) % n], point=(w["edge_point"][0, e] + origin).tolist(),
+                        direction=w["edge_dir"][0, e].tolist()) for e in range(n)]
+    return SegmentResult(index=i + 1, z_bottom_m=float(ctx.seg.bounds[i] + origin[2]),
+                         z_top_m=float(ctx.seg.bounds[i + 1] + origin[2]), axis=axis, walls=wres, edges=edges,
+                         h_bottom_m=float(ctx.geo.heights[0, i]), h_top_m=float(ctx.geo.heights[0, i + 1]),
+                         reference_line=w["reference_line"][0].tolist(), points=int(ctx.fin.points[i].sum()))
+
+
+def _transition_results(ctx: _Context) -> list:
+    out = []
+    for i, (nrm, d) in enumerate(ctx.seg.planes):
+        f = _fields("transition", {"t_mm": ctx.values["t_mm"][:, i]}, None, ctx.count)
+        out.append(TransitionResult(lower=i + 1, upper=i + 2, plane=[*nrm.tolist(), float(d - nrm @ ctx.origin)], **f))
+    return out
 
 
 def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
@@ -196,135 +348,24 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
                                                          rng, say, timings)
     notes = _wall_warnings(walls, origin, seg)
 
-    # --- edges and axes (spec 4-5) ---
-    edges_pv, axes, sec_axes, heights_k = [], [], [], []
-    for i in range(s_count):
-        wp, sp = walls[i], seg_points[i]
-        z_lo, z_hi = seg.bounds[i], seg.bounds[i + 1]
-        p, v = edge_lines(wp.normals, wp.d, z_lo)
-        hk = axis_mod.section_heights(z_lo, z_hi, params.section_spacing)
-        axes.append(axis_mod.planes_axis(p, v, hk))
-        sec_axes.append(axis_mod.sections_axis(sp, wp.labels, n, hk, params.section_thickness))
-        edges_pv.append((p, v))
-        heights_k.append(hk)
-        timings.mark("axis")
-
-    # --- topology (spec 7) ---
-    topo = topology(np.array([a.point for a in axes]), np.array([a.direction for a in axes]), seg.planes, z_min, z_max)
-
-    # --- orientation (spec 9-10): verticalized wall normals -> theta, numbering ---
-    rots = [segment_rotation(a.direction) for a in axes]
-    phi = []
-    for wp, r in zip(walls, rots):
-        nv = wp.normals @ r.T
-        phi.append(np.arctan2(nv[:, 1], nv[:, 0]))
-    try:
-        theta, numbering = cardinal_angle(phi, n, use=[wp.fitted for wp in walls])
-    except ValueError as exc:
-        raise NotATowerError(f"the wall planes do not form a regular {n}-gon in every segment; check n_sides.") from exc
-    c = params.cardinal_shift
-    r_card = cardinal_rotation(theta, c, n)
-    etas = [np.mod(j + c, n) for j in numbering]
-
-    # --- reference prism (spec 1, 11) ---
-    if params.reference_radius is not None:
-        radius = float(params.reference_radius)
-    else:
-        radius = auto_reference_radius(*edges_pv[0], z_min, topo.bot[0])
-    a_side, h_apo = reference_prism(radius, n)
-    labels = wall_labels(n)
-    timings.mark("topology")
-
-    seg_results, trans_results = [], []
-    for i in range(s_count):
-        say("factors", 0.55 + 0.4 * i / s_count)
-        wp, (p, v), ax, sp = walls[i], edges_pv[i], axes[i], seg_points[i]
-        perm = np.empty(n, dtype=int)
-        perm[etas[i]] = np.arange(n)  # perm[eta] = azimuth-order index of wall eta
-        normals, dplanes = wp.normals[perm], wp.d[perm]
-        p_e, v_e = p[perm], v[perm]  # edge eta = (eta, eta+1)
-        # partition (spec 8) in azimuth order, then relabel to eta
-        lab = partition(sp, p, v, topo.po[i], wp.normals, wp.d)
-        timings.mark("partition")
-        eta_pt = etas[i][lab]
-        agrees = surface_agrees(seg_normals[i], wp.normals, lab) & away_from_ends(sp, *_limits(seg, i), wp.threshold_m)
-        # verticalize + cardinal in one rigid map (spec 9-10)
-        rot = r_card @ rots[i]
-        pp = pcse(verticalize(sp, rot, topo.bot[i], topo.heights[i]), eta_pt, n, a_side, h_apo)
-        timings.mark("verticalize_pcse")
-        # wall panels (spec 13); an imputed wall has no plane of its own points: its panel is
-        # its implied plane, seen in the PCSE frame
-        order = np.argsort(eta_pt, kind="stable")
-        starts = np.searchsorted(eta_pt[order], np.arange(n + 1))
-        panel, sums = [], np.zeros(5)
-        for eta in range(n):
-            rows = order[starts[eta] : starts[eta + 1]]
-            wall_pts = pp[rows[agrees[rows]]]
-            if not wp.fitted[perm[eta]]:
-                panel.append((_implied_panel(normals[eta], rot, eta, n), len(wall_pts)))
-                continue
-            fit = wall_panel_fit(wall_pts, wp.threshold_m, rng)
-            if not fit:
-                raise TooFewPointsError(f"segment {i + 1}, wall {labels[eta]}: no plane in its PCSE points ({fit.reason}).")
-            q = wall_pts[fit.inliers]
-            y, z = q[:, 1], q[:, 2]
-            sums += [len(q), y.sum(), z.sum(), (y * y).sum(), (y * z).sum()]
-            panel.append((fit, len(wall_pts)))
-        ref = reference_line(*sums)
-        timings.mark("wall_panels")
-        # wall edges (spec 14) in the cardinal frame
-        pe_c = verticalize(p_e, rot, topo.bot[i], topo.heights[i])
-        ve_c = v_e @ rot.T
-        y_bot, y_top = topo.heights[i], topo.heights[i + 1]
-        fb = edge_factors(pe_c, ve_c, ref, y_bot, n, a_side, h_apo)
-        ft = edge_factors(pe_c, ve_c, ref, y_top, n, a_side, h_apo)
-        wres = []
-        for eta in range(n):
-            fit, npts = panel[eta]
-            dn, ds = panel_angles(fit.normal)
-            k = perm[eta]
-            nf = normals[eta]
-            dd = dplanes[eta] - nf @ origin
-            own = bool(wp.fitted[k])
-            wres.append(WallResult(
-                eta=eta, label=labels[eta], status=wp.status[k], coverage=float(wp.coverage[k]),
-                plane=[*nf.tolist(), float(dd)], rms_m=float(wp.rms_m[k]) if own else None,
-                inliers=int(wp.inliers[k]), rms_pcse_m=float(fit.rms_m) if own else None, dn_deg=dn, ds_deg=ds,
-                **edge_values(fb, ft, eta), pcse_inliers=int(fit.inliers.sum()) if own else 0, points=int(npts),
-            ))
-        # axial factor (spec 12)
-        vr = r_card @ ax.direction
-        af = axial_factor(vr)
-        sax = sec_axes[i]
-        axis_res = AxisResult(
-            bottom=(topo.bot[i] + origin).tolist(), top=(topo.top[i] + origin).tolist(),
-            direction=ax.direction.tolist(), hz_deg=af["hz_deg"], dv_deg=af["dv_deg"],
-            dl_mm_per_m=af["dl_mm_per_m"], rms_m=ax.rms_m,
-            sections_rms_m=None if sax is None else sax.rms_m,
-            sections_angle_deg=None if sax is None else angle_between_deg(sax.direction, ax.direction),
-            sections_used=0 if sax is None else sax.used,
-            sections_skipped=len(heights_k[i]) if sax is None else sax.skipped,
-        )
-        edges_res = [EdgeResult(walls=[eta, (eta + 1) % n], point=(p_e[eta] + origin).tolist(), direction=v_e[eta].tolist())
-                     for eta in range(n)]
-        seg_results.append(SegmentResult(
-            index=i + 1, z_bottom_m=float(seg.bounds[i] + origin[2]), z_top_m=float(seg.bounds[i + 1] + origin[2]),
-            axis=axis_res, walls=wres, edges=edges_res, h_bottom_m=float(y_bot), h_top_m=float(y_top),
-            reference_line=[ref.d0, ref.d1], points=int(len(sp)),
-        ))
-        timings.mark("factors")
-    for i, (nrm, d) in enumerate(seg.planes):
-        t = 1000 * (r_card @ topo.t[i])
-        trans_results.append(TransitionResult(lower=i + 1, upper=i + 2, t_mm=t.tolist(),
-                                              plane=[*nrm.tolist(), float(d - nrm @ origin)]))
+    say("factors", 0.55)
+    fin = _final_fits(walls, seg_points, seg_normals, seg, z_min, z_max, params)
+    timings.mark("inliers")
+    count = REPLICATES if params.uncertainty == "on" else 0
+    batch, weights = replicate_batch(fin.moments, fin.normals, fin.d, fin.fitted, fin.z_mids, seg.planes,
+                                     seg.steps or [None] * len(seg.planes), (z_min, z_max), fin.end_sigma, count,
+                                     np.random.default_rng([params.seed, UNCERTAINTY_STREAM]))
+    values, geo = derive(batch, fin.frame, fin.moments, weights, origin)
+    timings.mark("factors_uncertainty")
     say("done", 1.0)
+    ctx = _Context(n=n, origin=origin, seg=seg, walls=walls, fin=fin, geo=geo, values=values, count=count)
     return Report(
-        n_sides=n, reference_radius_m=radius, side_length_m=float(a_side), apothem_m=float(h_apo),
-        cardinal_angle_deg=float(np.degrees(theta)), cardinal_shift=c, point_count=int(len(pts)),
-        tower_id=params.tower_id or default_tower_id(n, topo.bot[0][:2] + origin[:2]),
-        segments=seg_results, transitions=trans_results,
-        warnings=[AnalysisWarning(code=code, message=f"segment {i + 1}, wall {labels[int(etas[i][k])]}: {msg}",
-                                  segment=i + 1, wall=int(etas[i][k])) for code, msg, i, k in notes],
+        **_tower_fields(ctx), point_count=int(len(pts)), cardinal_shift=params.cardinal_shift,
+        tower_id=params.tower_id or default_tower_id(n, geo.bot[0, 0, :2] + origin[:2]),
+        segments=[_segment_result(ctx, i) for i in range(s_count)], transitions=_transition_results(ctx),
+        warnings=[AnalysisWarning(code=code, message=f"segment {i + 1}, wall {ctx.label(i, k)}: {msg}",
+                                  segment=i + 1, wall=ctx.eta(i, k)) for code, msg, i, k in notes],
+        uncertainty_method=UNCERTAINTY_METHOD if count else None,
         segmentation={"mode": seg.mode, "bounds_m": (np.asarray(seg.bounds) + origin[2]).tolist(),
                       **{k: v for k, v in seg.info.items() if k != "step_heights_per_wall"},
                       **({"step_heights_per_wall_m": [[z + origin[2] for z in w] for w in seg.info["step_heights_per_wall"]]}

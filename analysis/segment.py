@@ -52,12 +52,14 @@ STEP_OUTLIER_M = 0.03  # per-wall step heights this far beyond 3 MAD of their me
 @dataclass(frozen=True)
 class Segmentation:
     """Centred-frame segment structure: bounds (S+1,) heights of the segment limits at the
-    tower centre; planes: S-1 transition planes (n (3,) pointing up, d)."""
+    tower centre; planes: S-1 transition planes (n (3,) pointing up, d); steps: per transition
+    the per-wall step points (K, 3) its plane was fitted to (``auto``), or None."""
 
     bounds: np.ndarray
     planes: list
     mode: str
     info: dict = field(default_factory=dict)
+    steps: list = field(default_factory=list)
 
     def assign(self, points: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """Segment index (M,) of each point, -1 outside [z_0 - margin, z_S + margin]."""
@@ -78,7 +80,7 @@ def manual_segments(points: np.ndarray, bounds: np.ndarray) -> Segmentation:
             "segment_bounds lie entirely outside the cloud's heights; give heights in the cloud's own coordinates."
         )
     planes = [(np.array([0.0, 0.0, 1.0]), -float(b)) for b in bounds[1:-1]]
-    return Segmentation(bounds=np.asarray(bounds, dtype=float), planes=planes, mode="manual")
+    return Segmentation(bounds=np.asarray(bounds, dtype=float), planes=planes, mode="manual", steps=[None] * len(planes))
 
 
 def _profile(points: np.ndarray, wall_dir: np.ndarray, centre: np.ndarray, theta0: float, n_sides: int, z_lo: float,
@@ -498,18 +500,19 @@ def auto_segments(points: np.ndarray, n_sides: int, rng: np.random.Generator, *,
     glob = _fine_breaks(prof_pts, prof_dir, centre, tower.theta0, n_sides, z_lo, z_hi, breaks)
     thr = threshold if threshold is not None else coarse_threshold(points[on][:: max(1, int(on.sum()) // 100_000)],
                                                                    centre, n_sides)
-    planes, bounds_mid, per_wall = [], [], []
+    planes, bounds_mid, per_wall, steps = [], [], [], []
     for k, zb in enumerate(glob):
         z_below = glob[k - 1] if k > 0 else z_lo
         z_above = glob[k + 1] if k + 1 < len(glob) else z_hi
         pts3 = _refine_transition(points, wall_dir, tower, zb, z_below, z_above, n_sides, rng, thr)
         per_wall.append([] if pts3 is None else pts3[:, 2].tolist())
+        steps.append(pts3)
         n_up, d, mid = _transition_plane(pts3, zb, tower.centre_at(zb))
         planes.append((n_up, d))
         bounds_mid.append(mid)
     bounds = np.array([z_lo, *bounds_mid, z_hi])
     if np.any(np.diff(bounds) <= 0):
         raise TooFewPointsError("automatic segmentation produced overlapping segments; give segment_bounds by hand.")
-    return Segmentation(bounds=bounds, planes=planes, mode="auto",
+    return Segmentation(bounds=bounds, planes=planes, mode="auto", steps=steps,
                         info={"breaks_found": len(planes), "profile_noise_m": float(sigma),
                               "step_heights_per_wall": per_wall})

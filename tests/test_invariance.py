@@ -11,7 +11,7 @@ from analysis.pipeline import analyze
 from conftest import angle_diff, tower
 
 COORD_KEYS = {"bottom", "top", "plane", "point", "bounds_m", "z_bottom_m", "z_top_m", "origin", "z_min_m", "z_max_m",
-              "step_heights_per_wall_m", "tower_id"}
+              "step_heights_per_wall_m", "tower_id", "plane_sigma"}  # (the F0 offset d and its sigma move with the cloud)
 
 
 def _flatten(obj, prefix=""):

@@ -1,0 +1,193 @@
+"""The uncertainty of every number (spec section 19): a seeded block bootstrap.
+
+The spread an estimate would have if the same tower were scanned again with the same noise,
+density, coverage and clutter is estimated by re-drawing what the scan gave: each wall's
+inliers, cell by cell (:mod:`analysis.moments`: 0.25 m of wall by one section row), get a
+Poisson(1) weight per replicate, and the whole chain of formulas (:mod:`analysis.derive`) runs
+again on the re-weighted moments. Cells, not points, are re-drawn so that the noise that
+points near each other share (a patch of masonry, one station's range error) is re-drawn
+together. What the points do not say is drawn from its own model:
+
+- a wall that is not plane (a bulge of a few millimetres): its plane moved by a draw of how far
+  its curvature moves it (:func:`curvature_shift`), since the plane of a bulging wall is defined
+  only to within its bulge; zero for a plane wall;
+- an imputed wall (spec 20): the regular polygon of the replicate's measured walls, moved by
+  a draw of one wall's scatter about that polygon (its apothem, inclination and azimuth
+  residuals), so its sigma is that of the implied plane, not zero;
+- an ``auto`` transition plane (spec 6): its per-wall step heights moved by their own scatter
+  about the fitted plane;
+- the tower's bottom and top (spec 7): moved by the uncertainty of a half-density edge.
+
+Replicate 0 is the estimate itself (unit weights, no draws). The random numbers come from the
+analysis seed, so the report is reproducible byte for byte.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from analysis._geometry import fit_plane
+from analysis._polygon import fit_polygon, implied_plane
+from analysis.derive import Batch
+from analysis.moments import SegmentMoments, planes_from_moments
+
+REPLICATES = 200  # bootstrap replicates: a sigma to ~5 % (1 / sqrt(2 B)), a tenth of a second of formulas
+STEP_SIGMA_FLOOR_M = 0.003  # a transition's per-wall step height is known to no better than this (1 cm bins)
+MIN_CELLS = 3  # a replicate keeps the estimate's plane for a wall left with fewer weighted cells
+NONPLANAR_MIN_CELLS = 12  # a wall's non-planarity is measured on at least this many cells
+
+
+def weights(moments: list[SegmentMoments], count: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """Per segment the cells' weights (1 + count, C): row 0 all ones (the estimate), then
+    Poisson(1) draws, rescaled so that every (wall, section row) keeps its number of points.
+
+    A re-scan moves points within a wall, but how many points each stretch of each wall gets is
+    set by the scanner's geometry and hardly varies; unstratified, the cells' weights would make
+    the walls' shares of the reference line (spec 14) vary by several per cent and its sigma,
+    and every edge depth's, several times too large."""
+    out = []
+    for mom in moments:
+        w = np.ones((1 + count, len(mom.wall)))
+        if count:
+            w[1:] = rng.poisson(1.0, (count, len(mom.wall)))
+            n = mom.moments[:, 0]
+            _, stratum = np.unique(mom.wall * len(mom.heights) + mom.row, return_inverse=True)
+            total = np.bincount(stratum, n)
+            for r in range(1, count + 1):
+                drawn = np.bincount(stratum, w[r] * n, minlength=len(total))
+                scale = np.where(drawn > 0, total / np.where(drawn > 0, drawn, 1.0), 0.0)
+                w[r] = np.where(drawn[stratum] > 0, w[r] * scale[stratum], 1.0)
+        out.append(w)
+    return out
+
+
+def curvature_shift(mom: SegmentMoments, normals: np.ndarray, d: np.ndarray) -> list:
+    """How far each wall's fitted plane would move (N entries: None, or (centre (3,), tangent
+    t (3,), up w (3,), (a0, a1, a2))) if the wall were plane: the least-squares plane of the
+    quadratic part of a quadratic surface fitted through its cells' centroid residuals, shrunk
+    by what the residuals' scatter alone would give. Zero for a plane wall however noisy or
+    rough (stones average out over the panel); for a bulging wall, the offset (and, where only
+    part of it is seen, the tilt) its bulge gives the plane: the plane of a wall that is not
+    plane is defined only to within that."""
+    out = []
+    n_c = mom.moments[:, 0]
+    cent = mom.moments[:, 1:4] / np.maximum(n_c, 1)[:, None] + mom.shift
+    for j in range(len(d)):
+        sel = (mom.wall == j) & (n_c > 0)
+        if sel.sum() < NONPLANAR_MIN_CELLS:
+            out.append(None)
+            continue
+        t = np.cross([0.0, 0.0, 1.0], normals[j])
+        t /= np.linalg.norm(t)
+        up = np.cross(normals[j], t)
+        c = cent[sel]
+        c0 = c.mean(axis=0)
+        u, v = (c - c0) @ t, (c - c0) @ up
+        r = c @ normals[j] + d[j]
+        basis = np.column_stack([np.ones_like(u), u, v, u * u, u * v, v * v])
+        coef, *_ = np.linalg.lstsq(basis, r, rcond=None)
+        g = basis[:, 3:] @ coef[3:]
+        noise = 3 * np.var(r - basis @ coef) / len(r)
+        shrink = np.sqrt(max(1.0 - noise / np.var(g), 0.0)) if np.var(g) > 0 else 0.0
+        lin, *_ = np.linalg.lstsq(basis[:, :3], g * shrink, rcond=None)
+        out.append((c0, t, up, lin))
+    return out
+
+
+def _bend(normal, d, shape, s: float):
+    """The plane (n, d) moved by ``s`` times a curvature shift (see :func:`curvature_shift`)."""
+    c0, t, up, (a0, a1, a2) = shape
+    n = normal - s * (a1 * t + a2 * up)
+    dd = d - s * (a0 - a1 * (c0 @ t) - a2 * (c0 @ up))
+    norm = np.linalg.norm(n)
+    return n / norm, dd / norm
+
+
+def _wall_planes(mom: SegmentMoments, w: np.ndarray, normals0: np.ndarray, d0: np.ndarray, fitted: np.ndarray,
+                 z_mid: float, rng) -> tuple[np.ndarray, np.ndarray]:
+    """The replicates' planes (R, N, 3), (R, N) of one segment: least squares on the weighted
+    cell moments for the fitted walls, each moved by a draw of its non-planarity (a bulging
+    wall's plane is defined only to within its bulge); the polygon's implied plane (plus a draw
+    of a wall's scatter about it) for the imputed ones."""
+    m = mom.per_wall(w)
+    normals, d, _ = planes_from_moments(m, mom.shift)
+    flip = np.einsum("rni,ni->rn", normals, normals0) < 0
+    normals = np.where(flip[..., None], -normals, normals)
+    d = np.where(flip, -d, d)
+    cells = np.stack([(w[:, mom.wall == j] > 0).sum(axis=1) for j in range(len(d0))], axis=1)
+    keep0 = ~fitted[None] | (cells < MIN_CELLS)
+    keep0[0] = True  # replicate 0 is the estimate
+    normals = np.where(keep0[..., None], normals0, normals)
+    d = np.where(keep0, d0, d)
+    shapes = curvature_shift(mom, normals0, d0)
+    for k in np.flatnonzero(fitted):
+        if shapes[k] is not None:
+            for r in range(1, len(w)):
+                normals[r, k], d[r, k] = _bend(normals[r, k], d[r, k], shapes[k], rng.normal())
+    if (~fitted).any():
+        for r in range(len(w)):
+            model = fit_polygon(normals[r], d[r], fitted, z_mid)
+            for k in np.flatnonzero(~fitted):
+                off = (0.0, 0.0, 0.0) if r == 0 else tuple(rng.normal(0.0, 1.0, 3) * np.array(model.spread))
+                normals[r, k], d[r, k] = implied_plane(model, int(k), normals[r], fitted, off)
+    return normals, d
+
+
+def _transitions(planes: list, steps: list, count: int, rng) -> tuple[list, list]:
+    """Per transition the replicates' plane normals (R, 3) and d (R,): fixed for manual bounds
+    (no ``steps``), re-fitted to the per-wall step points moved by their scatter for ``auto``."""
+    normals, ds = [], []
+    for (n0, d0), pts in zip(planes, steps):
+        n = np.tile(n0, (1 + count, 1))
+        d = np.full(1 + count, float(d0))
+        if pts is not None and len(pts) >= 3:
+            res = pts @ n0 + d0
+            sig = max(float(np.sqrt(np.sum(res**2) / max(len(pts) - 3, 1))), STEP_SIGMA_FLOOR_M)
+            for r in range(1, count + 1):
+                q = pts.copy()
+                q[:, 2] += rng.normal(0.0, sig, len(q))
+                nn, dd, _ = fit_plane(q)
+                if nn @ n0 < 0:
+                    nn, dd = -nn, -dd
+                if n0[2] >= 1.0 - 1e-12:  # a horizontal transition stays horizontal, at the points' mean
+                    nn, dd = n0, -float(np.mean(q[:, 2]))
+                n[r], d[r] = nn, dd
+        normals.append(n)
+        ds.append(d)
+    return normals, ds
+
+
+def replicate_batch(moments: list[SegmentMoments], normals: list, d: list, fitted: list, z_mids: list,
+                    transitions: list, steps: list, z_ends: tuple[float, float], end_sigma: float, count: int,
+                    rng: np.random.Generator) -> tuple[Batch, list]:
+    """The estimate and ``count`` bootstrap replicates as one :class:`Batch`, and the cells'
+    weights (per segment (1 + count, C))."""
+    w = weights(moments, count, rng)
+    seg_n, seg_d = [], []
+    for i, mom in enumerate(moments):
+        nn, dd = _wall_planes(mom, w[i], normals[i], d[i], fitted[i], z_mids[i], rng)
+        seg_n.append(nn)
+        seg_d.append(dd)
+    tn, td = _transitions(transitions, steps, count, rng)
+    z_min = np.full(1 + count, z_ends[0])
+    z_max = np.full(1 + count, z_ends[1])
+    z_min[1:] += rng.normal(0.0, end_sigma, count)
+    z_max[1:] += rng.normal(0.0, end_sigma, count)
+    return Batch(normals=seg_n, d=seg_d, trans_n=tn, trans_d=td, z_min=z_min, z_max=z_max), w
+
+
+def spread(values: np.ndarray, wraps: bool = False) -> np.ndarray:
+    """The bootstrap standard deviation (...) of replicates (1 + B, ...) (row 0 the estimate;
+    azimuths wrapped about it). NaN where the estimate is NaN or fewer than 2 replicates are."""
+    est = values[0]
+    rep = values[1:]
+    dev = rep - est
+    if wraps:
+        dev = (dev + 180.0) % 360.0 - 180.0
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(dev)
+        k = ok.sum(axis=0)
+        dev = np.where(ok, dev, 0.0)
+        mean = dev.sum(axis=0) / np.maximum(k, 1)
+        var = ((dev - mean) ** 2 * ok).sum(axis=0) / np.maximum(k - 1, 1)
+    return np.where((k >= 2) & np.isfinite(est), np.sqrt(var), np.nan)

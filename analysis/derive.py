@@ -319,17 +319,18 @@ def segment_walls(i: int, batch: Batch, geo: Geometry, rot: np.ndarray, frame: F
 
 def derive(batch: Batch, frame: Frame, moments: list[SegmentMoments], weights: list | None,
            origin: np.ndarray) -> tuple[dict, Geometry]:
-    """Every quantity of the report for R replicates: {"tower": {key: (R,)}, "axes": [per
+    """Every quantity of the report for R replicates (``weights``: per segment the cells'
+    weights for their moments and their slab moments, each (R, C); None: the estimate only): {"tower": {key: (R,)}, "axes": [per
     segment {key: (R,) or (R, 3)}], "walls": [per segment {key: (R, N)}], "t_mm": (R, S-1, 3)}."""
     geo = geometry(batch, frame)
     theta, rots, r_card = cardinal(batch, geo, frame)
     axes, walls = [], []
     for i, mom in enumerate(moments):
-        w = None if weights is None else weights[i]
+        w, ws = (None, None) if weights is None else weights[i]
         rot = np.einsum("rij,rjk->rik", r_card, rots[i])
         walls.append(segment_walls(i, batch, geo, rot, frame, mom, w, origin))
         ax = axial(geo.axis_dir[i], r_card)
-        _, sdir, srms, used = sections_axis(mom.per_slab(w), frame.heights[i], mom.shift)
+        _, sdir, srms, used = sections_axis(mom.per_slab(ws), frame.heights[i], mom.shift)
         cross = np.linalg.norm(np.cross(sdir, geo.axis_dir[i]), axis=1)
         ax.update(rms_m=geo.axis_rms[i], sections_rms_m=srms,
                   sections_angle_deg=np.degrees(np.arctan2(cross, np.abs(np.einsum("ri,ri->r", sdir, geo.axis_dir[i])))),

@@ -87,6 +87,7 @@ class Scene:
     hidden: tuple[Hidden, ...] = ()
     outlier_fraction: float = 0.001
     seed: int = 11
+    draw: int = 0  # the random draw of the points and their noise (the layout stays: a re-scan)
 
 
 @dataclass(frozen=True)
@@ -727,9 +728,9 @@ def _occluders(geo, spec, scene: Scene, ground_z, rng):
     return occ, spheres, keepout, blobs, trunks, house
 
 
-def _candidates(geo, spec, scene: Scene, bound, occ, blobs, trunks, house, ground_z, rng) -> Candidates:
+def _candidates(geo, spec, scene: Scene, bound, occ, blobs, trunks, house, ground_z, rng, bulge_rng) -> Candidates:
     s_count, n_sides = len(geo.d), len(geo.d[0])
-    bulge = _bulge(rng, scene, s_count, n_sides)
+    bulge = _bulge(bulge_rng, scene, s_count, n_sides)
     parts = []
     for i in range(s_count):
         for j in range(n_sides):
@@ -764,7 +765,9 @@ def simulate(spec, scene: Scene | None = None, sensor: TLS | ALS | None = None):
         setup = place_tls(sensor, centre, r_in, ground_z, keepout, rng)
     else:
         setup = place_als(sensor, centre, r_in + scene.ground_radius_m, ground_z)
-    cand = _candidates(geo, spec, scene, setup.bound, occ, blobs, trunks, house, ground_z, rng)
+    bulge_rng = np.random.default_rng([scene.seed, sensor.seed, 1])  # a wall's bulge is the tower's, not the scan's
+    rng = np.random.default_rng([scene.seed, sensor.seed, 2, scene.draw])
+    cand = _candidates(geo, spec, scene, setup.bound, occ, blobs, trunks, house, ground_z, rng, bulge_rng)
     idx, noisy, _ = scan(setup, sensor, cand, occ, spheres, rng)
     kept = cand.take(idx)
     pts = noisy

@@ -33,13 +33,27 @@ from analysis.moments import SegmentMoments, planes_from_moments
 
 REPLICATES = 200  # bootstrap replicates: a sigma to ~5 % (1 / sqrt(2 B)), a tenth of a second of formulas
 STEP_SIGMA_FLOOR_M = 0.003  # a transition's per-wall step height is known to no better than this (1 cm bins)
+MAD_TO_SIGMA = 1.4826  # a normal distribution's standard deviation over its median absolute deviation
 MIN_CELLS = 3  # a replicate keeps the estimate's plane for a wall left with fewer weighted cells
 NONPLANAR_MIN_CELLS = 12  # a wall's non-planarity is measured on at least this many cells
 
 
-def weights(moments: list[SegmentMoments], count: int, rng: np.random.Generator) -> list[np.ndarray]:
-    """Per segment the cells' weights (1 + count, C): row 0 all ones (the estimate), then
-    Poisson(1) draws, rescaled so that every (wall, section row) keeps its number of points.
+def _stratified(draw: np.ndarray, n: np.ndarray, stratum: np.ndarray) -> np.ndarray:
+    """Poisson draws (B, C) rescaled so that every stratum keeps its number of points ``n``
+    (C,) (a stratum whose cells all drew 0 keeps its cells as they are)."""
+    total = np.bincount(stratum, n)
+    out = np.empty_like(draw)
+    for r in range(len(draw)):
+        got = np.bincount(stratum, draw[r] * n, minlength=len(total))
+        scale = np.where(got > 0, total / np.where(got > 0, got, 1.0), 0.0)
+        out[r] = np.where(got[stratum] > 0, draw[r] * scale[stratum], 1.0)
+    return out
+
+
+def weights(moments: list[SegmentMoments], count: int, rng: np.random.Generator) -> list[tuple]:
+    """Per segment the cells' weights for their moments and for their slab moments, each
+    (1 + count, C): row 0 all ones (the estimate), then one Poisson(1) draw per cell, rescaled
+    so that every (wall, section row) keeps its number of points (and of slab points).
 
     A re-scan moves points within a wall, but how many points each stretch of each wall gets is
     set by the scanner's geometry and hardly varies; unstratified, the cells' weights would make
@@ -48,16 +62,13 @@ def weights(moments: list[SegmentMoments], count: int, rng: np.random.Generator)
     out = []
     for mom in moments:
         w = np.ones((1 + count, len(mom.wall)))
+        ws = w.copy()
         if count:
-            w[1:] = rng.poisson(1.0, (count, len(mom.wall)))
-            n = mom.moments[:, 0]
+            draw = rng.poisson(1.0, (count, len(mom.wall))).astype(float)
             _, stratum = np.unique(mom.wall * len(mom.heights) + mom.row, return_inverse=True)
-            total = np.bincount(stratum, n)
-            for r in range(1, count + 1):
-                drawn = np.bincount(stratum, w[r] * n, minlength=len(total))
-                scale = np.where(drawn > 0, total / np.where(drawn > 0, drawn, 1.0), 0.0)
-                w[r] = np.where(drawn[stratum] > 0, w[r] * scale[stratum], 1.0)
-        out.append(w)
+            w[1:] = _stratified(draw, mom.moments[:, 0], stratum)
+            ws[1:] = _stratified(draw, mom.slab[:, 0], stratum)
+        out.append((w, ws))
     return out
 
 
@@ -161,11 +172,11 @@ def replicate_batch(moments: list[SegmentMoments], normals: list, d: list, fitte
                     transitions: list, steps: list, z_ends: tuple[float, float], end_sigma: float, count: int,
                     rng: np.random.Generator) -> tuple[Batch, list]:
     """The estimate and ``count`` bootstrap replicates as one :class:`Batch`, and the cells'
-    weights (per segment (1 + count, C))."""
+    weights (per segment (cell weights, slab weights), each (1 + count, C))."""
     w = weights(moments, count, rng)
     seg_n, seg_d = [], []
     for i, mom in enumerate(moments):
-        nn, dd = _wall_planes(mom, w[i], normals[i], d[i], fitted[i], z_mids[i], rng)
+        nn, dd = _wall_planes(mom, w[i][0], normals[i], d[i], fitted[i], z_mids[i], rng)
         seg_n.append(nn)
         seg_d.append(dd)
     tn, td = _transitions(transitions, steps, count, rng)
@@ -178,16 +189,15 @@ def replicate_batch(moments: list[SegmentMoments], normals: list, d: list, fitte
 
 def spread(values: np.ndarray, wraps: bool = False) -> np.ndarray:
     """The bootstrap standard deviation (...) of replicates (1 + B, ...) (row 0 the estimate;
-    azimuths wrapped about it). NaN where the estimate is NaN or fewer than 2 replicates are."""
+    azimuths wrapped about it), as 1.4826 times the median absolute deviation: a replicate now
+    and then loses a cross-section or a thin wall's only cells, which a plain standard deviation
+    would let dominate. NaN where the estimate is NaN or fewer than 2 replicates are finite."""
     est = values[0]
-    rep = values[1:]
-    dev = rep - est
+    dev = values[1:] - est
     if wraps:
         dev = (dev + 180.0) % 360.0 - 180.0
     with np.errstate(invalid="ignore"):
-        ok = np.isfinite(dev)
-        k = ok.sum(axis=0)
-        dev = np.where(ok, dev, 0.0)
-        mean = dev.sum(axis=0) / np.maximum(k, 1)
-        var = ((dev - mean) ** 2 * ok).sum(axis=0) / np.maximum(k - 1, 1)
-    return np.where((k >= 2) & np.isfinite(est), np.sqrt(var), np.nan)
+        k = np.isfinite(dev).sum(axis=0)
+        centre = np.nanmedian(dev, axis=0) if dev.size else dev
+        mad = np.nanmedian(np.abs(dev - centre), axis=0) if dev.size else dev
+    return np.where((k >= 2) & np.isfinite(est), MAD_TO_SIGMA * mad, np.nan)

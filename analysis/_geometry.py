@@ -110,8 +110,9 @@ def polygon_centroids(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     xn, yn = np.roll(x, -1, axis=-1), np.roll(y, -1, axis=-1)
     cross = x * yn - xn * y
     area = 0.5 * cross.sum(axis=-1)
-    cx = ((x + xn) * cross).sum(axis=-1) / (6 * area)
-    cy = ((y + yn) * cross).sum(axis=-1) / (6 * area)
+    with np.errstate(divide="ignore", invalid="ignore"):  # a degenerate polygon's centroid is NaN
+        cx = ((x + xn) * cross).sum(axis=-1) / (6 * area)
+        cy = ((y + yn) * cross).sum(axis=-1) / (6 * area)
     return np.stack([cx, cy], axis=-1), area
 
 

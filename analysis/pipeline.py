@@ -29,7 +29,7 @@ from analysis.readers import Cloud
 from analysis.results import (AnalysisWarning, AxisResult, EdgeResult, Report, SegmentResult, TransitionResult,
                               WallResult)
 from analysis.segment import auto_segments, manual_segments, walls_extent
-from analysis.tower import find_tower
+from analysis.tower import find_tower, stray_planes
 from analysis.uncertainty import REPLICATES, replicate_batch, spread
 from analysis.verticalize import segment_rotation
 from analysis.wall_planes import away_from_ends, fit_wall_planes, restrict, surface_agrees
@@ -129,6 +129,17 @@ def _wall_ends(wp, points, n_sides: int) -> tuple[float, float]:
     pts = points[has]
     signed = np.einsum("ij,ij->i", pts, wp.normals[lab]) + wp.d[lab]
     return walls_extent(pts[:, 2], lab, n_sides, signed=signed)
+
+
+def _stray_warnings(tower, origin) -> list[AnalysisWarning]:
+    """One warning per plane surface near the tower that is not one of its walls (issue 5)."""
+    return [AnalysisWarning(
+        code="stray_plane",
+        message=(f"a vertical plane of {p.area_m2:.0f} m^2 facing {p.azimuth_deg:.0f} deg (math azimuth), "
+                 f"{p.distance_m:.1f} m outside the tower's walls, from {p.z_lo + origin[2]:.2f} to "
+                 f"{p.z_hi + origin[2]:.2f} m, is not part of the tower's regular polygon (a neighbouring facade, a "
+                 "fence, a buttress?): left out"))
+        for p in stray_planes(tower)]
 
 
 def _wall_warnings(walls, origin, seg) -> list[tuple]:
@@ -329,7 +340,10 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
     timings.mark("preprocess")
     origin = prep.origin
     if len(prep.points) < MIN_POINTS:
-        raise TooFewPointsError(f"only {len(prep.points)} points remain after subsampling; lower voxel_size.")
+        raise TooFewPointsError(
+            f"only {len(prep.points)} of {len(pts)} points remain after the voxel subsampling ({params.voxel_size} m) "
+            "and the removal of isolated points: the cloud is too sparse for an analysis (a tower's walls need "
+            "points a few centimetres apart); lower voxel_size if it is the subsampling.")
     say("find_tower", 0.06)
     tower = find_tower(prep.points, n, rng)
     points = prep.points[tower.inside(prep.points)]
@@ -363,8 +377,9 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
         **_tower_fields(ctx), point_count=int(len(pts)), cardinal_shift=params.cardinal_shift,
         tower_id=params.tower_id or default_tower_id(n, geo.bot[0, 0, :2] + origin[:2]),
         segments=[_segment_result(ctx, i) for i in range(s_count)], transitions=_transition_results(ctx),
-        warnings=[AnalysisWarning(code=code, message=f"segment {i + 1}, wall {ctx.label(i, k)}: {msg}",
-                                  segment=i + 1, wall=ctx.eta(i, k)) for code, msg, i, k in notes],
+        warnings=[*_stray_warnings(tower, origin),
+                  *(AnalysisWarning(code=code, message=f"segment {i + 1}, wall {ctx.label(i, k)}: {msg}",
+                                    segment=i + 1, wall=ctx.eta(i, k)) for code, msg, i, k in notes)],
         uncertainty_method=UNCERTAINTY_METHOD if count else None,
         segmentation={"mode": seg.mode, "bounds_m": (np.asarray(seg.bounds) + origin[2]).tolist(),
                       **{k: v for k, v in seg.info.items() if k != "step_heights_per_wall"},

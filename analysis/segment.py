@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from scipy.ndimage import median_filter
+
 from analysis._geometry import fit_plane
 from analysis.errors import NotATowerError, ParameterError, TooFewPointsError
 from analysis.wall_planes import coarse_threshold, direction_plane
@@ -113,13 +115,13 @@ def _despike(val: np.ndarray, valid: np.ndarray, sigma: float, width: int = 9) -
     """Validity mask without isolated outlier slices: the ground beside the base, the mixed
     slice at a step, a stray cluster. A running median (which keeps true steps sharp) is the
     reference; slices farther than max(6 sigma, 5 mm) from it are dropped."""
-    from scipy.ndimage import median_filter
-
-    filled = np.where(valid, val, np.nan)
-    # nan-aware running median via a large sentinel trick is brittle; fill gaps with the
-    # column's median first (they are re-masked below)
-    col_med = np.nanmedian(np.where(valid, val, np.nan), axis=0)
-    filled = np.where(valid, val, np.where(np.isfinite(col_med), col_med, 0.0)[None, :])
+    # fill the gaps with the column's median first (they are re-masked below); a column with no
+    # valid slice (a wall never seen) gets 0
+    seen = valid.any(axis=0)
+    col_med = np.zeros(val.shape[1])
+    if seen.any():
+        col_med[seen] = np.nanmedian(np.where(valid[:, seen], val[:, seen], np.nan), axis=0)
+    filled = np.where(valid, val, col_med[None, :])
     med = median_filter(filled, size=(width, 1), mode="mirror")
     limit = max(6 * sigma, 0.005)
     keep = valid & (np.abs(val - med) <= limit)

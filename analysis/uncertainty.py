@@ -24,6 +24,8 @@ analysis seed, so the report is reproducible byte for byte.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from analysis._geometry import fit_plane
@@ -196,8 +198,9 @@ def spread(values: np.ndarray, wraps: bool = False) -> np.ndarray:
     dev = values[1:] - est
     if wraps:
         dev = (dev + 180.0) % 360.0 - 180.0
-    with np.errstate(invalid="ignore"):
-        k = np.isfinite(dev).sum(axis=0)
+    k = np.isfinite(dev).sum(axis=0)
+    with warnings.catch_warnings():  # an all-NaN column (a null quantity) gives NaN, as it should
+        warnings.simplefilter("ignore", RuntimeWarning)
         centre = np.nanmedian(dev, axis=0) if dev.size else dev
         mad = np.nanmedian(np.abs(dev - centre), axis=0) if dev.size else dev
     return np.where((k >= 2) & np.isfinite(est), MAD_TO_SIGMA * mad, np.nan)

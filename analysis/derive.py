@@ -335,7 +335,10 @@ def derive(batch: Batch, frame: Frame, moments: list[SegmentMoments], weights: l
         ax.update(rms_m=geo.axis_rms[i], sections_rms_m=srms,
                   sections_angle_deg=np.degrees(np.arctan2(cross, np.abs(np.einsum("ri,ri->r", sdir, geo.axis_dir[i])))),
                   sections_used=used, bottom=geo.bot[:, i] + origin, top=geo.top[:, i] + origin,
-                  direction=geo.axis_dir[i])
+                  direction=geo.axis_dir[i],
+                  # the two axes' difference as a small horizontal angle vector (rad): the angle's sigma
+                  # is read on it (see uncertainty.magnitude_sigma)
+                  sections_tilt=sdir[:, :2] / sdir[:, 2:3] - geo.axis_dir[i][:, :2] / geo.axis_dir[i][:, 2:3])
         axes.append(ax)
     t_mm = 1000 * np.einsum("rij,rsj->rsi", r_card, geo.t)
     return {"tower": {"cardinal_angle_deg": np.degrees(theta)}, "axes": axes, "walls": walls, "t_mm": t_mm}, geo

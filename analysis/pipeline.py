@@ -28,9 +28,9 @@ from analysis.quantities import at
 from analysis.readers import Cloud
 from analysis.results import (AnalysisWarning, AxisResult, EdgeResult, Report, SegmentResult, TransitionResult,
                               WallResult)
-from analysis.segment import auto_segments, manual_segments, walls_extent
+from analysis.segment import auto_segments, manual_segments, walls_extent_spread
 from analysis.tower import find_tower, stray_planes
-from analysis.uncertainty import REPLICATES, replicate_batch, spread
+from analysis.uncertainty import REPLICATES, magnitude_sigmas, replicate_batch, spread
 from analysis.verticalize import segment_rotation
 from analysis.wall_planes import away_from_ends, fit_wall_planes, restrict, surface_agrees
 
@@ -107,8 +107,9 @@ def _fit_segments(points, wall_dir, patch_normals, tower, seg, params, origin, r
                                      patch_normals=patch_normals[sel], threshold=params.ransac_threshold, what=what))
         seg_points.append(sp)
         timings.mark("wall_planes")
-    z_min = _wall_ends(walls[0], seg_points[0], n)[0]
-    z_max = _wall_ends(walls[-1], seg_points[-1], n)[1]
+    lo_end, hi_end = _wall_ends(walls[0], seg_points[0], n), _wall_ends(walls[-1], seg_points[-1], n)
+    z_min, z_max = lo_end[0], hi_end[1]
+    end_spread = (lo_end[2], hi_end[3])
     if auto:
         bounds = seg.bounds.copy()
         bounds[0], bounds[-1] = z_min, z_max
@@ -118,17 +119,18 @@ def _fit_segments(points, wall_dir, patch_normals, tower, seg, params, origin, r
             walls[k] = restrict(walls[k], seg_points[k], keep)
             seg_points[k] = seg_points[k][keep]
             seg_normals[k] = seg_normals[k][keep]
-    return walls, seg_points, seg_normals, seg, z_min, z_max
+    return walls, seg_points, seg_normals, seg, z_min, z_max, end_spread
 
 
-def _wall_ends(wp, points, n_sides: int) -> tuple[float, float]:
+def _wall_ends(wp, points, n_sides: int) -> tuple[float, float, float, float]:
     """The lowest foot and highest top (m) of a segment's walls (spec 7), from the points within
-    the threshold of each wall's plane, read on each side of it (:func:`walls_extent`)."""
+    the threshold of each wall's plane, read on each side of it, and their scatter over the
+    walls (:func:`walls_extent_spread`)."""
     has = wp.reach >= 0
     lab = wp.reach[has]
     pts = points[has]
     signed = np.einsum("ij,ij->i", pts, wp.normals[lab]) + wp.d[lab]
-    return walls_extent(pts[:, 2], lab, n_sides, signed=signed)
+    return walls_extent_spread(pts[:, 2], lab, n_sides, signed=signed)
 
 
 def _stray_warnings(tower, origin) -> list[AnalysisWarning]:
@@ -161,7 +163,7 @@ class _Final:
     """The final fits (spec 3, 8, 13): per segment the inliers' cell moments, the planes
     (azimuth order: least squares on those moments, imputed walls implied by the polygon),
     which walls were fitted, the mid height, the points the partition gives each wall; the
-    frame every replicate shares, and the uncertainty of the tower's ends."""
+    frame every replicate shares, and the uncertainty (m) of the tower's bottom and top."""
 
     moments: list
     normals: list
@@ -170,7 +172,7 @@ class _Final:
     z_mids: list
     points: list
     frame: Frame
-    end_sigma: float
+    end_sigma: tuple
 
 
 def _batch_of(normals, d, planes, z_min: float, z_max: float) -> Batch:
@@ -206,7 +208,7 @@ def _final_planes(mom, wp, z_mid: float):
     return normals, d
 
 
-def _final_fits(walls, seg_points, seg_normals, seg, z_min: float, z_max: float, params) -> _Final:
+def _final_fits(walls, seg_points, seg_normals, seg, z_min: float, z_max: float, end_spread, params) -> _Final:
     n, s_count = params.n_sides, len(walls)
     heights = [axis_mod.section_heights(seg.bounds[i], seg.bounds[i + 1], params.section_spacing) for i in range(s_count)]
     fitted = [wp.fitted for wp in walls]
@@ -234,7 +236,8 @@ def _final_fits(walls, seg_points, seg_normals, seg, z_min: float, z_max: float,
     a_side, h_apo = reference_prism(radius, n)
     frame = replace(frame, numbering=numbering, shift=params.cardinal_shift, radius=radius, a=float(a_side),
                     h=float(h_apo))
-    end_sigma = max(END_SIGMA_FLOOR_M, 0.5 * float(np.nanmedian([walls[0].noise_m, walls[-1].noise_m])))
+    floor = max(END_SIGMA_FLOOR_M, 0.5 * float(np.nanmedian([walls[0].noise_m, walls[-1].noise_m])))
+    end_sigma = (max(floor, end_spread[0]), max(floor, end_spread[1]))
     return _Final(moments=moments, normals=normals, d=ds, fitted=fitted, z_mids=z_mids, points=points, frame=frame,
                   end_sigma=end_sigma)
 
@@ -268,12 +271,20 @@ def _fields(level: str, arrays: dict, column, count: int) -> dict:
             continue
         arr = arrays[q.key] if column is None else arrays[q.key][:, column]
         est = arr[0]
-        out[q.key] = int(est) if q.kind == "int" else (np.asarray(est, dtype=float).tolist())
+        out[q.key] = int(est) if q.kind == "int" else _plain(est)
         if q.sigma:
             sig = spread(np.asarray(arr, dtype=float), q.wraps) if count else np.full(np.shape(est), np.nan)
             sig = np.where(np.isfinite(sig), np.maximum(sig, SIGMA_FLOOR), np.nan)  # never an exact 0 (spec 19)
-            out[q.sigma_key] = sig.tolist()
+            out[q.sigma_key] = _plain(sig)
     return out
+
+
+def _plain(v):
+    """A float, or a list of floats, with not-a-number as None (a quantity not measured)."""
+    a = np.asarray(v, dtype=float)
+    if a.ndim == 0:
+        return float(a) if np.isfinite(a) else None
+    return [float(x) if np.isfinite(x) else None for x in a]
 
 
 def _tower_fields(ctx: _Context) -> dict:
@@ -296,7 +307,8 @@ def _segment_result(ctx: _Context, i: int) -> SegmentResult:
                                inliers=int(counts[k]) if own else 0, pcse_inliers=int(counts[k]) if own else 0,
                                points=int(fin.points[i][k]), **_fields("wall", w, e, ctx.count)))
     heights = fin.frame.heights[i]
-    axis = AxisResult(**_fields("axis", ax, None, ctx.count), sections_skipped=int(len(heights) - ax["sections_used"][0]))
+    fields = {**_fields("axis", ax, None, ctx.count), **magnitude_sigmas(ax, ctx.count)}
+    axis = AxisResult(**fields, sections_skipped=int(len(heights) - ax["sections_used"][0]))
     edges = [EdgeResult(walls=[e, (e + 1) % n], point=(w["edge_point"][0, e] + origin).tolist(),
                         direction=w["edge_dir"][0, e].tolist()) for e in range(n)]
     return SegmentResult(index=i + 1, z_bottom_m=float(ctx.seg.bounds[i] + origin[2]),
@@ -358,12 +370,12 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
         seg = auto_segments(points, n, rng, wall_dir=wall_dir, tower=tower, threshold=params.ransac_threshold)
     timings.mark("segment")
     s_count = len(seg.bounds) - 1
-    walls, seg_points, seg_normals, seg, z_min, z_max = _fit_segments(points, wall_dir, patch_normals, tower, seg, params, origin,
+    walls, seg_points, seg_normals, seg, z_min, z_max, end_spread = _fit_segments(points, wall_dir, patch_normals, tower, seg, params, origin,
                                                          rng, say, timings)
     notes = _wall_warnings(walls, origin, seg)
 
     say("factors", 0.55)
-    fin = _final_fits(walls, seg_points, seg_normals, seg, z_min, z_max, params)
+    fin = _final_fits(walls, seg_points, seg_normals, seg, z_min, z_max, end_spread, params)
     timings.mark("inliers")
     count = REPLICATES if params.uncertainty == "on" else 0
     batch, weights = replicate_batch(fin.moments, fin.normals, fin.d, fin.fitted, fin.z_mids, seg.planes,

@@ -35,6 +35,7 @@ EPS_T = 1e-4  # a ray's ends (station, surface point) never count as blocking it
 CHUNK = 200_000
 MAX_INCIDENCE_DEG = 85.0  # no return beyond this incidence angle
 ROW_M = 1.0  # wall candidates are drawn row by row (1 m), each at its own upper-bound density
+MIN_BEAM_SHARE = 0.03  # a beam giving a candidate less than this share of its density is left out
 
 
 @dataclass(frozen=True)
@@ -118,11 +119,17 @@ class ALS:
     ``horizontal_m`` across."""
 
     altitude_m: float = 40.0
-    spacing_m: float = 14.0
+    spacing_m: float = 20.0
     max_scan_deg: float = 35.0
     heading_deg: float = 20.0
     cross: bool = True  # a second set of lines across the first (a double grid, as UAV surveys of towers fly)
-    density: float = 120.0  # per line: the double grid's two passes give ~250 pts/m^2 of ground
+    density: float = 60.0  # per line: ~400 pts/m^2 of ground over the double grid (the paper's ~400 at the roof)
+    # an orbit around the tower with the sensor tilted at it, as surveys of a tower's facades fly
+    # (the paper: ~400 pts/m^2 on the upper walls): positions, radius beyond the walls, height
+    orbit_positions: int = 16
+    orbit_m: float = 18.0
+    orbit_height_m: float = 28.0
+    orbit_density_10m: float = 1100.0  # per m^2 on a wall facing an orbit position 10 m away: ~400 on the walls
     noise_m: float = 0.02
     horizontal_m: float = 0.01
     seed: int = 5
@@ -567,13 +574,33 @@ def _hits(occ, s, d) -> np.ndarray:
 # --- sensors ------------------------------------------------------------------------------
 @dataclass
 class _Setup:
-    """A sensor placed in a scene: per candidate chunk, the density of returns (C, B) over
-    its B beams' origins (stations or flight lines) and those origins (B, 3) or (C, B, 3)."""
+    """A sensor placed in a scene: fixed beam origins (``stations`` (K, 3): TLS stations or a
+    UAV's orbit positions, density ``gain`` cos(incidence) / range^2 up to ``cap``) and ALS
+    flight lines (``lines`` (L, 3) points, ``across`` (L, 2) across-track unit vectors, density
+    ``line_density`` per m^2 of ground at nadir, scan angles up to ``max_scan``); ``bound(c,
+    rad, normal)`` an upper bound of the density over a ball of a surface; the noise model."""
 
     kind: str
-    origins: np.ndarray
+    stations: np.ndarray
+    gain: float
+    cap: float
     bound: callable
-    lines: np.ndarray | None = None
+    lines: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    across: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    line_density: float = 0.0
+    max_scan: float = 0.0
+
+
+def _station_bound(st: np.ndarray, gain: float, cap: float):
+    def bound(c, rad, normal):
+        """Upper bound of the density over a ball (centre c, radius rad) of a surface with
+        ``normal`` (None: any): range and incidence bounded station by station."""
+        to = st - np.asarray(c)[None]
+        d = np.maximum(np.linalg.norm(to, axis=1) - rad, 1.0)
+        cos = 1.0 if normal is None else np.minimum(1.0, (np.abs(to @ normal) + rad) / d)
+        return float(np.minimum(gain * cos / d**2, cap).sum())
+
+    return bound
 
 
 def place_tls(tls: TLS, centre: np.ndarray, radius: float, ground_z, keepout: list, rng) -> _Setup:
@@ -592,22 +619,12 @@ def place_tls(tls: TLS, centre: np.ndarray, radius: float, ground_z, keepout: li
         out.append([*xy, float(ground_z(xy[None])[0]) + tls.height_m])
     st = np.array(out)
     gain = tls.density_10m * 100.0
-
-    def bound(c, rad, normal):
-        """Upper bound of the density over a ball (centre c, radius rad) of a surface with
-        ``normal`` (None: any): range and incidence bounded station by station."""
-        to = st - np.asarray(c)[None]
-        dist = np.linalg.norm(to, axis=1)
-        d = np.maximum(dist - rad, 1.0)
-        cos = 1.0 if normal is None else np.minimum(1.0, (np.abs(to @ normal) + rad) / d)
-        return float(np.minimum(gain * cos / d**2, tls.max_density).sum())
-
-    return _Setup("tls", st, bound)
+    return _Setup("tls", st, gain, tls.max_density, _station_bound(st, gain, tls.max_density))
 
 
-def place_als(als: ALS, centre: np.ndarray, extent: float, ground_z) -> _Setup:
+def place_als(als: ALS, centre: np.ndarray, radius: float, extent: float, ground_z) -> _Setup:
     """Parallel flight lines over the scene, ``spacing_m`` apart, at ``altitude_m`` (and as
-    many across them with ``cross``): each line's point (3,) and across-track unit vector (2,)."""
+    many across them with ``cross``), and an orbit of positions around the tower."""
     reach = extent + als.altitude_m * np.tan(np.radians(als.max_scan_deg))
     offsets = np.arange(-reach, reach + 1e-9, als.spacing_m)
     z = float(ground_z(centre[None])[0]) + als.altitude_m
@@ -619,55 +636,80 @@ def place_als(als: ALS, centre: np.ndarray, extent: float, ground_z) -> _Setup:
         across.append(np.broadcast_to(g, (len(offsets), 2)))
     seeing = (int(np.floor(2 * als.altitude_m * np.tan(np.radians(als.max_scan_deg)) / als.spacing_m)) + 1) * len(lines)
     tan_max = np.tan(np.radians(als.max_scan_deg))
+    a = 2 * np.pi * (np.arange(als.orbit_positions) + 0.5) / max(als.orbit_positions, 1)
+    orbit = np.column_stack([centre[0] + (radius + als.orbit_m) * np.cos(a), centre[1] + (radius + als.orbit_m) * np.sin(a),
+                             np.full(len(a), z - als.altitude_m + als.orbit_height_m)])
+    gain = als.orbit_density_10m * 100.0
+    orbit_bound = _station_bound(orbit, gain, np.inf)
 
     def bound(c, rad, normal):
         n = np.array([0.0, 0.0, 1.0]) if normal is None else np.asarray(normal)
         f = (abs(n[2]) + np.hypot(n[0], n[1]) * tan_max) if normal is not None else 1 + tan_max
-        return als.density * seeing * float(f)
+        return als.density * seeing * float(f) + orbit_bound(c, rad, normal)
 
-    return _Setup("als", np.vstack(lines), bound, lines=np.vstack(across))
+    return _Setup("als", orbit, gain, np.inf, bound, lines=np.vstack(lines), across=np.vstack(across),
+                  line_density=als.density, max_scan=float(np.radians(als.max_scan_deg)))
 
 
-def _beams(setup: _Setup, p: np.ndarray, sensor) -> np.ndarray:
-    """Beam origins (C, B, 3) of the candidates ``p`` (C, 3)."""
-    if setup.kind == "tls":
-        return np.broadcast_to(setup.origins[None], (len(p), *setup.origins.shape))
-    g = setup.lines  # (B, 2) across-track unit vectors
-    lat = np.einsum("cbj,bj->cb", p[:, None, :2] - setup.origins[None, :, :2], g)  # across-track offsets
+def _beams(setup: _Setup, p: np.ndarray) -> np.ndarray:
+    """Beam origins (C, L + K, 3) of the candidates ``p`` (C, 3): the flight lines' (the sensor
+    where the candidate is in its scan plane), then the fixed stations."""
+    if not len(setup.lines):
+        return np.broadcast_to(setup.stations[None], (len(p), *setup.stations.shape))
+    g = setup.across
+    lat = np.einsum("cbj,bj->cb", p[:, None, :2] - setup.lines[None, :, :2], g)  # across-track offsets
     xy = p[:, None, :2] - lat[..., None] * g[None]
-    return np.concatenate([xy, np.broadcast_to(setup.origins[None, :, 2:3], (*xy.shape[:2], 1))], axis=2)
+    on_lines = np.concatenate([xy, np.broadcast_to(setup.lines[None, :, 2:3], (*xy.shape[:2], 1))], axis=2)
+    return np.concatenate([on_lines, np.broadcast_to(setup.stations[None], (len(p), *setup.stations.shape))], axis=1)
 
 
-def _density(setup: _Setup, sensor, cand: Candidates, origins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _density(setup: _Setup, cand: Candidates, origins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Expected density (C, B) of returns of each beam origin, before occlusion; unit beams."""
     d = cand.pos[:, None, :] - origins
     r = np.linalg.norm(d, axis=2)
     u = d / r[..., None]
     cos_inc = -np.einsum("ij,ibj->ib", cand.normal, u)
     visible = cos_inc > np.cos(np.radians(MAX_INCIDENCE_DEG))
-    if setup.kind == "tls":
-        lam = np.minimum(sensor.density_10m * 100.0 * cos_inc / r**2, sensor.max_density)
-    else:
-        scan = np.arccos(np.clip(-u[..., 2], -1, 1))
-        visible &= scan <= np.radians(sensor.max_scan_deg)
-        lam = sensor.density * cos_inc / np.maximum(-u[..., 2], 1e-6)
+    n_lines = len(setup.lines)
+    lam = np.empty_like(r)
+    if n_lines:
+        ul = u[:, :n_lines]
+        visible[:, :n_lines] &= np.arccos(np.clip(-ul[..., 2], -1, 1)) <= setup.max_scan
+        lam[:, :n_lines] = setup.line_density * cos_inc[:, :n_lines] / np.maximum(-ul[..., 2], 1e-6)
+    lam[:, n_lines:] = np.minimum(setup.gain * cos_inc[:, n_lines:] / r[:, n_lines:] ** 2, setup.cap)
     return np.where(visible, lam, 0.0), u
 
 
 def scan(setup: _Setup, sensor, cand: Candidates, occluders: list, spheres: list, rng):
     """Poisson thinning of the candidates by the sensor: (indices of the kept candidates, their
-    noisy positions (M, 3), the beam origin each came from)."""
+    noisy positions (M, 3), the beam origin each came from). The ground under a UAV is scanned
+    by its flight lines only: its orbit around the tower sees the ground at grazing angles, a
+    small share of its points, and the ground is most of the candidates."""
+    if len(setup.lines) and len(setup.stations):
+        ground = cand.kind == GROUND
+        lines_only = replace(setup, stations=np.zeros((0, 3)))
+        parts = [(np.flatnonzero(ground), lines_only), (np.flatnonzero(~ground), setup)]
+        out = [(idx[k], pts) for idx, su in parts if len(idx) for k, pts, _ in [_scan(su, sensor, cand.take(idx),
+                                                                                       occluders, spheres, rng)]]
+        return np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out]), None
+    return _scan(setup, sensor, cand, occluders, spheres, rng)
+
+
+def _scan(setup: _Setup, sensor, cand: Candidates, occluders: list, spheres: list, rng):
     keep_idx, noisy, origin_of = [], [], []
     for s0 in range(0, len(cand.pos), CHUNK):
         ch = cand.take(slice(s0, s0 + CHUNK))
-        origins = _beams(setup, ch.pos, sensor)
-        lam, u = _density(setup, sensor, ch, origins)
+        origins = _beams(setup, ch.pos)
+        lam, u = _density(setup, ch, origins)
+        # beams that would give a candidate less than a small share of its density are left
+        # out before the (costly) line-of-sight tests: the ground far below a UAV's orbit
+        lam[lam < MIN_BEAM_SHARE * lam.sum(axis=1, keepdims=True)] = 0.0
+        n_lines = len(setup.lines)
         for b in range(lam.shape[1]):
             live = np.flatnonzero(lam[:, b] > 0)
             if len(live):
-                hit = blocked(ch.pos[live], origins[live, b] if setup.kind == "als" else setup.origins[b],
-                              occluders, spheres, ch.owner[live], rng)
-                lam[live[hit], b] = 0.0
+                src = origins[live, b] if b < n_lines else setup.stations[b - n_lines]
+                lam[live[blocked(ch.pos[live], src, occluders, spheres, ch.owner[live], rng)], b] = 0.0
         total = lam.sum(axis=1)
         kept = np.flatnonzero(rng.uniform(size=len(total)) < total / ch.density)
         cum = np.cumsum(lam[kept], axis=1)
@@ -764,7 +806,7 @@ def simulate(spec, scene: Scene | None = None, sensor: TLS | ALS | None = None):
     if isinstance(sensor, TLS):
         setup = place_tls(sensor, centre, r_in, ground_z, keepout, rng)
     else:
-        setup = place_als(sensor, centre, r_in + scene.ground_radius_m, ground_z)
+        setup = place_als(sensor, centre, r_in, r_in + scene.ground_radius_m, ground_z)
     bulge_rng = np.random.default_rng([scene.seed, sensor.seed, 1])  # a wall's bulge is the tower's, not the scan's
     rng = np.random.default_rng([scene.seed, sensor.seed, 2, scene.draw])
     cand = _candidates(geo, spec, scene, setup.bound, occ, blobs, trunks, house, ground_z, rng, bulge_rng)
@@ -780,7 +822,7 @@ def simulate(spec, scene: Scene | None = None, sensor: TLS | ALS | None = None):
     true = [kept.pos[on_wall & (kept.seg == i)] for i in range(len(geo.d))]
     index = [kept.wall[on_wall & (kept.seg == i)].astype(int) for i in range(len(geo.d))]
     return sy.Synthetic(points=pts, spec=spec, sampling=None, geometry=geo, wall_clean=clean, wall_index=index,
-                        wall_true=true, scene=scene, sensor=sensor, stations=setup.origins if setup.kind == "tls" else None)
+                        wall_true=true, scene=scene, sensor=sensor, stations=setup.stations)
 
 
 # --- the realistic scenarios of the test matrix and the demo ---------------------------------
@@ -798,13 +840,21 @@ def scenarios() -> dict[str, tuple]:
         "tls-vegetation": (ged, Scene(bushes=6, trees=2, seed=12), TLS(stations=5, seed=7)),
         "tls-damaged": (ged, Scene(bulge_m=0.003, chamfers=((0, 1, 0.12), (2, 5, 0.08)), broken=((1, 3, 0.2), (3, 6, 0.15)),
                                    seed=13), TLS(stations=6, seed=8)),
-        "als-dense": (ged, Scene(ground_radius_m=25.0, seed=14), ALS()),
-        "als-clutter": (ged, Scene(ground_radius_m=20.0, neighbour=Neighbour(wall=5, gap_m=2.0, turn_deg=15.0), trees=3,
+        "als-dense": (ged, Scene(ground_radius_m=15.0, seed=14), ALS()),
+        "als-clutter": (ged, Scene(ground_radius_m=14.0, neighbour=Neighbour(wall=5, gap_m=2.0, turn_deg=15.0), trees=3,
                                    seed=15), ALS(heading_deg=-30.0, seed=9)),
         "hexagon-combined": (hexa, Scene(neighbour=Neighbour(wall=1, gap_m=0.5, width_m=9.0, height_m=5.0), bushes=3,
                                          chamfers=((0, 4, 0.1),), bulge_m=0.002, seed=16), TLS(stations=4, seed=10)),
         "dodecagon-combined": (dodeca, Scene(trees=2, broken=((1, 7, 0.15),), hidden=(Hidden(2, 3, v=(0.4, 1.0)),),
                                              seed=17), TLS(stations=6, seed=11)),
-        "hexagon-als": (hexa, Scene(ground_radius_m=18.0, trees=2, neighbour=Neighbour(wall=4, gap_m=3.0), seed=18),
+        "hexagon-als": (hexa, Scene(ground_radius_m=12.0, trees=2, neighbour=Neighbour(wall=4, gap_m=3.0), seed=18),
                         ALS(seed=12)),
+        "dodecagon-als": (dodeca, Scene(ground_radius_m=12.0, trees=1, bulge_m=0.002, seed=19), ALS(seed=13)),
     }
+
+
+def hidden_walls(walls: tuple[int, ...], segment: int = 1) -> tuple:
+    """(TowerSpec, Scene, sensor) of the octagon with the given walls (generator order) of one
+    segment wholly unseen: what imputation (spec 20) must survive, or refuse."""
+    ged, _ = sy.preset("gediminas")
+    return ged, Scene(hidden=tuple(Hidden(segment, j) for j in walls), seed=20), TLS(stations=5, seed=14)

@@ -19,6 +19,7 @@ is the PCA plane through the per-wall step points (spec section 6), outlying wal
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import combinations
 
 import numpy as np
 
@@ -48,7 +49,10 @@ LEDGE_MIN_POINTS = 30  # a ledge is read where this many points lie on it (in a 
 LEDGE_FLAT_M = 0.06  # ... within this of their median height (ALS noise: 2 cm)
 SECTOR_MIDDLE = 0.7  # step heights are read on the middle of each wall's sector (not its corners)
 EXTENT_GROUP_M = 0.05  # walls whose foot (top) is within this of the lowest foot (highest top) fix the end
-STEP_OUTLIER_M = 0.03  # per-wall step heights this far beyond 3 MAD of their median are left out
+STEP_OUTLIER_M = 0.03  # a wall's step point this far off the walls' consensus plane is left out
+MAX_TRANSITION_TILT_DEG = 10.0  # a transition plane steeper than this is not one (spec 6)
+MIN_EVIDENCE_WALLS = 2  # a transition is confirmed by at least this many walls seen on both sides
+CONSENSUS_TILT_DEG = 2.0  # the walls' step points agree on a plane this close to square to the tower
 
 
 @dataclass(frozen=True)
@@ -266,16 +270,28 @@ def walls_extent(z: np.ndarray, wall: np.ndarray, n_sides: int, min_points: int 
     per-wall half-density edges of the heights ``z`` (K,) of points of walls ``wall`` (K,).
     Per wall, because bushes, a neighbour or a lower roof hide the foot or top of some walls
     only; a combined histogram would put the tower's ends where most walls are hidden."""
+    return walls_extent_spread(z, wall, n_sides, min_points, signed)[:2]
+
+
+def walls_extent_spread(z: np.ndarray, wall: np.ndarray, n_sides: int, min_points: int = 50,
+                        signed: np.ndarray | None = None) -> tuple[float, float, float, float]:
+    """:func:`walls_extent` and the scatter (m) of the per-wall feet and tops that fixed them
+    (0 when one wall alone did): how well the ends are known."""
     seen = [k for k in range(n_sides) if np.count_nonzero(wall == k) >= min_points]
     if not seen:
-        return _extent(z, signed)
+        lo, hi = _extent(z, signed)
+        return lo, hi, 0.0, 0.0
     part = (lambda m: None) if signed is None else (lambda m: signed[m])  # noqa: E731
     ends = np.array([_extent(z[wall == k], part(wall == k)) for k in seen])
     # the walls that reach (nearly) the lowest foot, and the highest top, together: their
     # combined heights give a steadier edge than the lowest single wall's
-    low = np.isin(wall, [k for k, e in zip(seen, ends[:, 0]) if e < ends[:, 0].min() + EXTENT_GROUP_M])
-    high = np.isin(wall, [k for k, e in zip(seen, ends[:, 1]) if e > ends[:, 1].max() - EXTENT_GROUP_M])
-    return _extent(z[low], part(low))[0], _extent(z[high], part(high))[1]
+    g_lo = ends[:, 0] < ends[:, 0].min() + EXTENT_GROUP_M
+    g_hi = ends[:, 1] > ends[:, 1].max() - EXTENT_GROUP_M
+    low = np.isin(wall, np.array(seen)[g_lo])
+    high = np.isin(wall, np.array(seen)[g_hi])
+    spread_lo = float(np.std(ends[g_lo, 0], ddof=1)) if g_lo.sum() > 1 else 0.0
+    spread_hi = float(np.std(ends[g_hi, 1], ddof=1)) if g_hi.sum() > 1 else 0.0
+    return _extent(z[low], part(low))[0], _extent(z[high], part(high))[1], spread_lo, spread_hi
 
 
 def _side_planes(points, wall_dir, k: int, u, step, sel_lo, sel_up, thr, rng):
@@ -368,31 +384,79 @@ def _wall_step(near, planes, u, centre, zb: float, thr: float, n_sides: int) -> 
 
 def _refine_transition(points, wall_dir, tower, zb: float, z_below: float, z_above: float, n_sides: int,
                        rng: np.random.Generator, thr: float):
-    """Per-wall step points (K, 3) of the transition found near ``zb``, outlying walls left
-    out; None when fewer than 3 walls say where it is."""
+    """Per-wall step points (K, 3) of the transition found near ``zb`` (outlying walls left
+    out; None when fewer than 3 walls say where it is), and whether the walls seen on both
+    sides of it really step in or change inclination there (spec 20): the profile's break
+    only proposes a transition, the local planes of each wall decide."""
     step = 2 * np.pi / n_sides
     z = points[:, 2]
     sel_lo = (z > max(z_below + NEAR_M, zb - LOCAL_M)) & (z < zb - NEAR_M)
     sel_up = (z > zb + NEAR_M) & (z < min(z_above - NEAR_M, zb + LOCAL_M))
     near = points[(z > zb - EDGE_INNER_M[1] - 0.1) & (z < zb + EDGE_INNER_M[1] + 0.1)]
     centre = tower.centre_at(zb)
-    pts = []
+    pts, changes = [], []
     for k in range(n_sides):
         a = tower.theta0 + k * step
         u = np.array([np.cos(a), np.sin(a)])
         planes = _side_planes(points, wall_dir, k, u, step, sel_lo, sel_up, thr, rng)
         if planes[0] is None and planes[1] is None:
             continue
+        if planes[0] is not None and planes[1] is not None:
+            changes.append(_change(planes, u, centre, zb, thr))
         zk = _wall_step(near, planes, u, centre, zb, thr, n_sides)
         if zk is not None and abs(zk - zb) < MAX_SHIFT_M:
             pts.append([*(centre + tower.apothem_at(zb) * u), zk])
+    real = _is_change(changes)
     if len(pts) < 3:
-        return None
-    pts = np.array(pts)
-    med = np.median(pts[:, 2])
-    mad = 1.4826 * np.median(np.abs(pts[:, 2] - med))
-    good = np.abs(pts[:, 2] - med) <= 3 * mad + STEP_OUTLIER_M
-    return pts[good] if good.sum() >= 3 else pts
+        return None, real
+    return _consensus(np.array(pts), tower.axis_direction()), real
+
+
+def _consensus(pts: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """The per-wall step points that agree on one plane: of every plane through three of them
+    and within CONSENSUS_TILT_DEG of square to the tower's axis ``up`` (a course of masonry),
+    the one most points lie within STEP_OUTLIER_M of, the least tilted of those (a wall whose
+    edge was misread, behind a tree or on a sparse top, is left out)."""
+    if len(pts) <= 3:
+        return pts
+    best, best_key = np.ones(len(pts), dtype=bool), (0, 0.0)
+    for tri in combinations(range(len(pts)), 3):
+        n, d, _ = fit_plane(pts[list(tri)])
+        tilt = float(np.degrees(np.arccos(min(1.0, abs(n @ up)))))
+        if tilt > CONSENSUS_TILT_DEG:
+            continue
+        near = np.abs(pts @ n + d) / abs(n[2]) < STEP_OUTLIER_M
+        key = (int(near.sum()), -tilt)
+        if key > best_key:
+            best, best_key = near, key
+    return pts[best] if best_key[0] >= 3 else pts
+
+
+def _change(planes, u, centre, zb: float, thr: float) -> tuple[bool, float, float]:
+    """One wall's evidence at a transition: (a step: the upper plane set in or out by more
+    than twice the threshold at the wall's middle; the angle (rad) between the planes; that
+    angle's noise from the planes' support)."""
+    (nl, dl, sl), (nu, du, su) = planes
+    s_ = -(nl[:2] @ centre + nl[2] * zb + dl) / (nl[:2] @ u)
+    q = np.array([*(centre + s_ * u), zb])
+    angle = float(np.arctan2(np.linalg.norm(np.cross(nl, nu)), abs(nl @ nu)))
+    extent = LOCAL_M - NEAR_M
+    noise = float(np.hypot(*(thr / 3 / (extent * np.sqrt(max(n, 12) / 12)) for n in (sl, su))))
+    return bool(abs(nu @ q + du) > 2 * thr), angle, noise
+
+
+def _is_change(changes: list) -> bool:
+    """A transition is real when the walls seen on both sides of it step (half of them or
+    more), or change inclination by MIN_TILT_CHANGE (RMS over them, beyond their planes'
+    noise). Walls that merely stop being seen give no evidence either way."""
+    if len(changes) < MIN_EVIDENCE_WALLS:
+        return False  # no wall seen on both sides: nothing shows a step or an inclination change
+    steps = sum(c[0] for c in changes)
+    if steps >= max(1, len(changes) / 2):
+        return True
+    rms = float(np.sqrt(np.mean([c[1] ** 2 for c in changes])))
+    noise = float(np.sqrt(np.mean([c[2] ** 2 for c in changes])))
+    return rms >= max(np.arctan(MIN_TILT_CHANGE), 3 * noise)
 
 
 def _penalty(sigma: float, n_valid: int, walls_eff: int) -> float:
@@ -471,11 +535,29 @@ def _transition_plane(pts3, zb: float, centre) -> tuple[np.ndarray, float, float
         nn, d_fit, _ = fit_plane(pts3)
         if nn[2] < 0:
             nn, d_fit = -nn, -d_fit
-        if nn[2] > np.cos(np.radians(10.0)) and len(pts3) >= 3:
+        if nn[2] > np.cos(np.radians(MAX_TRANSITION_TILT_DEG)) and len(pts3) >= 3:
             n_up, d = nn, d_fit
         else:
             d = -float(np.mean(pts3[:, 2]))
     return n_up, float(d), float(-(n_up[0] * centre[0] + n_up[1] * centre[1] + d) / n_up[2])
+
+
+def _real_breaks(points, wall_dir, tower, glob: list[float], z_lo: float, z_hi: float, n_sides: int, rng, thr: float):
+    """The profile's breaks whose walls confirm them, each with its per-wall step points: a
+    break the local planes do not confirm is dropped (the first such, then all are read again
+    with their new neighbours) until every break left is real."""
+    glob = list(glob)
+    while True:
+        refined, real = [], []
+        for k, zb in enumerate(glob):
+            z_below = glob[k - 1] if k > 0 else z_lo
+            z_above = glob[k + 1] if k + 1 < len(glob) else z_hi
+            pts3, ok = _refine_transition(points, wall_dir, tower, zb, z_below, z_above, n_sides, rng, thr)
+            refined.append(pts3)
+            real.append(ok)
+        if all(real):
+            return glob, refined
+        del glob[real.index(False)]
 
 
 def auto_segments(points: np.ndarray, n_sides: int, rng: np.random.Generator, *, wall_dir: np.ndarray, tower,
@@ -502,11 +584,9 @@ def auto_segments(points: np.ndarray, n_sides: int, rng: np.random.Generator, *,
     glob = _fine_breaks(prof_pts, prof_dir, centre, tower.theta0, n_sides, z_lo, z_hi, breaks)
     thr = threshold if threshold is not None else coarse_threshold(points[on][:: max(1, int(on.sum()) // 100_000)],
                                                                    centre, n_sides)
+    glob, refined = _real_breaks(points, wall_dir, tower, glob, z_lo, z_hi, n_sides, rng, thr)
     planes, bounds_mid, per_wall, steps = [], [], [], []
-    for k, zb in enumerate(glob):
-        z_below = glob[k - 1] if k > 0 else z_lo
-        z_above = glob[k + 1] if k + 1 < len(glob) else z_hi
-        pts3 = _refine_transition(points, wall_dir, tower, zb, z_below, z_above, n_sides, rng, thr)
+    for zb, pts3 in zip(glob, refined):
         per_wall.append([] if pts3 is None else pts3[:, 2].tolist())
         steps.append(pts3)
         n_up, d, mid = _transition_plane(pts3, zb, tower.centre_at(zb))

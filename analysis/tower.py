@@ -260,6 +260,14 @@ class Tower:
         hi = np.interp(z + BAND_M, self.band_z, self.band_apothem)
         return np.maximum(np.maximum(lo, hi), np.interp(z, self.band_z, self.band_apothem))
 
+    def axis_direction(self) -> np.ndarray:
+        """Unit direction (3,) of the straight line through the bands' centres (the lean)."""
+        if len(self.band_z) < 2:
+            return np.array([0.0, 0.0, 1.0])
+        slope = np.polyfit(self.band_z, self.band_centre, 1)[0]
+        v = np.array([slope[0], slope[1], 1.0])
+        return v / np.linalg.norm(v)
+
     def directions(self) -> np.ndarray:
         """Outward unit normals (N, 2) of the polygon's walls."""
         a = self.theta0 + 2 * np.pi * np.arange(self.n_sides) / self.n_sides

@@ -27,6 +27,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+from scipy.special import i0e, i1e
 
 from analysis._geometry import fit_plane
 from analysis._polygon import fit_polygon, implied_plane
@@ -171,7 +172,7 @@ def _transitions(planes: list, steps: list, count: int, rng) -> tuple[list, list
 
 
 def replicate_batch(moments: list[SegmentMoments], normals: list, d: list, fitted: list, z_mids: list,
-                    transitions: list, steps: list, z_ends: tuple[float, float], end_sigma: float, count: int,
+                    transitions: list, steps: list, z_ends: tuple[float, float], end_sigma: tuple[float, float], count: int,
                     rng: np.random.Generator) -> tuple[Batch, list]:
     """The estimate and ``count`` bootstrap replicates as one :class:`Batch`, and the cells'
     weights (per segment (cell weights, slab weights), each (1 + count, C))."""
@@ -184,8 +185,8 @@ def replicate_batch(moments: list[SegmentMoments], normals: list, d: list, fitte
     tn, td = _transitions(transitions, steps, count, rng)
     z_min = np.full(1 + count, z_ends[0])
     z_max = np.full(1 + count, z_ends[1])
-    z_min[1:] += rng.normal(0.0, end_sigma, count)
-    z_max[1:] += rng.normal(0.0, end_sigma, count)
+    z_min[1:] += rng.normal(0.0, end_sigma[0], count)
+    z_max[1:] += rng.normal(0.0, end_sigma[1], count)
     return Batch(normals=seg_n, d=seg_d, trans_n=tn, trans_d=td, z_min=z_min, z_max=z_max), w
 
 
@@ -204,3 +205,36 @@ def spread(values: np.ndarray, wraps: bool = False) -> np.ndarray:
         centre = np.nanmedian(dev, axis=0) if dev.size else dev
         mad = np.nanmedian(np.abs(dev - centre), axis=0) if dev.size else dev
     return np.where((k >= 2) & np.isfinite(est), MAD_TO_SIGMA * mad, np.nan)
+
+
+def rice_sd(nu: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """Standard deviation of |v| for a 2-D normal vector v of mean length ``nu`` and
+    per-component sigma: the Rice distribution's, from its second moment and mean (the mean by
+    the standard Laguerre form, evaluated with scipy's exponentially scaled Bessel functions)."""
+    x = -(nu**2) / (2 * sigma**2)
+    half = -x / 2
+    lag = (1 - x) * i0e(half) - x * i1e(half)  # L_1/2(x); the scaled Bessels' exp(-half) cancels exp(x/2)
+    mean = sigma * np.sqrt(np.pi / 2) * lag
+    var = 2 * sigma**2 + nu**2 - mean**2
+    return np.sqrt(np.maximum(var, 0.0))
+
+
+def magnitude_sigmas(axis: dict, count: int) -> dict:
+    """Sigmas of the cross-sections figures (spec 5), which are magnitudes near zero: the
+    bootstrap spread of a length that the noise makes (the angle between two estimates of one
+    axis, the scatter of centroids about their line) is larger than that length's own spread.
+    The angle's sigma is the Rice distribution's, from the bootstrap sigma of the two axes'
+    difference vector and its noise-corrected length; the RMS's is the chi distribution's,
+    RMS / sqrt(4 (K - 2)) for K sections with 2 residual components each."""
+    out = {}
+    if not count:
+        return out
+    tilt = axis["sections_tilt"]
+    comp = np.array([spread(tilt[:, k]) for k in range(2)])
+    sig = float(np.sqrt(np.mean(comp**2))) if np.isfinite(comp).all() else np.nan
+    length = float(np.hypot(*tilt[0])) if np.isfinite(tilt[0]).all() else np.nan
+    nu = np.sqrt(max(length**2 - 2 * sig**2, 0.0)) if np.isfinite(sig) else np.nan
+    out["sections_angle_deg_sigma"] = float(np.degrees(rice_sd(np.array(nu), np.array(sig)))) if np.isfinite(sig) else None
+    rms, k = axis["sections_rms_m"][0], int(axis["sections_used"][0])
+    out["sections_rms_m_sigma"] = float(rms / np.sqrt(4 * max(k - 2, 1))) if np.isfinite(rms) else None
+    return out

@@ -8,68 +8,10 @@ from __future__ import annotations
 
 import pytest
 
-from analysis.quantities import at
 from conftest import analysed, angle_diff
-
-# quantity: (TLS tolerance, ALS tolerance), units as in the report
-TOL = {
-    "cardinal_angle_deg": (0.01, 0.05),
-    "dv_deg": (0.005, 0.03),
-    "hz_deg": (2.0, 15.0),
-    "dl_mm_per_m": (0.1, 0.5),
-    "t_mm": (1.0, 5.0),
-    "dn_deg": (0.02, 0.1),
-    "ds_deg": (3.0, 20.0),
-    "dl_m": (0.003, 0.01),
-    "dm_m": (0.002, 0.008),
-    "delta_deg": (0.02, 0.08),
-    "dz_m": (0.002, 0.008),
-}
+from tolerances import TOL, errors
 
 CASES = [("gediminas", "tls"), ("gediminas", "als"), ("hexagon", "tls"), ("hexagon", "als"), ("dodecagon", "tls")]
-
-
-# a tolerance applies only where the quantity is defined well enough to be measured (issue 2)
-ONLY_IF = {"hz_deg": ("dv_deg", 0.05), "ds_deg": ("dn_deg", 0.2)}
-
-
-def family(key: str) -> str:
-    """The tolerance row of a report key: dl_bot_m -> dl_m, dz_top_left_m -> dz_m."""
-    return "_".join(p for p in key.split("_") if p not in ("bot", "top", "left", "right"))
-
-
-def _diff(q, est, true) -> float:
-    if q.size > 1:
-        return max(abs(a - b) for a, b in zip(est, true))
-    return angle_diff(est, true) if q.wraps else abs(est - true)
-
-
-def errors(rep: dict, tr: dict) -> dict[str, float]:
-    """Largest error of every toleranced quantity of the table over all segments, walls and
-    transitions, against the exact-plane truth."""
-    worst: dict[str, float] = {}
-
-    def put(level: str, est: dict, true: dict):
-        for q in at(level):
-            if not q.truth or family(q.key) not in TOL:
-                continue
-            cond = ONLY_IF.get(q.key)
-            if cond and true[cond[0]] < cond[1]:
-                continue
-            worst[family(q.key)] = max(worst.get(family(q.key), 0.0), _diff(q, est[q.key], true[q.key]))
-
-    put("tower", rep, tr)
-    assert len(rep["segments"]) == len(tr["segments"])
-    for se, st in zip(rep["segments"], tr["segments"]):
-        put("axis", se["axis"], st["axis"])
-        assert [w["eta"] for w in se["walls"]] == list(range(len(st["walls"])))
-        for we, wt in zip(se["walls"], st["walls"]):
-            assert we["label"] == wt["label"]
-            put("wall", we, wt)
-    assert len(rep["transitions"]) == len(tr["transitions"])
-    for te, tt in zip(rep["transitions"], tr["transitions"]):
-        put("transition", te, tt)
-    return worst
 
 
 @pytest.mark.parametrize("preset,sensor", CASES)

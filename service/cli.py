@@ -95,6 +95,8 @@ def cmd_analyze(args) -> int:
     finally:
         bar.close()
     rep = res["result"]
+    for w in rep.warnings:  # what was left out or imputed: on stderr, even with -q
+        print(f"hbim-symmetry: warning: {w.code}: {w.message}", file=sys.stderr)
     if not args.quiet:
         for name, path in res["paths"].items():
             print(f"{name:>20}: {path}")

@@ -82,6 +82,12 @@ def _from_table() -> list[Prop]:
     return out
 
 
+def _warnings(report) -> str | None:
+    """The report's warnings as text, one a line (None when there is none)."""
+    lines = [f"{w.code}: {w.message}" for w in getattr(report, "warnings", [])]
+    return "\n".join(lines) if lines else None
+
+
 def _segment_index(ctx: dict):
     return ctx["segment"].index
 
@@ -98,6 +104,8 @@ _AFTER = (
          description="sensor label (TLS, ALS, ...)"),
     Prop("building", "SoftwareVersion", "IfcLabel", lambda c: f"hbim-symmetry {c['version']}",
          description="product version"),
+    Prop("building", "Warnings", "IfcText", lambda c: _warnings(c["report"]), optional=True,
+         description="what the analysis left out or imputed (issue 5): one 'code: message' a line"),
     # the model's origin in the input's (or the CRS's) coordinates, written with or without a
     # CRS so that the offset is never lost (spec 16)
     *(Prop("building", f"LocalOrigin{axis}", "IfcLengthMeasure", (lambda c, k=k: float(c["origin"][k])),

@@ -14,7 +14,7 @@ from service.pset import PROPS, sigma_props
 REVIT_TYPES = {"LENGTH", "ANGLE", "NUMBER", "INTEGER", "TEXT"}
 MEASURE_TYPE = {"IfcLengthMeasure": "LENGTH", "IfcPositiveLengthMeasure": "LENGTH", "IfcPlaneAngleMeasure": "ANGLE",
                 "IfcRatioMeasure": "NUMBER", "IfcNormalisedRatioMeasure": "NUMBER", "IfcCountMeasure": "INTEGER",
-                "IfcInteger": "INTEGER", "IfcLabel": "TEXT", "IfcIdentifier": "TEXT"}
+                "IfcInteger": "INTEGER", "IfcLabel": "TEXT", "IfcIdentifier": "TEXT", "IfcText": "TEXT"}
 GUID = re.compile(r"^[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}$")
 
 

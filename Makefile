@@ -9,11 +9,12 @@ STAMP  := $(VENV)/.installed
 
 setup: $(STAMP)
 
-$(STAMP): requirements.txt requirements-dev.txt pyproject.toml scripts/system-deps.sh tests/webifc/package-lock.json viewer/package-lock.json
+$(STAMP): requirements.txt requirements-dev.txt requirements-client.txt pyproject.toml scripts/system-deps.sh tests/webifc/package-lock.json viewer/package-lock.json
 	./scripts/system-deps.sh
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --disable-pip-version-check --upgrade pip
 	$(BIN)/python -m pip install -q --disable-pip-version-check -r requirements.txt -r requirements-dev.txt
+	$(BIN)/python -m pip install -q --disable-pip-version-check --no-deps -r requirements-client.txt
 	$(BIN)/python -m pip install -q --disable-pip-version-check --no-deps -e .
 	cd tests/webifc && npm ci --no-audit --no-fund --loglevel=error
 	cd viewer && npm ci --no-audit --no-fund --loglevel=error

@@ -7,6 +7,8 @@ info:
 paths:
   /v1/jobs:
     post:
+      tags:
+      - jobs
       summary: Submit
       description: 'Upload a cloud and queue its analysis. The upload is streamed to disk, size-limited,
 
@@ -15,7 +17,7 @@ paths:
         429 when the key has its uploads in flight or its active jobs already; 507 when the
 
         server''s disk is nearly full.'
-      operationId: submit_v1_jobs_post
+      operationId: submitJob
       security:
       - HTTPBearer: []
       responses:
@@ -117,20 +119,25 @@ paths:
           multipart/form-data:
             schema:
               type: object
+              title: SubmitJobBody
               required:
               - file
               properties:
                 file:
                   type: string
                   format: binary
-                  description: the point cloud
+                  description: the point cloud (LAS/LAZ, E57, PLY, PCD, XYZ/TXT/CSV/PTS)
                 params:
-                  type: string
-                  description: JSON object of JobParams
+                  $ref: '#/components/schemas/JobParams'
+            encoding:
+              params:
+                contentType: application/json
     get:
+      tags:
+      - jobs
       summary: List Jobs
       description: The caller's jobs, newest first.
-      operationId: list_jobs_v1_jobs_get
+      operationId: listJobs
       security:
       - HTTPBearer: []
       parameters:
@@ -225,8 +232,11 @@ paths:
           description: Too Many Requests
   /v1/jobs/{job_id}:
     get:
+      tags:
+      - jobs
       summary: Get Job
-      operationId: get_job_v1_jobs__job_id__get
+      description: The job's status, progress, timestamps, error, warnings and artifacts.
+      operationId: getJob
       security:
       - HTTPBearer: []
       parameters:
@@ -235,7 +245,9 @@ paths:
         required: true
         schema:
           type: string
+          description: 'the job''s id: 32 hexadecimal digits'
           title: Job Id
+        description: 'the job''s id: 32 hexadecimal digits'
       responses:
         '200':
           description: Successful Response
@@ -294,9 +306,11 @@ paths:
                 type: integer
           description: Too Many Requests
     delete:
+      tags:
+      - jobs
       summary: Delete Job
       description: Cancel the job (stopping its worker) and delete it with its files.
-      operationId: delete_job_v1_jobs__job_id__delete
+      operationId: deleteJob
       security:
       - HTTPBearer: []
       parameters:
@@ -305,7 +319,9 @@ paths:
         required: true
         schema:
           type: string
+          description: 'the job''s id: 32 hexadecimal digits'
           title: Job Id
+        description: 'the job''s id: 32 hexadecimal digits'
       responses:
         '204':
           description: Successful Response
@@ -361,11 +377,13 @@ paths:
           description: Too Many Requests
   /v1/jobs/{job_id}/events:
     get:
+      tags:
+      - jobs
       summary: Events
       description: 'The job''s status as server-sent events (event: status), until it ends. 429 when the
 
         key already holds its streams open.'
-      operationId: events_v1_jobs__job_id__events_get
+      operationId: getJobEvents
       security:
       - HTTPBearer: []
       parameters:
@@ -374,7 +392,9 @@ paths:
         required: true
         schema:
           type: string
+          description: 'the job''s id: 32 hexadecimal digits'
           title: Job Id
+        description: 'the job''s id: 32 hexadecimal digits'
       responses:
         '200':
           description: Successful Response
@@ -434,8 +454,11 @@ paths:
           description: Too Many Requests
   /v1/jobs/{job_id}/artifacts:
     get:
+      tags:
+      - artifacts
       summary: Artifacts
-      operationId: artifacts_v1_jobs__job_id__artifacts_get
+      description: 'The job''s files (none until it succeeded): name, size, media type, URL.'
+      operationId: listArtifacts
       security:
       - HTTPBearer: []
       parameters:
@@ -444,7 +467,9 @@ paths:
         required: true
         schema:
           type: string
+          description: 'the job''s id: 32 hexadecimal digits'
           title: Job Id
+        description: 'the job''s id: 32 hexadecimal digits'
       responses:
         '200':
           description: Successful Response
@@ -504,26 +529,30 @@ paths:
           description: Too Many Requests
   /v1/jobs/{job_id}/artifacts/{name}:
     get:
+      tags:
+      - artifacts
       summary: Artifact
       description: 'One artifact: ETag and If-None-Match (weak comparison, ``*``: 304), Range (206; an
 
         invalid range is ignored, an unsatisfiable one is 416), cacheable (immutable).'
-      operationId: artifact_v1_jobs__job_id__artifacts__name__get
+      operationId: getArtifact
       security:
       - HTTPBearer: []
       parameters:
-      - name: job_id
-        in: path
-        required: true
-        schema:
-          type: string
-          title: Job Id
       - name: name
         in: path
         required: true
         schema:
           type: string
           title: Name
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          description: 'the job''s id: 32 hexadecimal digits'
+          title: Job Id
+        description: 'the job''s id: 32 hexadecimal digits'
       responses:
         '200':
           description: Successful Response
@@ -596,11 +625,13 @@ paths:
           description: Not Modified
   /v1/jobs/{job_id}/viewer:
     get:
+      tags:
+      - artifacts
       summary: Job Viewer
       description: 'The job''s model.ifc in an offline web IFC viewer (walls coloured by a chosen property,
 
         a click shows an element''s properties and sigmas). 404 until the job has a model.'
-      operationId: job_viewer_v1_jobs__job_id__viewer_get
+      operationId: getViewer
       security:
       - HTTPBearer: []
       parameters:
@@ -609,7 +640,9 @@ paths:
         required: true
         schema:
           type: string
+          description: 'the job''s id: 32 hexadecimal digits'
           title: Job Id
+        description: 'the job''s id: 32 hexadecimal digits'
       responses:
         '200':
           description: Successful Response
@@ -669,8 +702,11 @@ paths:
           description: Too Many Requests
   /v1/health:
     get:
+      tags:
+      - service
       summary: Health
-      operationId: health_v1_health_get
+      description: 'Liveness: the API process answers.'
+      operationId: health
       responses:
         '200':
           description: Successful Response
@@ -679,12 +715,14 @@ paths:
               schema:
                 additionalProperties: true
                 type: object
-                title: Response Health V1 Health Get
+                title: Response Health
   /v1/ready:
     get:
+      tags:
+      - service
       summary: Ready
       description: Ready when the job store and the queue answer.
-      operationId: ready_v1_ready_get
+      operationId: ready
       responses:
         '200':
           description: Successful Response
@@ -702,11 +740,13 @@ paths:
                 $ref: '#/components/schemas/ProblemOut'
   /metrics:
     get:
+      tags:
+      - service
       summary: Metrics
       description: 'Prometheus text: jobs by status, queue depth, job durations (a key is needed unless
 
         HBIM_PUBLIC_METRICS is set).'
-      operationId: metrics_metrics_get
+      operationId: metrics
       responses:
         '200':
           description: Successful Response
@@ -809,6 +849,7 @@ components:
         id:
           type: string
           title: Id
+          description: 32 hexadecimal digits
         status:
           type: string
           enum:
@@ -827,16 +868,25 @@ components:
           - type: 'null'
           title: Stage
         created_at:
-          type: number
+          type: string
+          format: date-time
           title: Created At
+          examples:
+          - '2026-12-12T03:48:54.046Z'
         started_at:
           anyOf:
-          - type: number
+          - type: string
+            format: date-time
+            examples:
+            - '2026-12-12T03:48:54.046Z'
           - type: 'null'
           title: Started At
         finished_at:
           anyOf:
-          - type: number
+          - type: string
+            format: date-time
+            examples:
+            - '2026-12-12T03:48:54.046Z'
           - type: 'null'
           title: Finished At
         attempts:
@@ -855,13 +905,17 @@ components:
           type: string
           title: Input Format
         params:
-          additionalProperties: true
-          type: object
-          title: Params
+          $ref: '#/components/schemas/JobParams'
         error:
           anyOf:
           - $ref: '#/components/schemas/JobError'
           - type: 'null'
+        warnings:
+          items:
+            $ref: '#/components/schemas/JobWarning'
+          type: array
+          title: Warnings
+          description: the report's warnings, once the job succeeded
         artifacts:
           items:
             type: string
@@ -887,6 +941,202 @@ components:
       - params
       - artifacts
       title: JobOut
+    JobParams:
+      properties:
+        n_sides:
+          type: integer
+          maximum: 64.0
+          minimum: 3.0
+          title: N Sides
+          description: sides N of the regular polygon. Accepts an integer from 3 to 64.
+          default: 8
+        segment_bounds:
+          anyOf:
+          - type: string
+            const: auto
+          - items:
+              type: number
+            type: array
+            minItems: 2
+          title: Segment Bounds
+          description: heights z0 < z1 < ... < zS splitting the cloud into S segments, or 'auto' (found
+            from the walls' steps and changes of inclination). Accepts 'auto' or at least two heights
+            (m, the cloud's frame) that increase strictly from bottom to top (comma-separated on the command
+            line).
+          default: auto
+          x-unit: m
+        reference_radius:
+          anyOf:
+          - type: number
+            maximum: 1000.0
+            exclusiveMinimum: 0.0
+          - type: 'null'
+          title: Reference Radius
+          description: 'circumradius r of the reference prism (Eq. 4); auto: from the segment-1 polygon
+            at P''_min, rounded up to 0.5 m. Accepts a number above 0 and at most 1000 (m), or null (auto).'
+          x-unit: m
+        cardinal_shift:
+          type: integer
+          maximum: 63.0
+          minimum: 0.0
+          title: Cardinal Shift
+          description: 'cardinal shift c (Eq. 17): the wall whose normal points east; below n_sides. Accepts
+            an integer from 0 to 63.'
+          default: 0
+        voxel_size:
+          type: number
+          maximum: 1.0
+          minimum: 0.0
+          title: Voxel Size
+          description: voxel subsampling cell, 0 = off. Accepts a number from 0 to 1 (m).
+          default: 0.01
+          x-unit: m
+        ransac_threshold:
+          anyOf:
+          - type: number
+            maximum: 0.5
+            minimum: 0.001
+          - type: 'null'
+          title: Ransac Threshold
+          description: 'wall inlier distance; auto: 3x the robust noise, within [0.005, 0.10] m. Accepts
+            a number from 0.001 to 0.5 (m), or null (auto).'
+          x-unit: m
+        section_spacing:
+          type: number
+          maximum: 10.0
+          minimum: 0.01
+          title: Section Spacing
+          description: vertical spacing of the axis sections (at least 10 per segment). Accepts a number
+            from 0.01 to 10 (m).
+          default: 0.25
+          x-unit: m
+        section_thickness:
+          type: number
+          maximum: 1.0
+          minimum: 0.005
+          title: Section Thickness
+          description: slab thickness of the cross-section axis method. Accepts a number from 0.005 to
+            1 (m).
+          default: 0.05
+          x-unit: m
+        seed:
+          type: integer
+          maximum: 2147483647.0
+          minimum: 0.0
+          title: Seed
+          description: seed of every random step (RANSAC). Accepts an integer from 0 to 2147483647.
+          default: 0
+        tower_id:
+          anyOf:
+          - type: string
+            maxLength: 64
+            minLength: 1
+            pattern: ^\S(.{0,62}\S)?$
+          - type: 'null'
+          title: Tower Id
+          description: identity of the tower across analyses (stable IFC GlobalIds, spec 16); default
+            '<N>-gon-E<x>-N<y>', the base point rounded to 10 m. Accepts 1-64 printable characters without
+            leading or trailing spaces, or null (derived from N and position).
+        roi:
+          anyOf:
+          - $ref: '#/components/schemas/RoiParams'
+          - type: 'null'
+          description: region of interest in F0; points outside are dropped first. Accepts an object with
+            center, radius, z_min, z_max (each optional), or null (the whole cloud).
+        uncertainty:
+          type: string
+          enum:
+          - 'on'
+          - 'off'
+          title: Uncertainty
+          description: compute the standard uncertainties (spec 19). Accepts one of 'on', 'off'.
+          default: 'on'
+        crs:
+          anyOf:
+          - type: string
+            minLength: 1
+            pattern: ^(EPSG:|epsg:)?[0-9]{1,6}$
+          - type: 'null'
+          title: Crs
+          description: 'CRS of the cloud''s coordinates for the IFC''s georeferencing (IfcMapConversion);
+            default: the one the input file names. Accepts ''EPSG:NNNN'' (or NNNN) of a projected CRS
+            in metres, or null (the input file''s).'
+        pset_name:
+          type: string
+          minLength: 1
+          pattern: ^[A-Za-z0-9_-]{1,64}$
+          title: Pset Name
+          description: 'name of the IFC property set (e.g. HBIM_Symmetry: buildingSMART reserves ''Pset_'').
+            Accepts 1-64 ASCII letters, digits, ''_'' or ''-''.'
+          default: Pset_HBIMSymmetry
+        wall_thickness:
+          type: number
+          maximum: 10.0
+          minimum: 0.01
+          title: Wall Thickness
+          description: nominal inward thickness of the IFC wall solids (a scan sees the outside only).
+            Accepts a number from 0.01 to 10 (m).
+          default: 0.5
+          x-unit: m
+        sensor:
+          anyOf:
+          - type: string
+            maxLength: 64
+            minLength: 1
+            pattern: ^.{1,64}$
+          - type: 'null'
+          title: Sensor
+          description: sensor label for the IFC (TLS, ALS, ...). Accepts 1-64 printable characters, or
+            null (none).
+        colour_parameter:
+          type: string
+          enum:
+          - dz_mean_m
+          - rms_m
+          - rms_pcse_m
+          - dl_bot_m
+          - dl_top_m
+          - dm_bot_m
+          - dm_top_m
+          - dz_bot_left_m
+          - dz_bot_right_m
+          - dz_top_left_m
+          - dz_top_right_m
+          title: Colour Parameter
+          description: wall parameter the IFC's surface colours and legend show (a length). Accepts one
+            of 'dz_mean_m', 'rms_m', 'rms_pcse_m', 'dl_bot_m', 'dl_top_m', 'dm_bot_m', 'dm_top_m', 'dz_bot_left_m',
+            'dz_bot_right_m', 'dz_top_left_m', 'dz_top_right_m'.
+          default: dz_mean_m
+      additionalProperties: false
+      type: object
+      title: JobParams
+      description: 'Analysis and export parameters of a job (spec section 1): one table, service.params.PARAMETERS.'
+    JobWarning:
+      properties:
+        code:
+          type: string
+          title: Code
+        message:
+          type: string
+          title: Message
+        segment:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Segment
+          description: 1-based segment, or null
+        wall:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Wall
+          description: wall index eta, or null
+      type: object
+      required:
+      - code
+      - message
+      title: JobWarning
+      description: 'A warning of the job''s report (spec 20, issue 5): something to know about a result.'
     ProblemOut:
       properties:
         type:
@@ -909,6 +1159,11 @@ components:
           - type: string
           - type: 'null'
           title: Instance
+        field:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Field
       type: object
       required:
       - type
@@ -917,8 +1172,56 @@ components:
       - detail
       - code
       title: ProblemOut
+    RoiParams:
+      properties:
+        center:
+          anyOf:
+          - items:
+              type: number
+            type: array
+            maxItems: 2
+            minItems: 2
+          - type: 'null'
+          title: Center
+          description: centre (x, y) of the region's vertical cylinder, in F0. Accepts [x, y], two numbers
+            (m) (x,y on the command line), or null (no cylinder).
+          x-unit: m
+        radius:
+          anyOf:
+          - type: number
+            exclusiveMinimum: 0.0
+          - type: 'null'
+          title: Radius
+          description: radius of the cylinder (needs center). Accepts a number above 0 (m), or null (no
+            cylinder).
+          x-unit: m
+        z_min:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Z Min
+          description: lowest height kept, in F0. Accepts a number (m), or null (no floor).
+          x-unit: m
+        z_max:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Z Max
+          description: highest height kept, in F0. Accepts a number (m), or null (no ceiling).
+          x-unit: m
+      additionalProperties: false
+      type: object
+      title: RoiParams
+      description: region of interest in F0; points outside are dropped first
   securitySchemes:
     HTTPBearer:
       type: http
       description: API key from HBIM_API_KEYS (none when the server runs open)
       scheme: bearer
+tags:
+- name: jobs
+  description: submit a cloud with its parameters, follow the job
+- name: artifacts
+  description: 'a finished job''s files: report, IFC, IDS, USD, viewer page'
+- name: service
+  description: health, readiness and metrics

@@ -1,7 +1,12 @@
 """``hbim-symmetry``: command-line interface.
 
 Exit status: 0 success; 2 bad input or a cloud that is not a polygonal tower (one-line
-reason on stderr); 1 internal error.
+reason on stderr); 1 internal error. The analysis and export options of ``analyze`` and
+``submit`` are generated from the parameter table (:mod:`service.params`) and checked by its
+one validation, so they answer as the API does.
+
+The exporters (ifcopenshell, pxr) and the server (FastAPI, uvicorn) are imported by the
+commands that use them: ``--help``, ``synth`` and ``compare`` start without them.
 """
 
 from __future__ import annotations
@@ -9,11 +14,29 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
+import httpx
+from tqdm import tqdm
+
+from analysis import __version__
+from analysis import synthetic as sy
+from analysis.compare import cloud_distances, compare_reports
+from analysis.errors import HBIMError
+from analysis.params import AnalysisParams
+from analysis.pipeline import Timings, analyze
+from analysis.readers import read_cloud
+from analysis.results import Report
+from service.params import PARAMETER, add_cli_options, cli_values, job_params, options_from
+
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT = 0, 1, 2
+# submit: bytes read from the cloud per request body chunk, and the job's polling period
+UPLOAD_CHUNK = 1 << 20
+POLL_S = 0.5
 
 
 class _Progress:
@@ -22,8 +45,6 @@ class _Progress:
     def __init__(self, enabled: bool):
         self.bar = None
         if enabled:
-            from tqdm import tqdm
-
             self.bar = tqdm(total=100, file=sys.stderr, unit="%", bar_format="{desc:<14} |{bar}| {n:.0f}% {elapsed}")
 
     def __call__(self, stage: str, frac: float) -> None:
@@ -37,38 +58,10 @@ class _Progress:
             self.bar.close()
 
 
-def _add_analysis_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--n-sides", type=int, default=8, help="sides N of the regular polygon (3-64, default 8)")
-    p.add_argument("--segment-bounds", default="auto", help="z0,z1,...,zS in the cloud's heights (m), or 'auto' (default)")
-    p.add_argument("--cardinal-shift", type=int, default=0, help="cardinal shift c, 0..N-1 (default 0)")
-    p.add_argument("--reference-radius", type=float, default=None, help="circumradius r of the reference prism (m); default auto")
-    p.add_argument("--voxel-size", type=float, default=0.01, help="voxel subsampling cell (m), 0 = off (default 0.01)")
-    p.add_argument("--ransac-threshold", type=float, default=None, help="wall inlier distance (m); default auto")
-    p.add_argument("--seed", type=int, default=0, help="seed of every random step (default 0)")
-    p.add_argument("--tower-id", default=None,
-                   help="identity of the tower across analyses, for stable IFC GlobalIds (default '<N>-gon-E<x>-N<y>')")
-
-
-def _param_dict(args) -> dict:
-    """The job parameter dict (the API's ``params``) from the analysis and export options."""
-    from analysis.params import parse_bounds
-
-    bounds = parse_bounds(args.segment_bounds)
-    p = {"n_sides": args.n_sides, "segment_bounds": "auto" if bounds is None else list(bounds),
-         "cardinal_shift": args.cardinal_shift, "voxel_size": args.voxel_size, "seed": args.seed,
-         "pset_name": args.pset_name, "wall_thickness": args.wall_thickness}
-    for k in ("reference_radius", "ransac_threshold", "crs", "sensor", "tower_id"):
-        if getattr(args, k) is not None:
-            p[k] = getattr(args, k)
-    return p
-
-
 def run_analysis(cloud_path: Path, out: Path, params, *, progress=None, export=None) -> dict:
     """Read, analyse and write ``out/report.json`` and, unless ``export`` is False, the IFC,
     IDS and USD files beside it (``export``: ExportOptions or None for the defaults)."""
-    from analysis.pipeline import Timings, analyze
-    from analysis.readers import read_cloud
-    from service.export import export_all
+    from service.export import export_all  # heavy (ifcopenshell, pxr): only when exporting
 
     timings = Timings()
     cloud = read_cloud(cloud_path)
@@ -85,9 +78,7 @@ def run_analysis(cloud_path: Path, out: Path, params, *, progress=None, export=N
 
 
 def cmd_analyze(args) -> int:
-    from service.jobs import options_from
-
-    params, opts = options_from(_param_dict(args))
+    params, opts = options_from(cli_values(args))
     export = False if args.report_only else opts
     bar = _Progress(not args.quiet)
     try:
@@ -106,9 +97,7 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_serve(args) -> int:
-    import os
-
-    import uvicorn
+    import uvicorn  # the server's stack (FastAPI, uvicorn): only for serve
 
     from service.app import create_app
     from service.settings import Settings
@@ -127,68 +116,76 @@ def cmd_serve(args) -> int:
 
 
 def cmd_submit(args) -> int:
-    import httpx
-
-    params = _param_dict(args)
+    given = cli_values(args)
+    checked = job_params(given)  # the server's answer to bad parameters, before any upload
+    params = {k: checked[k] for k in given}
     headers = {"Authorization": f"Bearer {args.api_key}"} if args.api_key else {}
     server = args.server.rstrip("/")
-    path = Path(args.cloud)
-    size = path.stat().st_size
-    from tqdm import tqdm
-
     with httpx.Client(base_url=server, headers=headers, timeout=httpx.Timeout(60.0, read=600.0)) as client:
-        with open(path, "rb") as fh, tqdm(total=size, unit="B", unit_scale=True, desc="upload", file=sys.stderr,
-                                           disable=args.quiet) as bar:
-            class _Reader:
-                def read(self, n=-1):
-                    data = fh.read(1 << 20 if n is None or n < 0 else n)
-                    bar.update(len(data))
-                    return data
-
-            r = client.post("/v1/jobs", files={"file": (path.name, _Reader(), "application/octet-stream")},
-                            data={"params": json.dumps(params)})
+        r = _upload(client, Path(args.cloud), params, args.quiet)
         if r.status_code != 202:
-            print(f"hbim-symmetry: error: {r.status_code} {r.json().get('detail', r.text) if r.headers.get('content-type', '').endswith('json') else r.text}", file=sys.stderr)
+            body = r.json().get("detail", r.text) if r.headers.get("content-type", "").endswith("json") else r.text
+            print(f"hbim-symmetry: error: {r.status_code} {body}", file=sys.stderr)
             return EXIT_INPUT if 400 <= r.status_code < 500 else EXIT_INTERNAL
         job = r.json()
         print(f"job {job['id']} queued ({server}{r.headers.get('location', '')})")
         if not args.wait:
             return EXIT_OK
-        with tqdm(total=100, unit="%", desc="analysis", file=sys.stderr, disable=args.quiet,
-                  bar_format="{desc:<14} |{bar}| {n:.0f}% {elapsed}") as bar:
-            while job["status"] in ("queued", "running"):
-                time.sleep(0.5)
-                job = client.get(f"/v1/jobs/{job['id']}").json()
-                bar.set_description_str(job.get("stage") or job["status"])
-                bar.n = round(100 * job["progress"])
-                bar.refresh()
+        job = _follow(client, job, args.quiet)
+        for w in job.get("warnings") or ():
+            print(f"hbim-symmetry: warning: {w['code']}: {w['message']}", file=sys.stderr)
         if job["status"] != "succeeded":
             err = job.get("error") or {}
             print(f"hbim-symmetry: job {job['status']}: {err.get('code')}: {err.get('message')}", file=sys.stderr)
             return EXIT_INPUT if job["status"] == "failed" and err.get("code") != "internal_error" else EXIT_INTERNAL
-        out = Path(args.out) if args.out else None
-        if out:
-            out.mkdir(parents=True, exist_ok=True)
-            for name in job["artifacts"]:
-                with client.stream("GET", f"/v1/jobs/{job['id']}/artifacts/{name}") as resp:
-                    resp.raise_for_status()
-                    with open(out / name, "wb") as fh:
-                        for chunk in resp.iter_bytes():
-                            fh.write(chunk)
-                print(f"{name:>20}: {out / name}")
+        if args.out:
+            _download(client, job, Path(args.out))
     return EXIT_OK
 
 
-def cmd_compare(args) -> int:
-    from analysis.compare import cloud_distances, compare_reports
-    from analysis.results import Report
+def _upload(client: httpx.Client, path: Path, params: dict, quiet: bool) -> httpx.Response:
+    """POST the cloud and its parameters, with a progress bar of the bytes sent."""
+    with open(path, "rb") as fh, tqdm(total=path.stat().st_size, unit="B", unit_scale=True, desc="upload",
+                                       file=sys.stderr, disable=quiet) as bar:
+        class _Reader:
+            def read(self, n=-1):
+                data = fh.read(UPLOAD_CHUNK if n is None or n < 0 else n)
+                bar.update(len(data))
+                return data
 
+        return client.post("/v1/jobs", files={"file": (path.name, _Reader(), "application/octet-stream")},
+                           data={"params": json.dumps(params)})
+
+
+def _follow(client: httpx.Client, job: dict, quiet: bool) -> dict:
+    """Poll the job until it ends, with a progress bar of its stages."""
+    with tqdm(total=100, unit="%", desc="analysis", file=sys.stderr, disable=quiet,
+              bar_format="{desc:<14} |{bar}| {n:.0f}% {elapsed}") as bar:
+        while job["status"] in ("queued", "running"):
+            time.sleep(POLL_S)
+            job = client.get(f"/v1/jobs/{job['id']}").json()
+            bar.set_description_str(job.get("stage") or job["status"])
+            bar.n = round(100 * job["progress"])
+            bar.refresh()
+    return job
+
+
+def _download(client: httpx.Client, job: dict, out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    for name in job["artifacts"]:
+        with client.stream("GET", f"/v1/jobs/{job['id']}/artifacts/{name}") as resp:
+            resp.raise_for_status()
+            with open(out / name, "wb") as fh:
+                for chunk in resp.iter_bytes():
+                    fh.write(chunk)
+        print(f"{name:>20}: {out / name}")
+
+
+def cmd_compare(args) -> int:
     a = Report.from_dict(json.loads(Path(args.report_a).read_text()))
     b = Report.from_dict(json.loads(Path(args.report_b).read_text()))
     out = compare_reports(a, b)
     if args.clouds:
-        from analysis.readers import read_cloud
-
         pa, pb = (read_cloud(p).points for p in args.clouds)
         out["cloud_to_cloud"] = cloud_distances(pa, a, pb, b, threshold_m=args.threshold)
     text = json.dumps(out, indent=2) + "\n"
@@ -201,21 +198,18 @@ def cmd_compare(args) -> int:
 
 
 def cmd_templates(args) -> int:
-    from service.ifc_templates import write_templates
+    from service.ifc_templates import write_templates  # heavy (ifcopenshell, ifctester)
 
-    for path in write_templates(args.out, args.pset_name):
+    name = PARAMETER["pset_name"].check(cli_values(args).get("pset_name", PARAMETER["pset_name"].default))
+    for path in write_templates(args.out, name):
         print(path)
     return EXIT_OK
 
 
 def cmd_synth(args) -> int:
-    from analysis import synthetic as sy
-
     spec, sampling = sy.preset(args.preset)
     if args.sensor == "als":
         sampling = sy.Sampling.als()
-    from dataclasses import replace
-
     if args.n_sides is not None and args.n_sides != spec.n_sides:
         spec = replace(spec, n_sides=args.n_sides)
     if args.density is not None:
@@ -234,9 +228,6 @@ def cmd_synth(args) -> int:
 
 def cmd_demo(args) -> int:
     """Generate the demo tower, analyse it, compare with its truth, print where things are."""
-    from analysis import synthetic as sy
-    from analysis.params import AnalysisParams
-
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     spec, sampling = sy.preset("gediminas")
@@ -264,8 +255,6 @@ def cmd_demo(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from analysis import __version__
-
     p = argparse.ArgumentParser(prog="hbim-symmetry", description="Symmetry parameters of polygonal towers from point clouds.")
     p.add_argument("--version", action="version", version=f"hbim-symmetry {__version__}")
     p.add_argument("-v", "--verbose", action="store_true", help="log what the pipeline does")
@@ -274,12 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("cloud", help="LAS/LAZ/COPC, E57, PLY, PCD or XYZ/TXT/CSV/PTS file")
     a.add_argument("--out", required=True, help="output directory")
     a.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
-    _add_analysis_args(a)
-    a.add_argument("--crs", default=None, help="EPSG:NNNN of the cloud's coordinates, for IFC georeferencing")
-    a.add_argument("--pset-name", default="Pset_HBIMSymmetry",
-                   help="name of the IFC property set (e.g. HBIM_Symmetry: buildingSMART reserves 'Pset_')")
-    a.add_argument("--wall-thickness", type=float, default=0.5, help="nominal inward wall thickness in the IFC (m)")
-    a.add_argument("--sensor", default=None, help="sensor label for the IFC (TLS, ALS, ...)")
+    add_cli_options(a)
     a.add_argument("--report-only", action="store_true", help="write report.json only (no IFC/USD)")
     a.set_defaults(func=cmd_analyze)
     v = sub.add_parser("serve", help="run the HTTP service (embedded job store and workers)")
@@ -294,11 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--wait", action="store_true", help="wait for the job to end")
     u.add_argument("--out", default=None, help="download the artifacts here (with --wait)")
     u.add_argument("-q", "--quiet", action="store_true")
-    _add_analysis_args(u)
-    u.add_argument("--crs", default=None)
-    u.add_argument("--pset-name", default="Pset_HBIMSymmetry")
-    u.add_argument("--wall-thickness", type=float, default=0.5)
-    u.add_argument("--sensor", default=None)
+    add_cli_options(u)
     u.set_defaults(func=cmd_submit)
     c = sub.add_parser("compare", help="compare two analyses (TLS vs ALS, two epochs): differences B - A")
     c.add_argument("report_a")
@@ -308,7 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", default=None, help="write JSON here (default stdout)")
     c.set_defaults(func=cmd_compare)
     t = sub.add_parser("templates", help="write the property-set templates (IFC) and the IDS for a set name")
-    t.add_argument("--pset-name", default="Pset_HBIMSymmetry")
+    add_cli_options(t, only=("pset_name",))
     t.add_argument("--out", default="ifc_templates")
     t.set_defaults(func=cmd_templates)
     s = sub.add_parser("synth", help="write a synthetic tower cloud and its ground truth")
@@ -327,8 +307,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from analysis.errors import HBIMError
-
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")

@@ -2,18 +2,19 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
 
-from service.ifc_export import ExportOptions, write_ifc
+from service.ifc_export import write_ifc
 from service.ifc_templates import build_ids
+from service.params import ExportOptions
 from service.usd_export import write_usd
 from service.viewer import write_viewer
 
+
 def export_all(report, out_dir: str | Path, opts: ExportOptions | None = None, *,
-               points: np.ndarray | None = None, timings: dict | None = None) -> dict[str, Path]:
+               points: np.ndarray | None = None) -> dict[str, Path]:
     """Write report.json, model.ifc, NAME.ids, scene.usda, scene.usdz and viewer.html (the
     offline viewer page of model.ifc) into ``out_dir``.
 
@@ -22,16 +23,14 @@ def export_all(report, out_dir: str | Path, opts: ExportOptions | None = None, *
     opts = opts or ExportOptions()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    t = time.perf_counter()
     paths = {"report.json": out / "report.json"}
     paths["report.json"].write_text(report.to_json())
     paths["model.ifc"] = write_ifc(report, out / "model.ifc", opts)
     ids_path = out / f"{opts.pset_name}.ids"
     build_ids(opts.pset_name).to_xml(str(ids_path))
     paths[ids_path.name] = ids_path
-    usda, usdz = write_usd(report, out / "scene.usda", points=points, crs=opts.crs)
+    usda, usdz = write_usd(report, out / "scene.usda", points=points, crs=opts.crs,
+                            color_parameter=opts.colour_parameter)
     paths["scene.usda"], paths["scene.usdz"] = usda, usdz
-    paths["viewer.html"] = write_viewer(paths["model.ifc"], out / "viewer.html", opts.pset_name)
-    if timings is not None:
-        timings["export"] = timings.get("export", 0.0) + time.perf_counter() - t
+    paths["viewer.html"] = write_viewer(paths["model.ifc"], out / "viewer.html", opts.pset_name, opts.colour_parameter)
     return paths

@@ -21,6 +21,7 @@ import re
 from dataclasses import dataclass
 
 import numpy as np
+import pyproj
 
 from analysis.errors import ParameterError
 
@@ -84,8 +85,6 @@ def canonical_crs(text: str) -> str:
 def projected_crs(text: str):
     """The pyproj CRS of ``text`` (EPSG code or WKT); ParameterError when PROJ does not know it
     or it is not a projected CRS in metres (the analysis works in metres)."""
-    import pyproj
-
     try:
         crs = pyproj.CRS.from_user_input(text)
     except pyproj.exceptions.CRSError as exc:
@@ -110,8 +109,6 @@ def resolve_crs(option: str | None, input_meta: dict) -> str | None:
 
 def georef_at(crs_text: str, origin: np.ndarray) -> Georef:
     """Datum, units, geographic position and meridian convergence at ``origin`` (F0, m)."""
-    import pyproj
-
     crs = projected_crs(crs_text)
     horiz = crs.sub_crs_list[0] if crs.is_compound else crs
     vert = crs.sub_crs_list[1].datum.name if crs.is_compound and len(crs.sub_crs_list) > 1 else None

@@ -24,16 +24,18 @@ can be updated; the file is byte-for-byte reproducible.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
+import ifcopenshell
+import ifcopenshell.api
 import numpy as np
 
 from analysis.results import Report
 from service import colours
-from service.georef import LocalFrame, canonical_crs, dms, local_frame, projected_crs
+from service.georef import LocalFrame, dms, local_frame
 from service.ifc_templates import VIEW_DEFINITION, fix_header, load_templates, stable_guid, templates_by_variant
-from service.pset import AXIS_OBJECT_TYPE, DEFAULT_PSET_NAME, check_pset_name, sigma_values, uncertainty_name, values
+from service.params import ExportOptions
+from service.pset import AXIS_OBJECT_TYPE, sigma_values, uncertainty_name, values
 from service.wall_solids import FACES, quad_area, segment_solids, volume
 
 AXIS_RADIUS_M = 0.05
@@ -46,38 +48,8 @@ AXIS_COLOUR = (0.95, 0.75, 0.10)
 IMPUTED_TRANSPARENCY = 0.6
 
 
-@dataclass(frozen=True)
-class ExportOptions:
-    """pset_name: name of the property set; wall_thickness_m: nominal inward thickness of the
-    wall solids (scans see the outside only); crs: "EPSG:NNNN" of F0, or None to use the one
-    the input file names; sensor: label; colour_parameter: the wall parameter the surface
-    colours show (a length: the legend is written as lengths)."""
-
-    pset_name: str = DEFAULT_PSET_NAME
-    wall_thickness_m: float = 0.5
-    crs: str | None = None
-    sensor: str | None = None
-    colour_parameter: str = colours.DEFAULT_PARAMETER
-
-    def __post_init__(self):
-        from analysis.errors import ParameterError
-
-        check_pset_name(self.pset_name)
-        if not 0.01 <= self.wall_thickness_m <= 10:
-            raise ParameterError(f"wall_thickness must be between 0.01 and 10 m, got {self.wall_thickness_m!r}.")
-        if self.crs is not None:
-            object.__setattr__(self, "crs", canonical_crs(self.crs))
-            projected_crs(self.crs)
-        if self.colour_parameter not in colours.LENGTH_PARAMETERS:
-            raise ParameterError(f"colour_parameter must be one of {', '.join(colours.LENGTH_PARAMETERS)}, "
-                                 f"got {self.colour_parameter!r}.")
-
-
 class _Writer:
     def __init__(self, report: Report, opts: ExportOptions):
-        import ifcopenshell
-        import ifcopenshell.api
-
         self.api = ifcopenshell.api
         self.report = report
         self.opts = opts
@@ -109,7 +81,7 @@ class _Writer:
             storey.Elevation = elev
             storey.ObjectPlacement = self._placement(building.ObjectPlacement, [0.0, 0.0, elev])
             storeys.append(storey)
-            solids = segment_solids(rep, seg, self.frame.origin, self.opts.wall_thickness_m)
+            solids = segment_solids(rep, seg, self.frame.origin, self.opts.wall_thickness)
             seg_walls = [self._wall(seg, w, solids[w.eta], storey, elev, temps) for w in seg.walls]
             walls += seg_walls
             contained = [self._axis(seg, storey, elev, trans.get(seg.index), temps), *seg_walls]
@@ -269,7 +241,7 @@ class _Writer:
         common = api.run("pset.add_pset", f, product=el, name="Pset_WallCommon")
         api.run("pset.edit_pset", f, pset=common, properties={"IsExternal": True})
         qto = api.run("pset.add_qto", f, product=el, name="Qto_WallBaseQuantities")
-        api.run("pset.edit_qto", f, qto=qto, properties=wall_quantities(solid, self.opts.wall_thickness_m))
+        api.run("pset.edit_qto", f, qto=qto, properties=wall_quantities(solid, self.opts.wall_thickness))
         self._pset(el, "wall", {"segment": seg, "wall": w}, temps)
         return el
 

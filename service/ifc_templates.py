@@ -12,8 +12,13 @@ from __future__ import annotations
 import uuid
 from pathlib import Path
 
+import ifcopenshell
+import ifcopenshell.guid
+from ifctester import ids
+
 from service.pset import (AXIS_OBJECT_TYPE, DEFAULT_PSET_NAME, ENTITY, VARIANTS, check_pset_name, props,
                           sigma_props, uncertainty_name)
+from service.revit import write_revit_files
 
 TEMPLATE_DIR = Path(__file__).resolve().parents[1] / "ifc_templates"
 _NS = uuid.UUID("6f1c2f55-9a43-4b0e-9c31-4a6e1f6d8b20")
@@ -24,8 +29,6 @@ VIEW_DEFINITION = "ReferenceView_V1.2"
 
 def stable_guid(key: str) -> str:
     """A compressed IFC GlobalId that depends only on ``key``."""
-    import ifcopenshell.guid
-
     return ifcopenshell.guid.compress(uuid.uuid5(_NS, key).hex)
 
 
@@ -62,8 +65,6 @@ def add_templates(f, pset_name: str) -> dict[tuple[str, str], object]:
 
 def build_template_file(pset_name: str = DEFAULT_PSET_NAME):
     """An IFC4 file holding only the templates, declared by an IfcProjectLibrary."""
-    import ifcopenshell
-
     check_pset_name(pset_name)
     f = ifcopenshell.file(schema="IFC4")
     f.header.file_name.name = f"{pset_name}.ifc"
@@ -77,8 +78,6 @@ def build_template_file(pset_name: str = DEFAULT_PSET_NAME):
 
 def load_templates(pset_name: str = DEFAULT_PSET_NAME):
     """The template file for ``pset_name``: the committed one for the default name."""
-    import ifcopenshell
-
     path = TEMPLATE_DIR / f"{pset_name}.ifc"
     if pset_name == DEFAULT_PSET_NAME and path.exists():
         return ifcopenshell.open(str(path))
@@ -101,8 +100,6 @@ def templates_by_variant(f, pset_name: str) -> dict[tuple[str, str], object]:
 
 def build_ids(pset_name: str = DEFAULT_PSET_NAME):
     """IDS 1.0: every property of the set, with its data type, on its entity."""
-    from ifctester import ids
-
     check_pset_name(pset_name)
     doc = ids.Ids(title=f"{pset_name}: HBIM symmetry parameters", version="1.0",
                   description="Checks an hbim-symmetry IFC4 export: spec section 16 of the HBIM symmetry contract.",
@@ -137,8 +134,6 @@ def _ids_spec(ids, title: str, on: str, set_name: str, prop_list, min_occurs: in
 def write_templates(out_dir: str | Path, pset_name: str = DEFAULT_PSET_NAME) -> tuple[Path, ...]:
     """Write ``NAME.ifc`` (templates), ``NAME.ids`` and the Revit shared parameter file and
     import mapping table (:mod:`service.revit`) into ``out_dir``."""
-    from service.revit import write_revit_files
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ifc_path = out / f"{pset_name}.ifc"

@@ -14,21 +14,18 @@ own generation's folder.
 from __future__ import annotations
 
 import logging
-import os
 import shutil
-import socket
 import time
 import traceback
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from analysis.errors import HBIMError
-from analysis.params import AnalysisParams, parse_bounds
 from analysis.readers import read_cloud
-from service.ifc_export import ExportOptions
+from service.params import options_from
 from service.proc import Child, cap_address_space, status_kb
 from service.settings import Settings
-from service.store import Job, Lease, Store
+from service.store import Job, Lease, Store, WorkerId
 
 logger = logging.getLogger(__name__)
 # The lease holder wakes at least this often (progress relay, cancellation, timeout).
@@ -53,24 +50,6 @@ def run_dir(settings: Settings, job_id: str, gen: int) -> Path:
 
 def upload_dir(settings: Settings, job_id: str) -> Path:
     return settings.DATA_DIR / "uploads" / job_id
-
-
-def worker_name(tag: str = "") -> str:
-    return f"{socket.gethostname()}:{os.getpid()}{':' + tag if tag else ''}"
-
-
-def options_from(p: dict):
-    """AnalysisParams and ExportOptions from one parameter dict, the vocabulary shared by the
-    API's ``params``, the stored job and the CLI. Raises ParameterError."""
-    ap = AnalysisParams(
-        n_sides=p.get("n_sides", 8), segment_bounds=parse_bounds(p.get("segment_bounds", "auto")),
-        cardinal_shift=p.get("cardinal_shift", 0), reference_radius=p.get("reference_radius"),
-        voxel_size=p.get("voxel_size", 0.01), ransac_threshold=p.get("ransac_threshold"), seed=p.get("seed", 0),
-        tower_id=p.get("tower_id"),
-    )
-    eo = ExportOptions(pset_name=p.get("pset_name", "Pset_HBIMSymmetry"), wall_thickness_m=p.get("wall_thickness", 0.5),
-                       crs=p.get("crs"), sensor=p.get("sensor"))
-    return ap, eo
 
 
 @dataclass
@@ -108,7 +87,8 @@ def analyse(settings: Settings, job: Job, folder: Path, send) -> None:
         report = analyze(cloud, params, progress=progress)
         send({"stage": "export", "progress": 0.92})
         paths = export_all(report, folder, opts, points=cloud.points)
-        result = {"status": "succeeded", "artifacts": sorted(p.name for p in paths.values())}
+        result = {"status": "succeeded", "artifacts": sorted(p.name for p in paths.values()),
+                  "warnings": [asdict(w) for w in report.warnings]}
     except HBIMError as exc:
         result = {"status": "failed", "code": exc.code, "message": exc.message}
     except MemoryError:
@@ -127,7 +107,7 @@ def _oom_message(settings: Settings) -> str:
 
 
 # --- the lease holder ----------------------------------------------------------------------
-def execute(settings: Settings, store: Store, job: Job, worker: str) -> None:
+def execute(settings: Settings, store: Store, job: Job, worker: WorkerId) -> None:
     """Run a job this worker has claimed, to its end (succeeded, failed or cancelled), or
     until it loses the lease."""
     lease = Lease(job.id, worker, job.lease_gen)
@@ -198,7 +178,8 @@ def _record(settings: Settings, store: Store, lease: Lease, outcome: Outcome, fo
         r = outcome.result
         ok = r["status"] == "succeeded"
         written = store.finish(lease, r["status"], error_code=r.get("code"), error_message=r.get("message"),
-                               artifacts=r.get("artifacts") if ok else None, peak_rss_mb=outcome.peak_rss_mb)
+                               artifacts=r.get("artifacts") if ok else None, peak_rss_mb=outcome.peak_rss_mb,
+                               warnings=r.get("warnings"))
         kept = ok and written
         if not written:
             logger.warning("job %s: result fenced: lease generation %d is no longer live; the %s result was not "
@@ -238,7 +219,7 @@ def run_job(job_id: str, settings: Settings | None = None) -> str:
     already taken, finished or deleted is left alone. Returns the job's final status."""
     settings = settings or Settings()
     store = Store(settings.database_url)
-    worker = worker_name("celery")
+    worker = WorkerId.here("celery")
     job = store.claim(worker, settings.LEASE_S, job_id=job_id)
     if job is None:
         j = store.get(job_id)

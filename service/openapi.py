@@ -9,11 +9,11 @@ import sys
 
 import yaml
 
+from service.app import create_app
+from service.settings import Settings
+
 
 def document() -> dict:
-    from service.app import create_app
-    from service.settings import Settings
-
     return create_app(Settings(DATA_DIR="/tmp/hbim-openapi")).openapi()
 
 

@@ -13,10 +13,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from analysis.errors import ParameterError
 from analysis.quantities import QUANTITIES, Quantity
+from service.params import DEFAULT_PSET_NAME, check_pset_name  # noqa: F401 - the set's name is a parameter
 
-DEFAULT_PSET_NAME = "Pset_HBIMSymmetry"
 UNCERTAINTY_SUFFIX = "Uncertainty"
 AXIS_OBJECT_TYPE = "HBIMSymmetryAxis"
 # where each report level's properties go: the tower on the building, transitions on the axis
@@ -155,10 +154,3 @@ def sigma_values(on: str, ctx: dict) -> dict[str, Any]:
 
 def uncertainty_name(pset_name: str) -> str:
     return pset_name + UNCERTAINTY_SUFFIX
-
-
-def check_pset_name(name: str) -> str:
-    """A property set name: an IfcLabel without spaces (it becomes a Revit parameter prefix)."""
-    if not name or len(name) > 64 or not all(ch.isalnum() or ch in "_-" for ch in name):
-        raise ParameterError(f"pset_name must be 1-64 letters, digits, '_' or '-', got {name!r}.")
-    return name

@@ -17,12 +17,15 @@ the files of the live one either.
 from __future__ import annotations
 
 import json
+import os
+import re
+import socket
 import sqlite3
 import threading
 import time
 import uuid
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 STATUSES = ("queued", "running", "succeeded", "failed", "cancelled")
@@ -42,13 +45,16 @@ CREATE TABLE IF NOT EXISTS jobs (
     input_sha256 TEXT NOT NULL,
     input_format TEXT NOT NULL,
     attempts INTEGER NOT NULL DEFAULT 0,
-    worker TEXT,
+    worker_host TEXT,
+    worker_pid INTEGER,
+    worker_tag TEXT,
     lease_until DOUBLE PRECISION,
     lease_gen INTEGER NOT NULL DEFAULT 0,
     peak_rss_mb DOUBLE PRECISION,
     error_code TEXT,
     error_message TEXT,
     artifacts TEXT NOT NULL DEFAULT '[]',
+    warnings TEXT NOT NULL DEFAULT '[]',
     created_at DOUBLE PRECISION NOT NULL,
     started_at DOUBLE PRECISION,
     finished_at DOUBLE PRECISION,
@@ -58,8 +64,44 @@ CREATE TABLE IF NOT EXISTS jobs (
 _INDEX = "CREATE INDEX IF NOT EXISTS jobs_status_created ON jobs (status, created_at)"
 _INDEX2 = "CREATE INDEX IF NOT EXISTS jobs_owner_created ON jobs (owner, created_at)"
 # Columns added after the first release: (name, definition) for ALTER TABLE on an old store.
-_ADDED = (("lease_gen", "INTEGER NOT NULL DEFAULT 0"), ("peak_rss_mb", "DOUBLE PRECISION"))
+# (A store from before worker_host/pid/tag keeps its unused ``worker`` text column.)
+_ADDED = (("lease_gen", "INTEGER NOT NULL DEFAULT 0"), ("peak_rss_mb", "DOUBLE PRECISION"), ("worker_host", "TEXT"),
+          ("worker_pid", "INTEGER"), ("worker_tag", "TEXT"), ("warnings", "TEXT NOT NULL DEFAULT '[]'"))
 ACTIVE = ("queued", "running")
+
+
+class JobId(str):
+    """A job's id: 32 lowercase hexadecimal digits (a random UUID). :meth:`parse` is the
+    only way from a client's text to a JobId."""
+
+    PATTERN = re.compile(r"[0-9a-f]{32}")
+
+    @classmethod
+    def new(cls) -> "JobId":
+        return cls(uuid.uuid4().hex)
+
+    @classmethod
+    def parse(cls, text: str) -> "JobId | None":
+        """The id ``text`` spells, or None when it cannot be one."""
+        return cls(text) if isinstance(text, str) and cls.PATTERN.fullmatch(text) else None
+
+
+@dataclass(frozen=True)
+class WorkerId:
+    """Who runs a job: the host, the process and a tag (the local pool's slot, or "celery");
+    stored in the columns worker_host, worker_pid and worker_tag."""
+
+    host: str
+    pid: int
+    tag: str = ""
+
+    @classmethod
+    def here(cls, tag: str = "") -> "WorkerId":
+        """This process."""
+        return cls(socket.gethostname(), os.getpid(), tag)
+
+    def __str__(self) -> str:  # for logs only; never parsed
+        return f"{self.tag or 'worker'} pid {self.pid} on {self.host}"
 
 
 @dataclass(frozen=True)
@@ -67,7 +109,7 @@ class Lease:
     """What a worker holds while it runs a job: the right to write it, for one generation."""
 
     job_id: str
-    worker: str
+    worker: WorkerId | None
     gen: int
 
 
@@ -85,13 +127,14 @@ class Job:
     progress: float = 0.0
     stage: str | None = None
     attempts: int = 0
-    worker: str | None = None
+    worker: WorkerId | None = None
     lease_until: float | None = None
     lease_gen: int = 0
     peak_rss_mb: float | None = None
     error_code: str | None = None
     error_message: str | None = None
     artifacts: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)  # the report's warnings ({code, message, segment, wall})
     created_at: float = 0.0
     started_at: float | None = None
     finished_at: float | None = None
@@ -99,18 +142,28 @@ class Job:
 
     @classmethod
     def from_row(cls, row: dict) -> "Job":
-        d = dict(row)
-        d["params"] = json.loads(d["params"])
-        d["artifacts"] = json.loads(d["artifacts"])
+        d = {k: row[k] for k in _JOB_COLUMNS if k in row}
+        for k in ("params", "artifacts", "warnings"):
+            d[k] = json.loads(d[k])
+        d["id"] = JobId(d["id"])
+        host, pid, tag = row.get("worker_host"), row.get("worker_pid"), row.get("worker_tag")
+        d["worker"] = WorkerId(host, int(pid), tag or "") if host is not None and pid is not None else None
         return cls(**d)
+
+    def to_row(self) -> dict:
+        d = {k: getattr(self, k) for k in _JOB_COLUMNS}
+        for k in ("params", "artifacts", "warnings"):
+            d[k] = json.dumps(d[k])
+        w = self.worker
+        d.update(worker_host=w and w.host, worker_pid=w and w.pid, worker_tag=w and w.tag)
+        return d
 
     @property
     def lease(self) -> Lease:
-        return Lease(self.id, self.worker or "", self.lease_gen)
+        return Lease(self.id, self.worker, self.lease_gen)
 
 
-def new_id() -> str:
-    return uuid.uuid4().hex
+_JOB_COLUMNS = tuple(f.name for f in fields(Job) if f.name != "worker")
 
 
 class Store:
@@ -147,7 +200,7 @@ class Store:
     # --- connections ------------------------------------------------------------------------
     def _connect(self):
         if self.pg:
-            import psycopg
+            import psycopg  # PostgreSQL mode only: the embedded store needs no driver
             from psycopg.rows import dict_row
 
             return psycopg.connect(self.url, autocommit=False, row_factory=dict_row)
@@ -205,9 +258,7 @@ class Store:
         so the cap may be passed by the uploads in flight (themselves capped per key)."""
         now = time.time()
         job.created_at = job.updated_at = now
-        d = asdict(job)
-        d["params"] = json.dumps(job.params)
-        d["artifacts"] = json.dumps(job.artifacts)
+        d = job.to_row()
         cols = ", ".join(d)
         try:
             with self._tx() as cur:
@@ -250,7 +301,7 @@ class Store:
             rows = cur.fetchall()
         return [Job.from_row(r) for r in rows], int(total)
 
-    def claim(self, worker: str, lease_s: float, job_id: str | None = None) -> Job | None:
+    def claim(self, worker: WorkerId, lease_s: float, job_id: str | None = None) -> Job | None:
         """Atomically take the oldest queued job (or ``job_id`` if queued) for ``worker``."""
         now = time.time()
         with self._tx() as cur:
@@ -263,10 +314,10 @@ class Store:
             if row is None:
                 return None
             cur.execute(
-                "UPDATE jobs SET status = 'running', worker = ?, lease_until = ?, lease_gen = lease_gen + 1, "
-                "attempts = attempts + 1, started_at = ?, updated_at = ?, stage = 'starting', progress = 0 "
-                "WHERE id = ? AND status = 'queued'",
-                (worker, now + lease_s, now, now, row["id"]),
+                "UPDATE jobs SET status = 'running', worker_host = ?, worker_pid = ?, worker_tag = ?, lease_until = ?, "
+                "lease_gen = lease_gen + 1, attempts = attempts + 1, started_at = ?, updated_at = ?, stage = 'starting', "
+                "progress = 0 WHERE id = ? AND status = 'queued'",
+                (worker.host, worker.pid, worker.tag, now + lease_s, now, now, row["id"]),
             )
             if cur.rowcount != 1:
                 return None
@@ -296,17 +347,18 @@ class Store:
         return row["status"]
 
     def finish(self, lease: Lease, status: str, *, error_code: str | None = None, error_message: str | None = None,
-               artifacts: list | None = None, peak_rss_mb: float | None = None) -> bool:
+               artifacts: list | None = None, peak_rss_mb: float | None = None, warnings: list | None = None) -> bool:
         """Record the end of a run; only the holder of the live lease generation can."""
         assert status in FINAL
         now = time.time()
         with self._tx() as cur:
             cur.execute(
-                "UPDATE jobs SET status = ?, error_code = ?, error_message = ?, artifacts = ?, finished_at = ?, "
-                "updated_at = ?, lease_until = NULL, progress = CASE WHEN ? = 'succeeded' THEN 1 ELSE progress END, "
-                "stage = ?, peak_rss_mb = ? WHERE id = ? AND lease_gen = ? AND status = 'running'",
-                (status, error_code, error_message, json.dumps(artifacts or []), now, now, status, status, peak_rss_mb,
-                 lease.job_id, lease.gen),
+                "UPDATE jobs SET status = ?, error_code = ?, error_message = ?, artifacts = ?, warnings = ?, "
+                "finished_at = ?, updated_at = ?, lease_until = NULL, "
+                "progress = CASE WHEN ? = 'succeeded' THEN 1 ELSE progress END, stage = ?, peak_rss_mb = ? "
+                "WHERE id = ? AND lease_gen = ? AND status = 'running'",
+                (status, error_code, error_message, json.dumps(artifacts or []), json.dumps(warnings or []), now, now,
+                 status, status, peak_rss_mb, lease.job_id, lease.gen),
             )
             return cur.rowcount == 1
 
@@ -342,8 +394,8 @@ class Store:
             requeued, failed = [], []
             for r in rows:
                 if r["attempts"] < max_attempts:
-                    cur.execute("UPDATE jobs SET status = 'queued', worker = NULL, lease_until = NULL, stage = 'requeued', "
-                                "lease_gen = lease_gen + 1, progress = 0, updated_at = ? WHERE id = ? AND status = 'running'",
+                    cur.execute("UPDATE jobs SET status = 'queued', worker_host = NULL, worker_pid = NULL, "
+                                "worker_tag = NULL, lease_until = NULL, stage = 'requeued', lease_gen = lease_gen + 1, progress = 0, updated_at = ? WHERE id = ? AND status = 'running'",
                                 (now, r["id"]))
                     requeued.append(r["id"])
                 else:

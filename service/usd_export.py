@@ -22,10 +22,12 @@ holds the stage as usdc and is byte-identical across runs (fixed zip times and o
 from __future__ import annotations
 
 import struct
+import tempfile
 import zipfile
 from pathlib import Path
 
 import numpy as np
+from pxr import Gf, Kind, Sdf, Usd, UsdGeom, UsdShade, UsdValidation, Vt
 
 from analysis.quantities import at
 from analysis.results import Report
@@ -42,6 +44,8 @@ AXIS_RGB, TRANSITION_RGB, PRISM_RGB = (0.95, 0.75, 0.10), (0.1, 0.1, 0.1), (0.6,
 # usdz: every file's data starts at a multiple of this (the USDZ specification), padded with
 # an extra field of this id (what USD's own zip writer uses); a fixed time for reproducibility
 USDZ_ALIGN, USDZ_PAD_ID, ZIP_TIME = 64, 0x1986, (1980, 1, 1, 0, 0, 0)
+# the cloud's subsample is drawn with this seed: every export of a cloud holds the same points
+CLOUD_SEED = 0
 COLOR_PARAMETERS = colours.PARAMETERS
 _POINT_KEYS = {"bottom", "top"}  # axis points: written local like the geometry
 
@@ -56,8 +60,6 @@ TOWER_KEYS, AXIS_KEYS, WALL_KEYS, TRANSITION_KEYS = (_keys(lv) for lv in ("tower
 
 def _set(prim, key: str, value) -> None:
     """Author ``hbim:<key>`` with a type that follows the value; nulls stay unauthored."""
-    from pxr import Gf, Sdf
-
     if value is None:
         return
     name = f"hbim:{key}"
@@ -88,22 +90,16 @@ def local_value(obj, key: str, frame: LocalFrame):
 
 
 def _vec3f(arr):
-    from pxr import Vt
-
     return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(arr, dtype=np.float32))
 
 
 def _extent(gprim) -> None:
     """Author the extent the schema computes (points, widths included)."""
-    from pxr import Usd, UsdGeom
-
     gprim.CreateExtentAttr(UsdGeom.Boundable.ComputeExtentFromPlugins(gprim, Usd.TimeCode.Default()))
 
 
 def _material(stage, name: str, rgb_linear, opacity: float = 1.0):
     """A UsdPreviewSurface material /Tower/Looks/<name>."""
-    from pxr import Gf, Sdf, UsdShade
-
     mat = UsdShade.Material.Define(stage, f"/Tower/Looks/{name}")
     shader = UsdShade.Shader.Define(stage, f"/Tower/Looks/{name}/PreviewSurface")
     shader.CreateIdAttr("UsdPreviewSurface")
@@ -116,8 +112,6 @@ def _material(stage, name: str, rgb_linear, opacity: float = 1.0):
 
 def _paint(gprim, mat, rgb_linear, opacity: float = 1.0) -> None:
     """Bind the material, and give displayColor/displayOpacity for viewers without materials."""
-    from pxr import Gf, UsdGeom, UsdShade, Vt
-
     UsdShade.MaterialBindingAPI.Apply(gprim.GetPrim()).Bind(mat)
     gprim.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(*rgb_linear)]))
     UsdGeom.Primvar(gprim.GetDisplayColorAttr()).SetInterpolation(UsdGeom.Tokens.constant)
@@ -127,8 +121,6 @@ def _paint(gprim, mat, rgb_linear, opacity: float = 1.0) -> None:
 
 
 def _curve(stage, path: str, pts, width: float):
-    from pxr import UsdGeom, Vt
-
     curve = UsdGeom.BasisCurves.Define(stage, path)
     curve.CreateTypeAttr(UsdGeom.Tokens.linear)
     curve.CreatePointsAttr(_vec3f(pts))
@@ -140,8 +132,6 @@ def _curve(stage, path: str, pts, width: float):
 
 
 def _tower(stage, report: Report, frame: LocalFrame, color_parameter: str, rng) -> None:
-    from pxr import Kind, Usd, UsdGeom
-
     tower = UsdGeom.Xform.Define(stage, "/Tower")
     stage.SetDefaultPrim(tower.GetPrim())
     Usd.ModelAPI(tower.GetPrim()).SetKind(Kind.Tokens.component)
@@ -157,8 +147,6 @@ def _tower(stage, report: Report, frame: LocalFrame, color_parameter: str, rng) 
 
 
 def _segment(stage, report: Report, seg, frame: LocalFrame, color_parameter: str, rng, axis_mat) -> None:
-    from pxr import UsdGeom, Vt
-
     i = seg.index
     sp = UsdGeom.Xform.Define(stage, f"/Tower/Segment_{i}").GetPrim()
     _set(sp, "index", i)
@@ -189,8 +177,6 @@ def _segment(stage, report: Report, seg, frame: LocalFrame, color_parameter: str
 
 
 def _transitions(stage, report: Report, frame: LocalFrame) -> None:
-    from pxr import UsdGeom
-
     UsdGeom.Scope.Define(stage, "/Tower/Transitions")
     segs = {s.index: s for s in report.segments}
     rgb = colours.to_linear(TRANSITION_RGB)
@@ -203,10 +189,8 @@ def _transitions(stage, report: Report, frame: LocalFrame) -> None:
             _set(curve.GetPrim(), key, getattr(t, key))
 
 
-def _cloud(stage, points: np.ndarray, frame: LocalFrame, seed: int) -> None:
-    from pxr import UsdGeom, Vt
-
-    rng = np.random.default_rng(seed)
+def _cloud(stage, points: np.ndarray, frame: LocalFrame) -> None:
+    rng = np.random.default_rng(CLOUD_SEED)
     sub = points if len(points) <= MAX_CLOUD_POINTS else points[np.sort(rng.choice(len(points), MAX_CLOUD_POINTS, replace=False))]
     cloud = UsdGeom.Points.Define(stage, "/Tower/Cloud")
     cloud.CreatePointsAttr(_vec3f(frame.local(sub)))
@@ -217,17 +201,11 @@ def _cloud(stage, points: np.ndarray, frame: LocalFrame, seed: int) -> None:
 
 
 def write_usd(report: Report, usda_path: str | Path, *, points: np.ndarray | None = None, crs: str | None = None,
-              color_parameter: str = colours.DEFAULT_PARAMETER, reference_prism: bool = True, seed: int = 0,
-              usdz: bool = True) -> list[Path]:
-    """Write ``scene.usda`` (and ``scene.usdz`` beside it) for ``report``; ``points`` (M, 3) F0
+              color_parameter: str = colours.DEFAULT_PARAMETER) -> list[Path]:
+    """Write ``scene.usda`` and ``scene.usdz`` beside it for ``report``; ``points`` (M, 3) F0
     is the cloud, of which at most MAX_CLOUD_POINTS go into /Tower/Cloud; ``crs`` the CRS
-    option of the export (else the input file's)."""
-    from pxr import Usd, UsdGeom
-
-    if color_parameter not in COLOR_PARAMETERS:
-        from analysis.errors import ParameterError
-
-        raise ParameterError(f"color parameter must be one of {', '.join(COLOR_PARAMETERS)}, got {color_parameter!r}.")
+    option of the export (else the input file's); ``color_parameter`` one of
+    COLOR_PARAMETERS (the export options check it)."""
     usda_path = Path(usda_path)
     frame = local_frame(report, crs)
     rng = colours.legend(report, color_parameter)
@@ -239,22 +217,16 @@ def write_usd(report: Report, usda_path: str | Path, *, points: np.ndarray | Non
     for seg in report.segments:
         _segment(stage, report, seg, frame, color_parameter, rng, axis_mat)
     _transitions(stage, report, frame)
-    if reference_prism:
-        _reference_prism(stage, report, frame)
+    _reference_prism(stage, report, frame)
     if points is not None and len(points):
-        _cloud(stage, points, frame, seed)
+        _cloud(stage, points, frame)
     stage.GetRootLayer().Save()
-    out = [usda_path]
-    if usdz:
-        out.append(write_usdz(stage, usda_path.with_suffix(".usdz")))
-    return out
+    return [usda_path, write_usdz(stage, usda_path.with_suffix(".usdz"))]
 
 
 def write_usdz(stage, path: Path) -> Path:
     """The stage as a usdc layer in a .usdz package: stored (no compression), data aligned to
     USDZ_ALIGN bytes, fixed times, so the same stage gives the same bytes."""
-    import tempfile
-
     with tempfile.TemporaryDirectory() as tmp:
         crate = Path(tmp) / (path.stem + ".usdc")
         if not stage.GetRootLayer().Export(str(crate)):
@@ -275,8 +247,6 @@ def write_usdz(stage, path: Path) -> Path:
 def _reference_prism(stage, report: Report, frame: LocalFrame) -> None:
     """The reference prism of radius r around the vertical through P'_min, walls turned to the
     cardinal orientation, from the lowest to the highest tower point; translucent."""
-    from pxr import UsdGeom, Vt
-
     n, r = report.n_sides, report.reference_radius_m
     base = frame.local(report.segments[0].axis.bottom)
     z1 = float(frame.local(report.segments[-1].axis.top)[2])
@@ -299,8 +269,6 @@ def _reference_prism(stage, report: Report, frame: LocalFrame) -> None:
 
 def validate_usd(path: str | Path) -> list[str]:
     """Errors (and warnings) of every registered UsdValidation validator on the file's stage."""
-    from pxr import Usd, UsdValidation
-
     stage = Usd.Stage.Open(str(path))
     reg = UsdValidation.ValidationRegistry()
     ctx = UsdValidation.ValidationContext(reg.GetOrLoadAllValidators())

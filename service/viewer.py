@@ -6,18 +6,23 @@ its Content-Security-Policy forbids every fetch but the page's own blobs.
 
 ``viewer.html`` is written beside the CLI's outputs (:func:`service.export.export_all`), and
 ``GET /v1/jobs/{id}/viewer`` renders the same page from a job's model.ifc (:data:`router`).
+(No ``from __future__ import annotations`` here: FastAPI reads the route's dependency
+annotations as objects.)
 """
-
 
 import base64
 import html
 import json
 from pathlib import Path
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter
 from fastapi.responses import HTMLResponse
 
 from service import colours
+from service.deps import Cfg, TheJob
+from service.jobs import run_dir
+from service.params import params_model
+from service.problems import ERRORS, Problem
 
 ASSETS = Path(__file__).resolve().parent / "viewer_assets"
 SCRIPT = ASSETS / "viewer.js"
@@ -40,12 +45,14 @@ td:last-child { text-align: right; white-space: nowrap; } .ids { color: #666; fo
 """
 
 
-def viewer_html(ifc: bytes, pset_name: str, title: str = "HBIM Symmetry") -> str:
-    """The page for the IFC file's bytes ``ifc`` whose HBIM set is named ``pset_name``."""
+def viewer_html(ifc: bytes, pset_name: str, title: str = "HBIM Symmetry",
+                colour_parameter: str = colours.DEFAULT_PARAMETER) -> str:
+    """The page for the IFC file's bytes ``ifc`` whose HBIM set is named ``pset_name``; the
+    walls first coloured by ``colour_parameter`` (the IFC's own surface colours)."""
     if not SCRIPT.is_file():
         raise FileNotFoundError(f"{SCRIPT} is missing: build it with `make setup` (npm ci && npm run build in viewer/)")
     config = {"pset_name": pset_name, "colours": colours.table(COLOUR_SAMPLES),
-              "default_parameter": colours.DEFAULT_PARAMETER}
+              "default_parameter": colour_parameter}
     esc = html.escape(title)
     return "\n".join([
         "<!doctype html>", '<html lang="en"><head><meta charset="utf-8">',
@@ -66,36 +73,26 @@ def viewer_html(ifc: bytes, pset_name: str, title: str = "HBIM Symmetry") -> str
         "</body></html>", ""])
 
 
-def write_viewer(ifc_path: str | Path, out_path: str | Path, pset_name: str) -> Path:
+def write_viewer(ifc_path: str | Path, out_path: str | Path, pset_name: str,
+                 colour_parameter: str = colours.DEFAULT_PARAMETER) -> Path:
     """Write ``viewer.html`` for ``ifc_path``."""
     out = Path(out_path)
-    out.write_text(viewer_html(Path(ifc_path).read_bytes(), pset_name, f"HBIM Symmetry: {Path(ifc_path).name}"),
-                   encoding="utf-8")
+    out.write_text(viewer_html(Path(ifc_path).read_bytes(), pset_name, f"HBIM Symmetry: {Path(ifc_path).name}",
+                               colour_parameter), encoding="utf-8")
     return out
 
 
-def viewer_router() -> APIRouter:
-    """``GET /v1/jobs/{id}/viewer``: the job's model.ifc in the viewer page (same auth as the
-    job's other routes); app.py mounts it. (No ``from __future__ import annotations`` in this
-    module: FastAPI reads the route's dependency annotations, imported here, as objects.)"""
-    from service.app import ERRORS, Owner, Problem, St
-    from service.jobs import run_dir
+router = APIRouter(tags=["artifacts"])
 
-    router = APIRouter()
 
-    @router.get("/v1/jobs/{job_id}/viewer", response_class=HTMLResponse,
-                responses={**ERRORS, 200: {"content": {"text/html": {}}}})
-    def job_viewer(job_id: str, who: Owner, st: St, request: Request) -> HTMLResponse:
-        """The job's model.ifc in an offline web IFC viewer (walls coloured by a chosen property,
-        a click shows an element's properties and sigmas). 404 until the job has a model."""
-        job = st.get(job_id, who) if len(job_id) == 32 and job_id.isalnum() else None
-        if job is None:
-            raise Problem(404, "not_found", f"no job {job_id}")
-        path = run_dir(request.app.state.settings, job_id, job.lease_gen) / "model.ifc"
-        if job.status != "succeeded" or "model.ifc" not in job.artifacts or not path.is_file():
-            raise Problem(404, "not_found", f"job {job_id} has no model.ifc to show (the job is {job.status})")
-        pset = (job.params or {}).get("pset_name") or "Pset_HBIMSymmetry"
-        return HTMLResponse(viewer_html(path.read_bytes(), pset, f"HBIM Symmetry: {job.filename}"),
-                            headers={"Content-Security-Policy": CSP})
-
-    return router
+@router.get("/v1/jobs/{job_id}/viewer", response_class=HTMLResponse, operation_id="getViewer",
+            responses={**ERRORS, 200: {"content": {"text/html": {}}}})
+def job_viewer(job: TheJob, settings: Cfg) -> HTMLResponse:
+    """The job's model.ifc in an offline web IFC viewer (walls coloured by a chosen property,
+    a click shows an element's properties and sigmas). 404 until the job has a model."""
+    path = run_dir(settings, job.id, job.lease_gen) / "model.ifc"
+    if job.status != "succeeded" or "model.ifc" not in job.artifacts or not path.is_file():
+        raise Problem(404, "not_found", f"job {job.id} has no model.ifc to show (the job is {job.status})")
+    opts = params_model(job.params)
+    return HTMLResponse(viewer_html(path.read_bytes(), opts.pset_name, f"HBIM Symmetry: {job.filename}",
+                                    opts.colour_parameter), headers={"Content-Security-Policy": CSP})

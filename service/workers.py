@@ -26,10 +26,10 @@ import threading
 import time
 from pathlib import Path
 
-from service.jobs import execute, warm_up, worker_name
+from service.jobs import execute, warm_up
 from service.proc import die_with_parent, start_time
 from service.settings import Settings
-from service.store import Store
+from service.store import Store, WorkerId
 
 logger = logging.getLogger(__name__)
 # An idle worker looks for a job this often.
@@ -50,7 +50,7 @@ def _worker_main(env: dict, tag: str, supervisor: tuple[int, int]) -> None:
     store = Store(settings.database_url)
     _write_pidfile(settings, supervisor)
     warm_up()
-    me = worker_name(tag)
+    me = WorkerId.here(tag)
     while os.getppid() == supervisor[0]:  # a pipe-free check that the supervisor lives
         try:
             job = store.claim(me, settings.LEASE_S)
@@ -135,8 +135,7 @@ class LocalPool:
         # now, and the new lease generation fences them out should one still write.
         host = socket.gethostname()
         for job in store.running():
-            pid = _pid_of(job.worker)
-            if (job.worker or "").split(":")[0] == host and not (pid and Path(f"/proc/{pid}").exists()):
+            if job.worker is not None and job.worker.host == host and not Path(f"/proc/{job.worker.pid}").exists():
                 store.expire_running(job.id)
         store.reap(self.settings.MAX_ATTEMPTS)
         for slot in range(self.settings.worker_count):
@@ -183,7 +182,7 @@ class LocalPool:
                              error_message=f"the analysis ran longer than the job timeout ({self.settings.JOB_TIMEOUT_S} s)")
         store.reap(self.settings.MAX_ATTEMPTS)
 
-    def kill_worker_of(self, worker: str | None) -> None:
+    def kill_worker_of(self, worker: WorkerId | None) -> None:
         """Stop the process running a cancelled job, and its analysis, right away (its
         heartbeat would in LEASE_S/3); wait until it is gone, so its files can be removed."""
         pid = _pid_of(worker)
@@ -214,10 +213,6 @@ def _wait_dead(pid: int, timeout: float = 2.0) -> None:
         time.sleep(0.01)
 
 
-def _pid_of(worker: str | None) -> int | None:
-    if not worker:
-        return None
-    try:
-        return int(worker.split(":")[1])
-    except (IndexError, ValueError):
-        return None
+def _pid_of(worker: WorkerId | None) -> int | None:
+    """The pid of a worker of this host (another host's pid means nothing here)."""
+    return worker.pid if worker is not None and worker.host == socket.gethostname() else None

@@ -1,12 +1,24 @@
+"""Fixtures: the project's root, the shared sample clouds, and synthetic towers and their
+analyses, made once per session and handed out so that no test can change what another sees
+(read-only point arrays, a fresh copy of every dict)."""
+
 from __future__ import annotations
 
-import functools
+import copy
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-REAL_CLOUDS = ROOT.parent / "shared" / "data" / "real-clouds"
+from analysis import scansim as ss
+from analysis import synthetic as sy
+from analysis.params import AnalysisParams
+from analysis.pipeline import analyze
+from helpers import REAL_CLOUDS, ROOT
+
+
+@pytest.fixture(scope="session")
+def root() -> Path:
+    return ROOT
 
 
 @pytest.fixture(scope="session")
@@ -16,31 +28,47 @@ def real_clouds() -> Path:
     return REAL_CLOUDS
 
 
-@functools.lru_cache(maxsize=None)
-def tower(preset: str, sensor: str = "tls", seed: int = 7, **kw):
-    """A synthetic tower (cached per session): (Synthetic, truth dict)."""
-    from analysis import synthetic as sy
-
-    spec, sampling = sy.preset(preset)
-    sampling = (sy.Sampling.als if sensor == "als" else sy.Sampling.tls)(seed=seed, **kw)
-    syn = sy.generate(spec, sampling)
-    return syn, sy.truth(syn)
+def _frozen(syn: sy.Synthetic) -> sy.Synthetic:
+    for arr in (syn.points, *syn.wall_clean, *syn.wall_index, *(syn.wall_true or ())):
+        arr.setflags(write=False)
+    return syn
 
 
-@functools.lru_cache(maxsize=None)
-def analysed(preset: str, sensor: str = "tls", seed: int = 7, auto: bool = False):
-    """(Synthetic, truth, report dict) for a preset tower, manual or auto bounds."""
-    from analysis.params import AnalysisParams
-    from analysis.pipeline import analyze
+@pytest.fixture(scope="session")
+def tower():
+    """``tower(preset, sensor="tls", seed=7, **sampling)`` -> (Synthetic, truth dict): each
+    tower generated once per session; its arrays are read-only and the truth a fresh copy."""
+    made: dict = {}
 
-    syn, tr = tower(preset, sensor, seed)
-    params = AnalysisParams(n_sides=syn.spec.n_sides, segment_bounds=None if auto else tuple(syn.spec.bounds))
-    return syn, tr, analyze(syn.points, params).to_dict()
+    def get(preset: str, sensor: str = "tls", seed: int = 7, **kw):
+        key = (preset, sensor, seed, tuple(sorted(kw.items())))
+        if key not in made:
+            spec, _ = sy.preset(preset)
+            sampling = (sy.Sampling.als if sensor == "als" else sy.Sampling.tls)(seed=seed, **kw)
+            syn = _frozen(sy.generate(spec, sampling))
+            made[key] = (syn, sy.truth(syn))
+        syn, truth = made[key]
+        return syn, copy.deepcopy(truth)
+
+    return get
 
 
-def angle_diff(a: float, b: float) -> float:
-    """|a - b| for angles in degrees, wrapped."""
-    return abs((a - b + 180.0) % 360.0 - 180.0)
+@pytest.fixture(scope="session")
+def analysed(tower):
+    """``analysed(preset, sensor="tls", seed=7, auto=False)`` -> (Synthetic, truth, report
+    dict) for a preset tower, manual or auto bounds; analysed once per session, the dicts
+    fresh copies."""
+    done: dict = {}
+
+    def get(preset: str, sensor: str = "tls", seed: int = 7, auto: bool = False):
+        key = (preset, sensor, seed, auto)
+        syn, truth = tower(preset, sensor, seed)
+        if key not in done:
+            params = AnalysisParams(n_sides=syn.spec.n_sides, segment_bounds=None if auto else tuple(syn.spec.bounds))
+            done[key] = analyze(syn.points, params).to_dict()
+        return syn, truth, copy.deepcopy(done[key])
+
+    return get
 
 
 class Scans:
@@ -51,24 +79,17 @@ class Scans:
         self._scan, self._report = {}, {}
 
     def scan(self, name: str):
-        """(Synthetic, truth, reference estimate) of a named scenario."""
+        """(Synthetic, truth, reference estimate) of a named scenario; the arrays read-only."""
         if name not in self._scan:
-            from analysis import scansim as ss
-            from analysis import synthetic as sy
-
             spec, scene, sensor = ss.scenarios()[name]
-            syn = ss.simulate(spec, scene, sensor)
+            syn = _frozen(ss.simulate(spec, scene, sensor))
             tr = sy.truth(syn)
             self._scan[name] = (syn, tr, sy.reference_estimate(syn, tr["reference_radius_m"]))
-        return self._scan[name]
+        syn, tr, ref = self._scan[name]
+        return syn, copy.deepcopy(tr), copy.deepcopy(ref)
 
     def report(self, name: str, auto: bool) -> dict:
         """The report (a fresh dict each call) of a scenario analysed with auto or true bounds."""
-        import copy
-
-        from analysis.params import AnalysisParams
-        from analysis.pipeline import analyze
-
         key = (name, auto)
         if key not in self._report:
             syn = self.scan(name)[0]

@@ -8,14 +8,14 @@ from __future__ import annotations
 
 import pytest
 
-from conftest import analysed, angle_diff
+from helpers import angle_diff
 from tolerances import TOL, errors
 
 CASES = [("gediminas", "tls"), ("gediminas", "als"), ("hexagon", "tls"), ("hexagon", "als"), ("dodecagon", "tls")]
 
 
 @pytest.mark.parametrize("preset,sensor", CASES)
-def test_every_quantity_within_tolerance(preset, sensor):
+def test_every_quantity_within_tolerance(analysed, preset, sensor):
     syn, tr, rep = analysed(preset, sensor)
     assert rep["n_sides"] == syn.spec.n_sides
     assert rep["reference_radius_m"] == tr["reference_radius_m"]
@@ -29,7 +29,7 @@ def test_every_quantity_within_tolerance(preset, sensor):
 
 
 @pytest.mark.parametrize("preset,sensor", [("gediminas", "tls"), ("hexagon", "als"), ("dodecagon", "tls")])
-def test_auto_segmentation_finds_the_steps(preset, sensor):
+def test_auto_segmentation_finds_the_steps(analysed, preset, sensor):
     syn, tr, rep = analysed(preset, sensor, auto=True)
     found = rep["segmentation"]["bounds_m"]
     true = syn.spec.bounds.tolist()

@@ -11,7 +11,7 @@ import yaml
 from hypothesis import HealthCheck, settings
 from schemathesis.specs.openapi.checks import positive_data_acceptance
 
-from conftest import ROOT
+from helpers import ROOT
 from service.app import create_app
 from service.openapi import document, dump
 from service.settings import Settings

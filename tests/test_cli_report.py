@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 
 
-from conftest import analysed
 
 EXE = Path(sys.executable).with_name("hbim-symmetry")
 
@@ -27,7 +26,7 @@ def run(*args, cwd=None):
     return subprocess.run([*cmd, *args], capture_output=True, text=True, cwd=cwd, timeout=600)
 
 
-def test_report_fields():
+def test_report_fields(analysed):
     syn, _, rep = analysed("gediminas")
     assert TOP <= rep.keys()
     assert [s["index"] for s in rep["segments"]] == [1, 2, 3, 4]

@@ -10,10 +10,9 @@ from analysis.errors import InputError
 from analysis.params import AnalysisParams
 from analysis.pipeline import analyze
 from analysis.results import Report
-from conftest import analysed
 
 
-def test_a_report_against_itself_is_zero():
+def test_a_report_against_itself_is_zero(analysed):
     _, _, rep = analysed("gediminas", "tls")
     cmp = compare_reports(Report.from_dict(rep), Report.from_dict(rep))
     assert cmp["cardinal_angle_deg"] == 0
@@ -24,7 +23,7 @@ def test_a_report_against_itself_is_zero():
         assert all(st["mean_abs"] in (0.0, None) for st in s["walls_summary"].values())
 
 
-def test_tls_against_als_of_one_tower():
+def test_tls_against_als_of_one_tower(analysed):
     syn_t, tr, tls = analysed("gediminas", "tls")
     syn_a, _, als = analysed("gediminas", "als")
     cmp = compare_reports(Report.from_dict(tls), Report.from_dict(als))
@@ -38,7 +37,7 @@ def test_tls_against_als_of_one_tower():
     assert c2c["fraction_within"] > 0.75 and c2c["median_m"] < 0.03
 
 
-def test_harmonization_undoes_a_rigid_motion():
+def test_harmonization_undoes_a_rigid_motion(analysed):
     """The same cloud moved and turned: in their cardinal frames the two copies coincide."""
     syn, _, rep = analysed("hexagon", "tls")
     a = np.radians(5.0)
@@ -50,7 +49,7 @@ def test_harmonization_undoes_a_rigid_motion():
     assert c2c["fraction_within"] > 0.99 and c2c["median_m"] < 0.002
 
 
-def test_different_structures_are_refused():
+def test_different_structures_are_refused(analysed):
     _, _, octo = analysed("gediminas", "tls")
     _, _, hexa = analysed("hexagon", "als")
     with pytest.raises(InputError, match="N = 8"):

@@ -10,7 +10,7 @@ import subprocess
 
 import yaml
 
-from conftest import ROOT
+from helpers import ROOT
 
 
 def _compose() -> list[str]:

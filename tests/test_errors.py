@@ -8,7 +8,6 @@ import pytest
 from analysis.errors import HBIMError, InputError, NotATowerError, ParameterError, TooFewPointsError
 from analysis.params import AnalysisParams, parse_bounds
 from analysis.pipeline import analyze
-from conftest import tower
 
 RNG = np.random.default_rng(0)
 
@@ -52,13 +51,13 @@ def test_bad_shape():
 
 
 @pytest.mark.parametrize("n", [4, 6, 7, 9, 16])
-def test_wrong_n_sides_on_an_octagon(n):
+def test_wrong_n_sides_on_an_octagon(tower, n):
     syn, _ = tower("gediminas")
     with pytest.raises(NotATowerError, match="n_sides"):
         analyze(syn.points, AnalysisParams(n_sides=n, segment_bounds=tuple(syn.spec.bounds)))
 
 
-def test_bounds_outside_the_cloud():
+def test_bounds_outside_the_cloud(tower):
     syn, _ = tower("gediminas")
     with pytest.raises(ParameterError, match="outside"):
         analyze(syn.points, AnalysisParams(segment_bounds=(0.0, 5.0, 10.0)))

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from analysis.results import Report
-from conftest import ROOT, analysed
+from helpers import ROOT
 from service.export import export_all
-from service.ifc_export import ExportOptions
+from service.params import ExportOptions
 from service import colours
 from service.georef import base_origin
 from service.ifc_templates import TEMPLATE_DIR, VIEW_DEFINITION, build_template_file
@@ -27,13 +27,13 @@ WEBIFC = ROOT / "tests" / "webifc"
 CASES = {
     "octagon": ("gediminas", "tls", ExportOptions(sensor="TLS")),
     "octagon-crs": ("gediminas", "tls", ExportOptions(sensor="TLS", crs="EPSG:3346")),
-    "hexagon-crs": ("hexagon", "als", ExportOptions(sensor="ALS", crs="EPSG:3346", wall_thickness_m=0.8)),
+    "hexagon-crs": ("hexagon", "als", ExportOptions(sensor="ALS", crs="EPSG:3346", wall_thickness=0.8)),
     "compliant-name": ("hexagon", "als", ExportOptions(pset_name="HBIM_Symmetry")),
 }
 
 
 @pytest.fixture(scope="module", params=sorted(CASES))
-def export(request, tmp_path_factory):
+def export(analysed, request, tmp_path_factory):
     preset, sensor, opts = CASES[request.param]
     syn, _, rep = analysed(preset, sensor)
     out = tmp_path_factory.mktemp(request.param)
@@ -286,7 +286,7 @@ def test_wall_quantities_equal_the_kernels_solid(export):
         pl = np.array(planes[wall.Name])
         depth = -(v @ pl[:3] + pl[3] + pl[:3] @ origin)
         assert depth.min() == pytest.approx(0.0, abs=1e-6)
-        assert q["Width"] == opts.wall_thickness_m
+        assert q["Width"] == opts.wall_thickness
         assert depth.max() == pytest.approx(q["Width"], rel=QUANTITY_REL)
 
 
@@ -448,7 +448,7 @@ def test_usd_materials_and_extents(export):
     assert checked == len(typed.segments) * (typed.n_sides + 1) + len(typed.transitions) + 1
 
 
-def test_usdz_is_reproducible_and_holds_usdc(tmp_path):
+def test_usdz_is_reproducible_and_holds_usdc(analysed, tmp_path):
     """Spec 17: the .usdz holds the stage as usdc (data 64-byte aligned, stored), and two runs
     give the same bytes."""
     import zipfile
@@ -466,7 +466,7 @@ def test_usdz_is_reproducible_and_holds_usdc(tmp_path):
     assert validate_usd(a) == []
 
 
-def test_compliant_name_everywhere(tmp_path):
+def test_compliant_name_everywhere(analysed, tmp_path):
     syn, _, rep = analysed("hexagon", "als")
     opts = ExportOptions(pset_name="HBIM_Symmetry", crs="EPSG:3346")
     paths = export_all(Report.from_dict(rep), tmp_path, opts, points=syn.points)
@@ -481,7 +481,7 @@ def test_compliant_name_everywhere(tmp_path):
     assert opts.pset_name in paths["model.ifc"].read_text()
 
 
-def test_deterministic_global_ids(tmp_path):
+def test_deterministic_global_ids(analysed, tmp_path):
     syn, _, rep = analysed("hexagon", "als")
     a = export_all(Report.from_dict(rep), tmp_path / "a", ExportOptions())
     b = export_all(Report.from_dict(rep), tmp_path / "b", ExportOptions())
@@ -509,7 +509,7 @@ def test_committed_templates_are_current(tmp_path):
             == [(p.name, p.measure) for p in sigma_props(on)]
 
 
-def test_imputed_walls_are_translucent(tmp_path):
+def test_imputed_walls_are_translucent(analysed, tmp_path):
     """Spec 20: a wall whose status is "imputed" (no plane fitted from data) is drawn
     translucent in the IFC (surface style transparency) and the USD (material opacity). The
     report's WallResult gets ``status`` with the coverage step; a subclass plants it here."""

@@ -12,9 +12,8 @@ import numpy as np
 import pytest
 
 from analysis.results import Report
-from conftest import analysed, tower
 from service.export import export_all
-from service.ifc_export import ExportOptions
+from service.params import ExportOptions
 
 ORIGIN_TOL_M = 1e-3  # spec: the base point's input coordinates back to 1 mm
 NORTH_TOL = 1e-9  # TrueNorth components against pyproj's convergence
@@ -38,7 +37,7 @@ def _building_props(f, pset_name="Pset_HBIMSymmetry"):
 
 
 @pytest.fixture(scope="module")
-def octagon_crs(tmp_path_factory):
+def octagon_crs(analysed, tmp_path_factory):
     syn, _, rep = analysed("gediminas", "tls")
     out = tmp_path_factory.mktemp("octagon-crs")
     paths = export_all(Report.from_dict(rep), out, ExportOptions(crs="EPSG:3346"))
@@ -106,7 +105,7 @@ def _ids(path) -> dict[tuple[str, str], str]:
     return out
 
 
-def test_tls_and_als_scans_keep_every_global_id(tmp_path):
+def test_tls_and_als_scans_keep_every_global_id(analysed, tmp_path):
     """The same hexagon scanned by TLS and ALS (other extents, densities, noise): with the same
     tower_id every entity's GlobalId is the same; with the default tower_id too, since the two
     base points round to the same 10 m."""
@@ -129,7 +128,7 @@ def test_tls_and_als_scans_keep_every_global_id(tmp_path):
     assert not set(ic.values()) & {v for k, v in ia.items() if k[0] == "IfcWall"}
 
 
-def test_las_with_a_crs_is_georeferenced_without_the_option(tmp_path):
+def test_las_with_a_crs_is_georeferenced_without_the_option(tower, tmp_path):
     """A LAS file whose header names EPSG:3346 (a WKT VLR) gives IfcMapConversion and
     IfcProjectedCRS without --crs; --tower-id reaches the GlobalIds."""
     import laspy
@@ -161,7 +160,7 @@ def test_las_with_a_crs_is_georeferenced_without_the_option(tmp_path):
     assert Usd.Stage.Open(str(out / "scene.usda")).GetPrimAtPath("/Tower").GetAttribute("hbim:crs").Get() == "EPSG:3346"
 
 
-def test_an_unusable_crs_in_the_input_leaves_the_origin_only(tmp_path):
+def test_an_unusable_crs_in_the_input_leaves_the_origin_only(analysed, tmp_path):
     """A CRS code in the file that PROJ does not know: no map conversion, LocalOriginX/Y/Z still
     there, TrueNorth +Y; the same code given as the option is the user's error."""
     from analysis.errors import ParameterError

@@ -338,7 +338,7 @@ def test_a_frozen_worker_is_fenced(tmp_path, slow_tower):
             done = wait(c, job["id"], timeout=180)
             assert done["status"] == "succeeded" and done["attempts"] == 2, done
             row = st.get(job["id"])
-            assert _pid(row.worker) == b and row.lease_gen == 3  # claim A 1, requeue 2, claim B 3
+            assert row.worker.pid == b and row.lease_gen == 3  # claim A 1, requeue 2, claim B 3
             assert c.get(f"/v1/jobs/{job['id']}/artifacts/report.json").status_code == 200
         folders = sorted(p.name for p in (s.data_dir / "jobs" / job["id"]).iterdir())
         assert folders == ["3"], folders  # A removed its generation's folder; B's is the live one
@@ -347,14 +347,10 @@ def test_a_frozen_worker_is_fenced(tmp_path, slow_tower):
         s.stop()
 
 
-def _pid(worker: str | None) -> int | None:
-    return int(worker.split(":")[1]) if worker else None
-
-
 def _worker_of(st: Store, job_id: str) -> int | None:
     """The pid of the worker holding ``job_id`` (the store knows; the API does not say)."""
     job = st.get(job_id)
-    return _pid(job.worker) if job and job.status == "running" else None
+    return job.worker.pid if job and job.status == "running" and job.worker else None
 
 
 def _wait_for(c: httpx.Client, job_id: str, cond, timeout: float = 120.0) -> dict:
@@ -471,7 +467,8 @@ def test_no_json_gives_a_500(tmp_path):
     """Any JSON value (hypothesis) given as params: 400/422 or accepted, never anything else."""
     from hypothesis import given, settings, strategies as st
 
-    from service.app import Problem, validate_params
+    from service.job_routes import validate_params
+    from service.problems import Problem
 
     scalars = st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=20)
     values = st.recursive(scalars, lambda kids: st.lists(kids, max_size=4) | st.dictionaries(st.text(max_size=8), kids, max_size=4),

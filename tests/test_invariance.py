@@ -8,7 +8,7 @@ import pytest
 
 from analysis.params import AnalysisParams
 from analysis.pipeline import analyze
-from conftest import angle_diff, tower
+from helpers import angle_diff
 
 COORD_KEYS = {"bottom", "top", "plane", "point", "bounds_m", "z_bottom_m", "z_top_m", "origin", "z_min_m", "z_max_m",
               "step_heights_per_wall_m", "tower_id", "plane_sigma"}  # (the F0 offset d and its sigma move with the cloud)
@@ -26,7 +26,7 @@ def _flatten(obj, prefix=""):
 
 
 @pytest.fixture(scope="module")
-def small():
+def small(tower):
     syn, _ = tower("hexagon", "tls", 11)
     return syn
 

@@ -14,7 +14,7 @@ import pytest
 from analysis import synthetic as sy
 from analysis.params import AnalysisParams
 from analysis.pipeline import analyze
-from conftest import angle_diff
+from helpers import angle_diff
 
 ROT, TILT, TILT_AZ, TAPER, OFFSET = 10.0, 0.3, 40.0, 0.8, (0.02, -0.03)
 

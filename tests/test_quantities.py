@@ -10,7 +10,6 @@ import pytest
 
 from analysis.quantities import LEVELS, QUANTITIES, at
 from analysis.results import AxisResult, Report, TransitionResult, WallResult
-from conftest import tower
 from service.pset import props, sigma_props
 
 # spec section 18: the fixed report field names of each level
@@ -75,7 +74,7 @@ def test_keys_are_unique_per_level_and_units_named():
             assert q.key.endswith({"m": "_m", "deg": "_deg", "mm": "_mm", "mm/m": "_mm_per_m", "%": "_pct"}[q.unit]), q.key
 
 
-def test_truth_has_exactly_the_table_truth_quantities():
+def test_truth_has_exactly_the_table_truth_quantities(tower):
     _, tr = tower("hexagon")
     want = {lv: {q.key for q in at(lv) if q.truth} for lv in LEVELS}
     assert want["tower"] <= set(tr)

@@ -167,10 +167,6 @@ def test_many_jobs_at_once(server, tower_file):
         assert [d["status"] for d in done] == ["succeeded"] * 8
 
 
-def _worker_pid(server, job: dict) -> int:
-    return int(job["worker"].split(":")[1]) if job.get("worker") else None
-
-
 @pytest.fixture(scope="session")
 def slow_tower_file(tmp_path_factory) -> Path:
     """A denser tower, so that a job runs long enough to be killed in the middle."""
@@ -215,7 +211,7 @@ def _kill_worker_running(server, job_id: str) -> bool:
     job = st.get(job_id)
     if job is None or job.status != "running" or not job.worker:
         return False
-    pid = int(job.worker.split(":")[1])
+    pid = job.worker.pid
     try:
         psutil.Process(pid).kill()
     except psutil.NoSuchProcess:

@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from service.store import Job, Lease, Store, new_id
+from service.store import Job, JobId, Lease, Store, WorkerId
 from service_helpers import postgres_database
 
 
@@ -23,8 +23,12 @@ def store(request, tmp_path):
     drop()
 
 
+def W(tag: str) -> WorkerId:
+    return WorkerId("host-1", 4242, tag)
+
+
 def _job(owner="alice") -> Job:
-    return Job(id=new_id(), owner=owner, status="queued", params={}, filename="a.laz", input_path="/nowhere",
+    return Job(id=JobId.new(), owner=owner, status="queued", params={}, filename="a.laz", input_path="/nowhere",
                input_size=1, input_sha256="0" * 64, input_format="las")
 
 
@@ -34,7 +38,7 @@ def test_claim_is_exclusive(store):
 
     def worker(name):
         st = Store(store.url)
-        while (j := st.claim(name, 30)) is not None:
+        while (j := st.claim(W(name), 30)) is not None:
             with lock:
                 got.append(j.id)
 
@@ -47,7 +51,7 @@ def test_claim_is_exclusive(store):
 def test_lease_expiry_requeues_then_fails_with_a_reason(store):
     job = store.create(_job())
     for attempt in (1, 2):
-        j = store.claim("w", 0.05)
+        j = store.claim(W("w"), 0.05)
         assert j.id == job.id and j.attempts == attempt
         time.sleep(0.1)
         requeued, failed = store.reap(max_attempts=2)
@@ -60,7 +64,7 @@ def test_lease_expiry_requeues_then_fails_with_a_reason(store):
 
 def test_heartbeat_keeps_the_lease_and_reports_cancellation(store):
     job = store.create(_job())
-    lease = store.claim("w", 0.2).lease
+    lease = store.claim(W("w"), 0.2).lease
     for _ in range(3):
         time.sleep(0.1)
         assert store.heartbeat(lease, 0.2, progress=0.5, stage="axis") == "running"
@@ -73,8 +77,8 @@ def test_heartbeat_keeps_the_lease_and_reports_cancellation(store):
 
 def test_only_the_holder_finishes_and_owners_are_separate(store):
     job = store.create(_job())
-    lease = store.claim("w1", 30).lease
-    assert store.finish(Lease(job.id, "w2", lease.gen + 1), "succeeded") is False
+    lease = store.claim(W("w1"), 30).lease
+    assert store.finish(Lease(job.id, W("w2"), lease.gen + 1), "succeeded") is False
     assert store.finish(lease, "succeeded", artifacts=["report.json"]) is True
     assert store.get(job.id, "bob") is None and store.get(job.id, "alice").artifacts == ["report.json"]
     assert store.list("bob", 10, 0) == ([], 0)
@@ -85,27 +89,27 @@ def test_a_stale_lease_generation_writes_nothing(store):
     """Fencing: worker A's lease expires (it was frozen), B claims the job; A's heartbeat,
     progress and result change nothing, and A learns it lost the job."""
     job = store.create(_job())
-    stale = store.claim("A", 0.05).lease
+    stale = store.claim(W("A"), 0.05).lease
     time.sleep(0.1)
     assert store.reap(3) == ([job.id], [])
-    live = store.claim("B", 30).lease
+    live = store.claim(W("B"), 30).lease
     assert live.gen > stale.gen
     assert store.heartbeat(stale, 30, progress=0.9, stage="export") is None
     assert store.finish(stale, "succeeded", artifacts=["report.json"]) is False
     assert store.release(stale) is False
     j = store.get(job.id)
-    assert (j.status, j.worker, j.stage, j.progress, j.artifacts) == ("running", "B", "starting", 0, [])
+    assert (j.status, j.worker, j.stage, j.progress, j.artifacts) == ("running", W("B"), "starting", 0, [])
     assert store.heartbeat(live, 30, progress=0.5) == "running"
     assert store.finish(live, "failed", error_code="x", error_message="y") is True
 
 
 def test_release_and_expiry_fence_the_holder(store):
     job = store.create(_job())
-    lease = store.claim("A", 30).lease
+    lease = store.claim(W("A"), 30).lease
     assert store.release(lease) is True  # its analysis died: the lease is given up
     assert store.heartbeat(lease, 30) is None
     assert store.reap(3) == ([job.id], [])
-    lease = store.claim("A", 30).lease
+    lease = store.claim(W("A"), 30).lease
     store.expire_running(job.id)  # a restarted server takes the job back
     assert store.finish(lease, "succeeded") is False
 
@@ -133,4 +137,24 @@ def test_an_old_store_gains_the_new_columns(tmp_path):
     conn.close()
     st = Store(f"sqlite:///{path}")
     job = st.create(_job())
-    assert st.claim("w", 30).lease_gen == 1 and st.get(job.id).peak_rss_mb is None
+    claimed = st.claim(W("w"), 30)
+    assert claimed.lease_gen == 1 and claimed.worker == W("w") and st.get(job.id).peak_rss_mb is None
+    assert st.get(job.id).warnings == []
+
+
+def test_worker_identity_and_warnings_round_trip(store):
+    """The worker is stored in its columns (host, pid, tag) and read back as the same value;
+    the report's warnings are kept with the result."""
+    job = store.create(_job())
+    me = WorkerId("tower-host", 31337, "w0")
+    lease = store.claim(me, 30).lease
+    assert store.get(job.id).worker == me and lease.worker == me
+    warn = [{"code": "imputed_wall", "message": "segment 1, wall N: imputed", "segment": 1, "wall": 2}]
+    assert store.finish(lease, "succeeded", artifacts=["report.json"], warnings=warn)
+    assert store.get(job.id).warnings == warn
+
+
+def test_job_ids_are_typed():
+    assert JobId.parse(JobId.new()) is not None and len(JobId.new()) == 32
+    for bad in ("nonexistent", "A" * 32, "0" * 31, "0" * 33, "../" + "0" * 29, None, 5):
+        assert JobId.parse(bad) is None, bad

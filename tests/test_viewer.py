@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 from analysis.results import Report
-from conftest import ROOT, analysed
+from helpers import ROOT
 from service import colours
 from service.export import export_all
-from service.ifc_export import ExportOptions
+from service.params import ExportOptions
 
 CHROMIUM = "/usr/bin/chromium"
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -53,7 +53,7 @@ def _with_sigmas(report: Report) -> Report:
 
 
 @pytest.fixture(scope="module")
-def page_file(tmp_path_factory):
+def page_file(analysed, tmp_path_factory):
     _, _, rep = analysed("gediminas", "tls")
     report = _with_sigmas(Report.from_dict(rep))
     paths = export_all(report, tmp_path_factory.mktemp("viewer"), ExportOptions(sensor="TLS"))

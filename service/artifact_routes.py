@@ -1,0 +1,83 @@
+"""``/v1/jobs/{id}/artifacts``: a finished job's files, with ETag, If-None-Match and Range."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Request, Response
+from fastapi.responses import FileResponse
+
+from service.deps import Cfg, TheJob
+from service.edge import etag_matches, parse_range
+from service.jobs import run_dir
+from service.problems import ERRORS, Problem, errors
+from service.schemas import ArtifactList, ArtifactOut
+
+MEDIA = {
+    "report.json": "application/json",
+    "model.ifc": "application/x-step",
+    "scene.usda": "model/vnd.usda",
+    "scene.usdz": "model/vnd.usdz+zip",
+    "viewer.html": "text/html; charset=utf-8",
+}
+IDS_MEDIA = "application/xml"  # NAME.ids, whatever the set's name
+# A finished run's artifacts never change (a new run is a new job): caches may keep them.
+ARTIFACT_CACHE = "private, max-age=86400, immutable"
+
+router = APIRouter(prefix="/v1/jobs/{job_id}/artifacts", tags=["artifacts"])
+
+
+def media_type(name: str) -> str:
+    return IDS_MEDIA if name.endswith(".ids") else MEDIA.get(name, "application/octet-stream")
+
+
+@router.get("", response_model=ArtifactList, responses=ERRORS, operation_id="listArtifacts")
+def artifacts(job: TheJob, settings: Cfg) -> ArtifactList:
+    """The job's files (none until it succeeded): name, size, media type, URL."""
+    folder = run_dir(settings, job.id, job.lease_gen)
+    items = []
+    for name in job.artifacts if job.status == "succeeded" else ():
+        p = folder / name
+        if p.is_file():
+            items.append(ArtifactOut(name=name, size=p.stat().st_size, media_type=media_type(name),
+                                     url=f"/v1/jobs/{job.id}/artifacts/{name}"))
+    return ArtifactList(items=items)
+
+
+class _RangedFile(FileResponse):
+    """A FileResponse that serves exactly the ranges ``parse_range`` accepted (None: the
+    whole file), whatever Range header the client sent."""
+
+    ranges: list[tuple[int, int]] | None = None
+
+    async def __call__(self, scope, receive, send):
+        headers = [(k, v) for k, v in scope["headers"] if k != b"range"]
+        if self.ranges:
+            headers.append((b"range", ("bytes=" + ",".join(f"{a}-{b}" for a, b in self.ranges)).encode()))
+        await super().__call__({**scope, "headers": headers}, receive, send)
+
+
+@router.get("/{name}", operation_id="getArtifact",
+            responses={**ERRORS, **errors(416), 200: {"content": {"application/octet-stream": {}}},
+                       206: {"description": "Partial Content"}, 304: {"description": "Not Modified"}})
+def artifact(job: TheJob, name: str, settings: Cfg, request: Request):
+    """One artifact: ETag and If-None-Match (weak comparison, ``*``: 304), Range (206; an
+    invalid range is ignored, an unsatisfiable one is 416), cacheable (immutable)."""
+    if job.status != "succeeded" or name not in job.artifacts:
+        raise Problem(404, "not_found", f"job {job.id} has no artifact {name[:80]!r}" +
+                      ("" if job.status == "succeeded" else f" (the job is {job.status})"))
+    path = run_dir(settings, job.id, job.lease_gen) / name
+    if not path.is_file():
+        raise Problem(404, "not_found", f"artifact {name!r} is gone")
+    stat = path.stat()
+    resp = _RangedFile(path, media_type=media_type(name), filename=name, stat_result=stat,
+                       headers={"Cache-Control": ARTIFACT_CACHE})
+    etag = resp.headers["etag"]
+    inm = request.headers.get("if-none-match")
+    if inm is not None and etag_matches(inm, etag):
+        return Response(status_code=304, headers={"ETag": etag, "Cache-Control": ARTIFACT_CACHE})
+    rng, if_range = request.headers.get("range"), request.headers.get("if-range")
+    if rng is not None and (if_range is None or if_range in (etag, resp.headers["last-modified"])):
+        resp.ranges = parse_range(rng, stat.st_size)
+        if resp.ranges == "unsatisfiable":
+            raise Problem(416, "range_not_satisfiable", f"{rng[:80]!r} asks for bytes beyond the artifact's "
+                          f"{stat.st_size}", headers={"Content-Range": f"bytes */{stat.st_size}"})
+    return resp

@@ -1,0 +1,95 @@
+"""What routes depend on (FastAPI dependencies): the settings, the job store, the caller's
+key, the job a path names, and the guards of the docs, the metrics and the query string.
+
+(No ``from __future__ import annotations`` in the route modules that use these: FastAPI
+reads the dependency annotations as objects.)
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import Depends, Path, Request
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+
+from service.problems import Problem
+from service.settings import Settings
+from service.store import Job, JobId, Store
+
+
+def get_settings(request: Request) -> Settings:
+    return request.app.state.settings
+
+
+def get_store(request: Request) -> Store:
+    st = getattr(request.app.state, "store", None)
+    if st is None:  # an app used without its lifespan (in-process tests): no workers, same store
+        st = request.app.state.store = Store(request.app.state.settings.database_url)
+        request.app.state.pool = None
+    return st
+
+
+_bearer = HTTPBearer(auto_error=False, description="API key from HBIM_API_KEYS (none when the server runs open)")
+Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
+
+
+def get_owner(request: Request, cred: Credentials = None) -> str:
+    """The API key's name for the bearer secret; 401 when keys are configured and it is
+    unknown; 429 when the key is over its request rate."""
+    who = request.app.state.settings.owner_of(cred.credentials if cred else None)
+    if who is None:
+        raise Problem(401, "unauthorized", "send an API key as 'Authorization: Bearer <secret>'",
+                      headers={"WWW-Authenticate": "Bearer"})
+    wait = request.app.state.rate.retry_after(who)
+    if wait is not None:
+        raise Problem(429, "rate_limited", f"too many requests for this key; retry in {wait} s "
+                                           "(HBIM_REQUESTS_PER_MINUTE_PER_KEY)", headers={"Retry-After": str(wait)})
+    return who
+
+
+Owner = Annotated[str, Depends(get_owner)]
+St = Annotated[Store, Depends(get_store)]
+Cfg = Annotated[Settings, Depends(get_settings)]
+JobPath = Annotated[str, Path(description="the job's id: 32 hexadecimal digits")]
+
+
+def the_job(job_id: JobPath, who: Owner, st: St) -> Job:
+    """The caller's job the path names; 404 for an id that is not one, or not theirs."""
+    jid = JobId.parse(job_id)
+    job = st.get(jid, who) if jid is not None else None
+    if job is None:
+        raise Problem(404, "not_found", f"no job {job_id[:40]!r}")
+    return job
+
+
+TheJob = Annotated[Job, Depends(the_job)]
+
+
+def guard_docs(request: Request, cred: Credentials = None) -> None:
+    if not request.app.state.settings.PUBLIC_DOCS:
+        get_owner(request, cred)
+
+
+Docs = Annotated[None, Depends(guard_docs)]
+
+
+def guard_metrics(request: Request, cred: Credentials = None) -> None:
+    if not request.app.state.settings.PUBLIC_METRICS:
+        get_owner(request, cred)
+
+
+def known_query_only(request: Request) -> None:
+    """400 for a query parameter the route does not declare (a typo should not be ignored)."""
+    route = request.scope.get("route")
+    dependant = getattr(route, "dependant", None)
+    if dependant is None or not request.query_params:
+        return
+    known, todo = set(), [dependant]
+    while todo:  # the route's own query parameters and its dependencies'
+        d = todo.pop()
+        known |= {q.alias for q in d.query_params}
+        todo += d.dependencies
+    unknown = [k for k in request.query_params if k not in known]
+    if unknown:
+        raise Problem(400, "bad_request", f"unknown query parameter {unknown[0][:40]!r}"
+                      + (f"; this route takes {', '.join(sorted(known))}" if known else "; this route takes none"))

@@ -1,0 +1,199 @@
+"""``/v1/jobs``: submit, list, get, follow (server-sent events) and delete jobs.
+
+Routes are thin: check the caller, stream the upload to disk (service.uploads), store the
+job, queue it, answer. The analysis runs in worker processes that receive only a job id.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import shutil
+from pathlib import Path
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Request, Response
+from fastapi.responses import StreamingResponse
+from pydantic import ValidationError
+from starlette.background import BackgroundTask
+
+from analysis.errors import EmptyCloudError, UnsupportedFormatError
+from analysis.readers import sniff_head
+from service.deps import Cfg, Owner, St, TheJob
+from service.edge import JSONLimitError, load_json
+from service.jobs import artifacts_dir, upload_dir
+from service.params import JobParams
+from service.problems import ERRORS, SUBMIT_ERRORS, Problem
+from service.schemas import JobList, JobOut, Status, job_out
+from service.settings import Settings
+from service.store import FINAL, Job, JobId, Store
+from service.uploads import UploadError, receive
+
+# Retry-After when a key is at its active-job cap: about one short analysis.
+ACTIVE_RETRY_S = 30
+# Retry-After when a key has its uploads (or event streams) in flight: about one upload.
+UPLOAD_RETRY_S = 5
+# An event stream looks at its job this often.
+EVENTS_EVERY_S = 0.5
+# A list page: this many jobs by default, at most MAX_PAGE.
+PAGE, MAX_PAGE = 50, 200
+# The stored upload's name: the client's, without folders, cut to this length.
+FILENAME_MAX = 200
+
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
+
+# The multipart form of a submission: the cloud, and its parameters as a JSON part whose
+# schema is the parameter model (a generated client sends a typed object).
+SUBMIT_BODY = {"required": True, "content": {"multipart/form-data": {
+    "schema": {"type": "object", "title": "SubmitJobBody", "required": ["file"], "properties": {
+        "file": {"type": "string", "format": "binary", "description": "the point cloud (LAS/LAZ, E57, PLY, PCD, "
+                                                                      "XYZ/TXT/CSV/PTS)"},
+        "params": {"$ref": "#/components/schemas/JobParams"}}},
+    "encoding": {"params": {"contentType": "application/json"}}}}}
+
+
+def validate_params(raw: str | None) -> dict:
+    """The job's parameters from the form's JSON text: parsed within limits, then the
+    parameter table's one validation (service.params), in their JSON form; Problem 400/422
+    naming the field otherwise."""
+    try:
+        data = load_json(raw) if raw else {}
+    except JSONLimitError as exc:
+        raise Problem(400, "bad_params", f"params: {exc}") from exc
+    if not isinstance(data, dict):
+        raise Problem(400, "bad_params", "params must be a JSON object")
+    try:
+        return JobParams.model_validate(data).model_dump()
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        ctx = first.get("ctx") or {}
+        raise Problem(422, "bad_params", f"params.{ctx.get('message', first['msg'])}", field=ctx.get("field")) from exc
+
+
+@router.post("", status_code=202, response_model=JobOut, responses=SUBMIT_ERRORS, operation_id="submitJob",
+             openapi_extra={"requestBody": SUBMIT_BODY})
+async def submit(request: Request, who: Owner, st: St, settings: Cfg, response: Response) -> JobOut:
+    """Upload a cloud and queue its analysis. The upload is streamed to disk, size-limited,
+    hashed and its format sniffed; the job exists (durably) before this answers 202.
+    429 when the key has its uploads in flight or its active jobs already; 507 when the
+    server's disk is nearly full."""
+    if await asyncio.to_thread(st.active, who) >= settings.MAX_ACTIVE_JOBS_PER_KEY:
+        raise _too_many_jobs(settings)
+    if not request.app.state.uploads.take(who):
+        raise Problem(429, "too_many_uploads", f"this key already has {settings.MAX_UPLOADS_PER_KEY} upload(s) in "
+                      "flight (HBIM_MAX_UPLOADS_PER_KEY); wait for one to end",
+                      headers={"Retry-After": str(UPLOAD_RETRY_S)})
+    try:
+        job = await _accept(request, settings, who, st)
+    finally:
+        request.app.state.uploads.give(who)
+    if settings.QUEUE == "celery":
+        from service.celery_app import enqueue  # Celery mode only: configures the broker client
+
+        enqueue(job.id)
+    response.headers["Location"] = f"/v1/jobs/{job.id}"
+    return job_out(job)
+
+
+@router.get("", response_model=JobList, responses=ERRORS, operation_id="listJobs")
+def list_jobs(who: Owner, st: St, limit: Annotated[int, Query(ge=1, le=MAX_PAGE)] = PAGE,
+              offset: Annotated[int, Query(ge=0, le=10**9)] = 0, status: Status | None = None) -> JobList:
+    """The caller's jobs, newest first."""
+    items, total = st.list(who, limit, offset, status)
+    return JobList(items=[job_out(j) for j in items], total=total, limit=limit, offset=offset)
+
+
+@router.get("/{job_id}", response_model=JobOut, responses=ERRORS, operation_id="getJob")
+def get_job(job: TheJob) -> JobOut:
+    """The job's status, progress, timestamps, error, warnings and artifacts."""
+    return job_out(job)
+
+
+@router.get("/{job_id}/events", responses={**ERRORS, 200: {"content": {"text/event-stream": {}}}},
+            operation_id="getJobEvents")
+async def events(job: TheJob, who: Owner, st: St, settings: Cfg, request: Request):
+    """The job's status as server-sent events (event: status), until it ends. 429 when the
+    key already holds its streams open."""
+    if not request.app.state.streams.take(who):
+        raise Problem(429, "too_many_streams", f"this key already has {settings.MAX_EVENT_STREAMS_PER_KEY} event "
+                      "streams open (HBIM_MAX_EVENT_STREAMS_PER_KEY); close one or poll the job",
+                      headers={"Retry-After": str(UPLOAD_RETRY_S)})
+    # the slot goes back when the response ends, by completion or by the client leaving
+    return StreamingResponse(_events(st, job.id, who, request), media_type="text/event-stream",
+                             headers={"Cache-Control": "no-cache"},
+                             background=BackgroundTask(request.app.state.streams.give, who))
+
+
+@router.delete("/{job_id}", status_code=204, responses=ERRORS, operation_id="deleteJob")
+def delete_job(job: TheJob, who: Owner, st: St, settings: Cfg, request: Request) -> Response:
+    """Cancel the job (stopping its worker) and delete it with its files."""
+    if job.status in ("queued", "running"):
+        st.cancel(job.id, who)
+        pool = getattr(request.app.state, "pool", None)
+        if pool is not None and job.status == "running":
+            pool.kill_worker_of(job.worker)
+    shutil.rmtree(artifacts_dir(settings, job.id), ignore_errors=True)
+    shutil.rmtree(upload_dir(settings, job.id), ignore_errors=True)
+    st.delete(job.id, who)
+    return Response(status_code=204)
+
+
+def _too_many_jobs(settings: Settings) -> Problem:
+    return Problem(429, "too_many_jobs", f"this key has {settings.MAX_ACTIVE_JOBS_PER_KEY} jobs queued or running "
+                   "(HBIM_MAX_ACTIVE_JOBS_PER_KEY); wait for one to end or cancel one",
+                   headers={"Retry-After": str(ACTIVE_RETRY_S)})
+
+
+async def _accept(request: Request, settings: Settings, who: str, st: Store) -> Job:
+    """Receive the upload into ``uploads/<id>/input``, validate, sniff (in a thread) and store
+    the job; on any failure nothing is left on disk."""
+    job_id = JobId.new()
+    folder = upload_dir(settings, job_id)
+    folder.mkdir(parents=True, exist_ok=True)
+    dest = folder / "input"
+    try:
+        parts = await receive(request, dest, settings.MAX_UPLOAD_MB * 1024 * 1024, settings.MIN_FREE_DISK_MB * 1024 * 1024,
+                              settings.UPLOAD_IDLE_S, check_params=validate_params, check_head=_sniff)
+        params = parts.params if parts.params is not None else validate_params(None)
+        job = Job(id=job_id, owner=who, status="queued", params=params, filename=_name(parts.filename),
+                  input_path=str(dest.resolve()), input_size=parts.size, input_sha256=parts.sha.hexdigest(),
+                  input_format=parts.format)
+        created = await asyncio.to_thread(st.create, job, settings.MAX_ACTIVE_JOBS_PER_KEY)
+        if created is None:
+            raise _too_many_jobs(settings)
+        return created
+    except UploadError as exc:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise Problem(exc.status, exc.code, exc.message) from exc
+    except BaseException:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise
+
+
+def _name(filename: str) -> str:
+    return Path(filename).name[:FILENAME_MAX] or "upload"
+
+
+def _sniff(head: bytes, filename: str, whole: bool) -> str:
+    """The upload's format from its first bytes; 415 or 422 (empty) as a Problem."""
+    try:
+        return sniff_head(head, _name(filename), whole=whole)
+    except EmptyCloudError as exc:
+        raise Problem(422, exc.code, exc.message) from exc
+    except UnsupportedFormatError as exc:
+        raise Problem(415, exc.code, exc.message) from exc
+
+
+async def _events(st: Store, job_id: JobId, who: str, request: Request):
+    last = None
+    while True:
+        job = await asyncio.to_thread(st.get, job_id, who)
+        if job is None:
+            yield "event: deleted\ndata: {}\n\n"
+            return
+        body = job_out(job).model_dump_json()
+        if body != last:
+            yield f"event: status\ndata: {body}\n\n"
+            last = body
+        if job.status in FINAL or await request.is_disconnected():
+            return
+        await asyncio.sleep(EVENTS_EVERY_S)

@@ -119,7 +119,6 @@ paths:
           multipart/form-data:
             schema:
               type: object
-              title: SubmitJobBody
               required:
               - file
               properties:
@@ -952,12 +951,12 @@ components:
           default: 8
         segment_bounds:
           anyOf:
-          - type: string
-            const: auto
           - items:
               type: number
             type: array
             minItems: 2
+          - type: string
+            const: auto
           title: Segment Bounds
           description: heights z0 < z1 < ... < zS splitting the cloud into S segments, or 'auto' (found
             from the walls' steps and changes of inclination). Accepts 'auto' or at least two heights

@@ -38,6 +38,8 @@ class InvalidParameter(ParameterError):
     """A parameter value outside its declaration; ``field`` names it (``roi.radius`` for a
     member), the message says what is accepted."""
 
+    code = "invalid_parameter"
+
     def __init__(self, field: str, message: str):
         super().__init__(message)
         self.field = field

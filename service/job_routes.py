@@ -44,7 +44,7 @@ router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 # The multipart form of a submission: the cloud, and its parameters as a JSON part whose
 # schema is the parameter model (a generated client sends a typed object).
 SUBMIT_BODY = {"required": True, "content": {"multipart/form-data": {
-    "schema": {"type": "object", "title": "SubmitJobBody", "required": ["file"], "properties": {
+    "schema": {"type": "object", "required": ["file"], "properties": {
         "file": {"type": "string", "format": "binary", "description": "the point cloud (LAS/LAZ, E57, PLY, PCD, "
                                                                       "XYZ/TXT/CSV/PTS)"},
         "params": {"$ref": "#/components/schemas/JobParams"}}},

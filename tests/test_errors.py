@@ -27,12 +27,13 @@ def _cylinder():
     return np.column_stack([6 * np.cos(a), 6 * np.sin(a), RNG.uniform(0, 12, len(a))])
 
 
-@pytest.mark.parametrize("make", [_flat, _sphere, _cylinder, lambda: RNG.uniform(0, 20, (100_000, 3))],
+@pytest.mark.parametrize("make,why", [(_flat, "no walls"), (_sphere, "curved"), (_cylinder, "curved"),
+                                      (lambda: RNG.uniform(0, 20, (100_000, 3)), "no walls")],
                          ids=["flat-plane", "sphere", "cylinder", "random-noise"])
-def test_not_a_tower(make):
-    with pytest.raises(NotATowerError) as exc:
+def test_not_a_tower(make, why):
+    """Each refusal says what the cloud lacks (no wall-like surface, walls that are curved)."""
+    with pytest.raises(NotATowerError, match=why):
         analyze(make(), AnalysisParams())
-    assert len(str(exc.value)) > 20
 
 
 def test_too_few_points():
@@ -82,6 +83,18 @@ def test_bounds_parsing():
         parse_bounds("1;2;x")
 
 
-def test_every_error_is_an_hbim_error_with_a_code():
-    for cls in (InputError, NotATowerError, ParameterError, TooFewPointsError):
-        assert issubclass(cls, HBIMError) and cls.code
+def _subclasses(cls):
+    for sub in cls.__subclasses__():
+        yield sub
+        yield from _subclasses(sub)
+
+
+def test_every_error_has_its_own_code():
+    """The service tells errors apart by code (job status, problem responses): every error of
+    the hierarchy declares one, different from its parent's and from every other's."""
+    classes = [HBIMError, *_subclasses(HBIMError)]
+    assert {InputError, NotATowerError, ParameterError, TooFewPointsError} <= set(classes)
+    for cls in classes[1:]:
+        assert "code" in vars(cls), f"{cls.__name__} inherits its parent's code"
+    codes = [cls.code for cls in classes]
+    assert len(codes) == len(set(codes)), sorted(codes)

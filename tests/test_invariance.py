@@ -83,6 +83,16 @@ def test_same_input_same_report_bytes(small):
 
 
 def test_seed_changes_only_random_steps(small):
+    """The seed reaches the random steps (RANSAC): another seed moves some wall fits, by less
+    than the tolerances; nothing else changes (a seed that is ignored fails the first check)."""
     a = analyze(small.points, _params(small)).to_dict()
     b = analyze(small.points, _params(small).with_(seed=5)).to_dict()
+    assert (a["parameters"]["seed"], b["parameters"]["seed"]) == (0, 5)
+    fa, fb = dict(_flatten(a)), dict(_flatten(b))
+    moved = [k for k in fa if k != "parameters.seed" and fa[k] != fb[k]]
+    assert moved, "seed 5 gives the report of seed 0: the seed does not reach RANSAC"
     assert a["cardinal_angle_deg"] == pytest.approx(b["cardinal_angle_deg"], abs=0.01)
+    for sa, sb in zip(a["segments"], b["segments"]):
+        for wa, wb in zip(sa["walls"], sb["walls"]):
+            assert wb["dn_deg"] == pytest.approx(wa["dn_deg"], abs=0.02)
+            assert wb["dl_bot_m"] == pytest.approx(wa["dl_bot_m"], abs=0.003)

@@ -172,7 +172,14 @@ def test_pcse_of_the_prism_itself_is_zero_depth():
     pts = np.column_stack([h * np.cos(ang), h * np.sin(ang), np.ones(n)])  # wall centres
     q = pcse(pts, eta, n, a, h)
     assert np.allclose(q[:, 2], 0) and np.allclose(q[:, 0], a * (2 * eta + 1) / 2) and np.allclose(q[:, 1], 1)
-    assert a * n / 2 == pytest.approx(4 * a)  # x_mid = N a / 2
+    # the unrolled perimeter is continuous: the vertex between walls eta and eta+1 has one x
+    # seen from either wall (a (eta + 1)), on the prism (depth 0); the layout's middle is N a / 2
+    va = 2 * np.pi * (eta + 0.5) / n
+    vert = np.column_stack([r * np.cos(va), r * np.sin(va), np.zeros(n)])
+    right, left = pcse(vert, eta, n, a, h), pcse(vert, (eta + 1) % n, n, a, h)
+    assert np.allclose(right[:, 0], a * (eta + 1)) and np.allclose(left[:-1, 0], a * (eta[:-1] + 1))
+    assert np.allclose(right[:, 2], 0, atol=1e-12) and np.allclose(left[:, 2], 0, atol=1e-12)
+    assert np.mean(q[:, 0]) == pytest.approx(n * a / 2)
 
 
 def test_edge_factors_of_known_edges():
@@ -194,7 +201,8 @@ def test_edge_factors_of_known_edges():
 @given(st.floats(-1e4, 1e4))
 def test_wrap_deg(a):
     w = wrap_deg(a)
-    assert -180 < w <= 180 and math.isclose((w - a) % 360, 0, abs_tol=1e-6) or math.isclose((w - a) % 360, 360, abs_tol=1e-6)
+    assert -180 < w <= 180
+    assert math.isclose((w - a) % 360, 0, abs_tol=1e-6) or math.isclose((w - a) % 360, 360, abs_tol=1e-6)
 
 
 def test_rz_is_active():

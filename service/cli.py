@@ -37,6 +37,11 @@ EXIT_OK, EXIT_INTERNAL, EXIT_INPUT = 0, 1, 2
 # submit: bytes read from the cloud per request body chunk, and the job's polling period
 UPLOAD_CHUNK = 1 << 20
 POLL_S = 0.5
+# submit: a server that does not answer within CONNECT_S is down; a download or an upload's
+# answer may take READ_S (a large file on a slow link)
+CONNECT_S, READ_S = 60.0, 600.0
+# serve: in-flight requests get this long to finish at shutdown
+GRACEFUL_SHUTDOWN_S = 5
 
 
 class _Progress:
@@ -111,7 +116,7 @@ def cmd_serve(args) -> int:
         print(f"hbim-symmetry: no HBIM_API_KEYS: serving OPEN (no authentication) on {args.host} only", file=sys.stderr)
     mode = f"{settings.worker_count} local worker process(es)" if settings.QUEUE == "local" else "Celery workers"
     print(f"hbim-symmetry: http://{args.host}:{args.port}/v1  data in {settings.DATA_DIR}  jobs on {mode}", file=sys.stderr)
-    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="warning", timeout_graceful_shutdown=5)
+    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="warning", timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S)
     return EXIT_OK
 
 
@@ -121,7 +126,7 @@ def cmd_submit(args) -> int:
     params = {k: checked[k] for k in given}
     headers = {"Authorization": f"Bearer {args.api_key}"} if args.api_key else {}
     server = args.server.rstrip("/")
-    with httpx.Client(base_url=server, headers=headers, timeout=httpx.Timeout(60.0, read=600.0)) as client:
+    with httpx.Client(base_url=server, headers=headers, timeout=httpx.Timeout(CONNECT_S, read=READ_S)) as client:
         r = _upload(client, Path(args.cloud), params, args.quiet)
         if r.status_code != 202:
             body = r.json().get("detail", r.text) if r.headers.get("content-type", "").endswith("json") else r.text

@@ -30,6 +30,8 @@ MAX_INT_DIGITS = 19
 # Beyond 1e15 a float64 has no millimetre left (its spacing is 0.125 at 1e15): no parameter
 # of a tower (metres, degrees, counts) is that large.
 MAX_JSON_MAGNITUDE = 1e15
+# A float64 needs 17 significant digits and an exponent; 64 characters is any honest number.
+MAX_NUMBER_CHARS = 64
 # More ranges than this in one request are ignored (the whole artifact is served): a client
 # that needs more parts can ask again.
 MAX_RANGES = 16
@@ -79,8 +81,8 @@ def _integer(text: str) -> int:
 
 
 def _float(text: str) -> float:
-    if len(text) > 64:
-        raise JSONLimitError("a number written with more than 64 characters")
+    if len(text) > MAX_NUMBER_CHARS:
+        raise JSONLimitError(f"a number written with more than {MAX_NUMBER_CHARS} characters")
     value = float(text)
     if not math.isfinite(value) or abs(value) > MAX_JSON_MAGNITUDE:
         raise JSONLimitError(f"the number {text} is larger than {MAX_JSON_MAGNITUDE:g}")

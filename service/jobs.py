@@ -33,6 +33,10 @@ TICK_S = 0.25
 # Progress is reported to the store at most this often by the child (it is relayed at the
 # next heartbeat anyway).
 PROGRESS_EVERY_S = 0.2
+# The job's progress 0..1: reading is the first step, the analysis runs from ANALYSIS_FROM to
+# ANALYSIS_FROM + ANALYSIS_SHARE, the export follows: a rough split of a run's time (the
+# analysis dominates), so that a bar moves steadily; not a measurement.
+PROGRESS_READ, ANALYSIS_FROM, ANALYSIS_SHARE, PROGRESS_EXPORT = 0.01, 0.05, 0.85, 0.92
 
 
 def artifacts_dir(settings: Settings, job_id: str) -> Path:
@@ -77,15 +81,15 @@ def analyse(settings: Settings, job: Job, folder: Path, send) -> None:
     def progress(stage: str, frac: float) -> None:
         if time.monotonic() - last[0] >= PROGRESS_EVERY_S:
             last[0] = time.monotonic()
-            send({"stage": stage, "progress": round(0.05 + 0.85 * frac, 3)})
+            send({"stage": stage, "progress": round(ANALYSIS_FROM + ANALYSIS_SHARE * frac, 3)})
 
     result: dict
     try:
         params, opts = options_from(job.params)
-        send({"stage": "read", "progress": 0.01})
+        send({"stage": "read", "progress": PROGRESS_READ})
         cloud = read_cloud(job.input_path, max_points=settings.MAX_POINTS)
         report = analyze(cloud, params, progress=progress)
-        send({"stage": "export", "progress": 0.92})
+        send({"stage": "export", "progress": PROGRESS_EXPORT})
         paths = export_all(report, folder, opts, points=cloud.points)
         result = {"status": "succeeded", "artifacts": sorted(p.name for p in paths.values()),
                   "warnings": [asdict(w) for w in report.warnings]}
@@ -134,7 +138,7 @@ def _hold(settings: Settings, store: Store, lease: Lease, child: Child) -> Outco
     started = time.monotonic()
     beat_every = settings.LEASE_S / 3
     next_beat = started + beat_every
-    stage, progress, result = "read", 0.01, None
+    stage, progress, result = "read", PROGRESS_READ, None
     while True:
         for msg in child.poll(min(TICK_S, beat_every)):
             if "result" in msg:

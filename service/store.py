@@ -68,6 +68,9 @@ _INDEX2 = "CREATE INDEX IF NOT EXISTS jobs_owner_created ON jobs (owner, created
 _ADDED = (("lease_gen", "INTEGER NOT NULL DEFAULT 0"), ("peak_rss_mb", "DOUBLE PRECISION"), ("worker_host", "TEXT"),
           ("worker_pid", "INTEGER"), ("worker_tag", "TEXT"), ("warnings", "TEXT NOT NULL DEFAULT '[]'"))
 ACTIVE = ("queued", "running")
+# SQLite: a writer waits this long for the lock (claims and heartbeats of every worker share it;
+# a transaction holds it for milliseconds, so 30 s means the disk is stuck)
+SQLITE_BUSY_S = 30
 
 
 class JobId(str):
@@ -205,11 +208,11 @@ class Store:
 
             return psycopg.connect(self.url, autocommit=False, row_factory=dict_row)
         path = self.url.removeprefix("sqlite:///")
-        conn = sqlite3.connect(path, timeout=30, isolation_level=None, check_same_thread=False)
+        conn = sqlite3.connect(path, timeout=SQLITE_BUSY_S, isolation_level=None, check_same_thread=False)
         conn.row_factory = sqlite3.Row
         conn.execute("PRAGMA journal_mode=WAL")
         conn.execute("PRAGMA synchronous=FULL")  # an accepted job survives a power cut
-        conn.execute("PRAGMA busy_timeout=30000")
+        conn.execute(f"PRAGMA busy_timeout={SQLITE_BUSY_S * 1000}")
         return conn
 
     def _conn(self):

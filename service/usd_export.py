@@ -46,6 +46,8 @@ AXIS_RGB, TRANSITION_RGB, PRISM_RGB = (0.95, 0.75, 0.10), (0.1, 0.1, 0.1), (0.6,
 USDZ_ALIGN, USDZ_PAD_ID, ZIP_TIME = 64, 0x1986, (1980, 1, 1, 0, 0, 0)
 # the cloud's subsample is drawn with this seed: every export of a cloud holds the same points
 CLOUD_SEED = 0
+# masonry is matt: a rough preview surface (UsdPreviewSurface roughness, 0 mirror .. 1 matt)
+ROUGHNESS = 0.8
 COLOR_PARAMETERS = colours.PARAMETERS
 _POINT_KEYS = {"bottom", "top"}  # axis points: written local like the geometry
 
@@ -104,7 +106,7 @@ def _material(stage, name: str, rgb_linear, opacity: float = 1.0):
     shader = UsdShade.Shader.Define(stage, f"/Tower/Looks/{name}/PreviewSurface")
     shader.CreateIdAttr("UsdPreviewSurface")
     shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(*rgb_linear))
-    shader.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(0.8)
+    shader.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(ROUGHNESS)
     shader.CreateInput("opacity", Sdf.ValueTypeNames.Float).Set(float(opacity))
     mat.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
     return mat

@@ -39,6 +39,9 @@ TICK_S = 1.0
 # The supervisor kills a worker this long after its job's timeout (the worker itself stops
 # the analysis at the timeout; this is for a worker that cannot).
 TIMEOUT_GRACE_S = 10
+# A killed worker is gone within this (SIGKILL of its group; /proc polled every DEAD_POLL_S);
+# at shutdown a worker gets JOIN_S to be reaped.
+DEAD_WAIT_S, DEAD_POLL_S, JOIN_S = 2.0, 0.01, 5
 
 
 def _worker_main(env: dict, tag: str, supervisor: tuple[int, int]) -> None:
@@ -196,11 +199,11 @@ class LocalPool:
             if p.is_alive():
                 _kill_group(p.pid)
         for p in self.procs.values():
-            p.join(timeout=5)
+            p.join(timeout=JOIN_S)
             _pidfile(self.settings, p.pid).unlink(missing_ok=True)
 
 
-def _wait_dead(pid: int, timeout: float = 2.0) -> None:
+def _wait_dead(pid: int, timeout: float = DEAD_WAIT_S) -> None:
     """Wait until ``pid`` has exited (a zombie or gone); the supervisor reaps it."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -210,7 +213,7 @@ def _wait_dead(pid: int, timeout: float = 2.0) -> None:
             return
         if state in ("Z", "X"):
             return
-        time.sleep(0.01)
+        time.sleep(DEAD_POLL_S)
 
 
 def _pid_of(worker: WorkerId | None) -> int | None:

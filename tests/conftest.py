@@ -8,12 +8,12 @@ import copy
 from pathlib import Path
 
 import pytest
+from helpers import REAL_CLOUDS, ROOT
 
 from analysis import scansim as ss
 from analysis import synthetic as sy
 from analysis.params import AnalysisParams
 from analysis.pipeline import analyze
-from helpers import REAL_CLOUDS, ROOT
 
 
 @pytest.fixture(scope="session")

@@ -8,6 +8,7 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
+import laspy
 import numpy as np
 
 
@@ -49,7 +50,6 @@ def lying_pcd(folder: Path) -> Path:
 
 
 def _las(folder: Path, name: str, version: str, fmt: int, n: int = 1000) -> Path:
-    import laspy
 
     pts = np.random.default_rng(0).uniform(0, 10, (n, 3))
     header = laspy.LasHeader(point_format=fmt, version=version)
@@ -83,7 +83,6 @@ def las14_claiming(folder: Path, count: int = 2**62) -> Path:
 def laz_bomb(folder: Path, points: int = 50_000_000) -> Path:
     """A valid LAZ of ``points`` identical points: 340 KB that decode to 1.2 GB of float64
     coordinates (a legal compression ratio of 150 points per byte)."""
-    import laspy
 
     header = laspy.LasHeader(point_format=0, version="1.2")
     header.scales, header.offsets = [0.01] * 3, [0.0] * 3

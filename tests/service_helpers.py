@@ -3,6 +3,7 @@ Celery worker with the machine's Redis and PostgreSQL."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -13,6 +14,7 @@ import uuid
 from pathlib import Path
 
 import httpx
+import psycopg
 
 BIN = Path(sys.executable).parent
 KEYS = {"alice": "alice-secret-1", "bob": "bob-secret-2"}
@@ -69,7 +71,6 @@ class Server:
 
 
 def submit(client: httpx.Client, path: Path, params: dict | None = None, name: str | None = None):
-    import json
 
     with open(path, "rb") as fh:
         return client.post("/v1/jobs", files={"file": (name or path.name, fh, "application/octet-stream")},
@@ -115,7 +116,6 @@ def celery_env() -> dict:
 
 def postgres_database() -> tuple[str, callable]:
     """A fresh database on the machine's PostgreSQL, and its dropper."""
-    import psycopg
 
     name = f"hbim_test_{uuid.uuid4().hex[:8]}"
     admin = "postgresql://postgres@127.0.0.1:5432/postgres"

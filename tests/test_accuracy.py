@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import pytest
 
+from analysis import synthetic as sy
+from analysis.params import AnalysisParams
+from analysis.pipeline import analyze
 from helpers import angle_diff
 from tolerances import TOL, errors
 
@@ -44,7 +47,6 @@ def test_auto_segmentation_finds_the_steps(analysed, preset, sensor):
 
 
 def _ngon(n: int, apothem: float):
-    from analysis import synthetic as sy
 
     return sy.TowerSpec(n_sides=n, rotation_deg=7.0, jitter_azimuth_deg=0.2, jitter_apothem_m=0.01, segments=(
         sy.SegmentSpec(5.0, apothem, 0.5, 0.2, 60.0), sy.SegmentSpec(4.0, apothem - 0.35, 0.7, 0.1, 200.0, (0.01, 0.02))))
@@ -53,9 +55,6 @@ def _ngon(n: int, apothem: float):
 @pytest.mark.parametrize("n,apothem", [(3, 4.0), (4, 4.2), (5, 4.3), (16, 6.2)])
 def test_other_numbers_of_sides(n, apothem):
     """Triangle, square, pentagon and 16-gon towers (TLS-like): every quantity in tolerance."""
-    from analysis import synthetic as sy
-    from analysis.params import AnalysisParams
-    from analysis.pipeline import analyze
 
     spec = _ngon(n, apothem)
     syn = sy.generate(spec, sy.Sampling.tls())
@@ -70,9 +69,6 @@ def test_32_sides_runs_and_orients():
     inclinations stay within the TLS tolerances; the edge quantities, which intersect nearly
     parallel planes, are ~1.2x the 8-gon tolerance (3.5 mm against 3 mm), so they are checked at
     that (stated) level."""
-    from analysis import synthetic as sy
-    from analysis.params import AnalysisParams
-    from analysis.pipeline import analyze
 
     spec = _ngon(32, 7.1)
     syn = sy.generate(spec, sy.Sampling.tls())

@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-
+import numpy as np
 
 EXE = Path(sys.executable).with_name("hbim-symmetry")
 
@@ -75,7 +75,6 @@ def test_bad_input_exits_2_with_one_line(tmp_path):
 
 
 def test_not_a_tower_exits_2(tmp_path):
-    import numpy as np
 
     p = tmp_path / "plane.xyz"
     rng = np.random.default_rng(0)

@@ -9,19 +9,30 @@ import json
 import shutil
 import subprocess
 import sys
+import zipfile
+from dataclasses import asdict, field, fields, make_dataclass, replace
 
+import ifcopenshell
+import ifcopenshell.geom
+import ifcopenshell.util.element as ue
 import numpy as np
 import pytest
-
-from analysis.results import Report
 from helpers import ROOT
-from service.export import export_all
-from service.params import ExportOptions
+from ifctester import ids
+from pxr import Usd, UsdGeom, UsdShade
+from scipy.optimize import linprog
+from scipy.spatial import ConvexHull, HalfspaceIntersection
+
+from analysis.results import Report, WallResult
 from service import colours
+from service.export import export_all
 from service.georef import base_origin
-from service.ifc_templates import TEMPLATE_DIR, VIEW_DEFINITION, build_template_file
+from service.ifc_export import AXIS_COLOUR, IMPUTED_TRANSPARENCY
+from service.ifc_templates import TEMPLATE_DIR, VIEW_DEFINITION, build_template_file, write_templates
+from service.params import ExportOptions
 from service.pset import AXIS_OBJECT_TYPE, PROPS, props, sigma_props
-from service.usd_export import AXIS_KEYS, WALL_KEYS, validate_usd
+from service.pset import values as pset_values
+from service.usd_export import AXIS_KEYS, IMPUTED_OPACITY, WALL_KEYS, validate_usd
 
 WEBIFC = ROOT / "tests" / "webifc"
 CASES = {
@@ -42,7 +53,6 @@ def export(analysed, request, tmp_path_factory):
 
 
 def _ifc(paths):
-    import ifcopenshell
 
     return ifcopenshell.open(str(paths["model.ifc"]))
 
@@ -113,9 +123,8 @@ def _psets(f, name):
 
 def _expected(rep, opts, get_values=None):
     """(entity, element name, {property: value}) from the typed report and the spec's conversions."""
-    from service.pset import values
 
-    get_values = get_values or values
+    get_values = get_values or pset_values
     typed = Report.from_dict(rep)
     exp = [("IfcBuilding", None, get_values("building", {
         "report": typed, "sensor": opts.sensor, "version": typed.software["version"], "origin": base_origin(typed),
@@ -158,8 +167,6 @@ def test_every_value_equals_the_report(export):
 
 
 def test_ids_passes_and_catches_broken_copies(export, tmp_path):
-    import ifcopenshell
-    from ifctester import ids
 
     rep, opts, paths = export
     spec_path = TEMPLATE_DIR / "Pset_HBIMSymmetry.ids" if opts.pset_name == "Pset_HBIMSymmetry" else paths[f"{opts.pset_name}.ids"]
@@ -194,7 +201,6 @@ QUANTITY_REL = 1e-3  # Width and volumes against the kernel's solid: 0.1 %
 
 def _kernel_shapes(f):
     """{element name: (verts (V, 3) world, triangles (T, 3))} from the ifcopenshell kernel."""
-    import ifcopenshell.geom
 
     settings = ifcopenshell.geom.settings()
     settings.set("use-world-coords", True)
@@ -212,8 +218,6 @@ def _mesh_volume(v, tri) -> float:
 def _intersection_volume(va, vb) -> float:
     """Volume (m^3) shared by the convex hulls of two vertex sets: the half-space intersection
     of both hulls' faces around its Chebyshev centre (scipy), 0 when it has no interior."""
-    from scipy.optimize import linprog
-    from scipy.spatial import ConvexHull, HalfspaceIntersection
 
     hs = np.vstack([ConvexHull(va).equations, ConvexHull(vb).equations])  # A x + b <= 0
     a, b = hs[:, :3], hs[:, 3]
@@ -244,7 +248,6 @@ def test_wall_solids_form_a_ring_without_shared_volume(export):
     """Spec 16: the walls of a segment meet on the bisector planes of their corners. Per pair
     the kernel's solids share < 1e-6 m^3, and the walls fill the ring between the outer and
     the inner frustum exactly (no gap, since the inner faces meet)."""
-    from scipy.spatial import ConvexHull
 
     rep, opts, paths = export
     shapes = _kernel_shapes(_ifc(paths))
@@ -265,7 +268,6 @@ def test_wall_solids_form_a_ring_without_shared_volume(export):
 
 
 def test_wall_quantities_equal_the_kernels_solid(export):
-    import ifcopenshell.util.element as ue
 
     rep, opts, paths = export
     f = _ifc(paths)
@@ -293,10 +295,7 @@ def test_wall_quantities_equal_the_kernels_solid(export):
 def test_presentation_styles_layers_material(export):
     """Every wall has a surface style from the colour map, axes the fixed axis colour; layers
     and the material (spec 16), read back by ifcopenshell's own geometry kernel."""
-    import ifcopenshell.geom
-    import ifcopenshell.util.element as ue
 
-    from service.ifc_export import AXIS_COLOUR
 
     rep, opts, paths = export
     f = _ifc(paths)
@@ -340,7 +339,6 @@ def test_web_ifc_reads_every_property_and_meshes_everything(export):
                 assert value == nv.wrappedValue
             else:
                 assert value == pytest.approx(nv.wrappedValue, rel=1e-9, abs=1e-12)
-    from service.ifc_export import AXIS_COLOUR
 
     typed = Report.from_dict(rep)
     rng = colours.legend(typed, opts.colour_parameter)
@@ -353,7 +351,6 @@ def test_web_ifc_reads_every_property_and_meshes_everything(export):
 
 
 def test_usd_attributes_equal_the_report_and_validate(export):
-    from pxr import Usd, UsdGeom
 
     rep, opts, paths = export
     for p in (paths["scene.usda"], paths["scene.usdz"]):
@@ -408,7 +405,6 @@ def test_usd_attributes_equal_the_report_and_validate(export):
 
 def _surface(prim):
     """The UsdPreviewSurface shader of the material bound to ``prim``."""
-    from pxr import UsdShade
 
     mat, _ = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()
     assert mat, prim.GetPath()
@@ -421,7 +417,6 @@ def test_usd_materials_and_extents(export):
     """Spec 17: UsdPreviewSurface materials on every wall, axis, transition and the prism (its
     translucency as opacity), the wall colour the IFC's in linear RGB; every Mesh and
     BasisCurves has an authored extent that holds its points (and the curve widths)."""
-    from pxr import Usd, UsdGeom
 
     rep, opts, paths = export
     stage = Usd.Stage.Open(str(paths["scene.usda"]))
@@ -451,7 +446,6 @@ def test_usd_materials_and_extents(export):
 def test_usdz_is_reproducible_and_holds_usdc(analysed, tmp_path):
     """Spec 17: the .usdz holds the stage as usdc (data 64-byte aligned, stored), and two runs
     give the same bytes."""
-    import zipfile
 
     syn, _, rep = analysed("hexagon", "als")
     a = export_all(Report.from_dict(rep), tmp_path / "a", ExportOptions(), points=syn.points)["scene.usdz"]
@@ -486,7 +480,6 @@ def test_deterministic_global_ids(analysed, tmp_path):
     a = export_all(Report.from_dict(rep), tmp_path / "a", ExportOptions())
     b = export_all(Report.from_dict(rep), tmp_path / "b", ExportOptions())
     assert a["model.ifc"].read_bytes() == b["model.ifc"].read_bytes()
-    import ifcopenshell
 
     ids = [e.GlobalId for e in ifcopenshell.open(str(a["model.ifc"])).by_type("IfcRoot")]
     assert len(set(ids)) == len(ids)
@@ -494,7 +487,6 @@ def test_deterministic_global_ids(analysed, tmp_path):
 
 def test_committed_templates_are_current(tmp_path):
     """ifc_templates/ holds exactly what the generator writes (regenerate: hbim-symmetry templates)."""
-    from service.ifc_templates import write_templates
 
     written = write_templates(tmp_path)
     assert len(written) == 4  # templates, IDS, Revit shared parameters, Revit import mapping
@@ -513,14 +505,8 @@ def test_imputed_walls_are_translucent(analysed, tmp_path):
     """Spec 20: a wall whose status is "imputed" (no plane fitted from data) is drawn
     translucent in the IFC (surface style transparency) and the USD (material opacity). The
     report's WallResult gets ``status`` with the coverage step; a subclass plants it here."""
-    import ifcopenshell.util.element as ue
-    from dataclasses import asdict, field, fields, make_dataclass, replace
 
-    from pxr import Usd
 
-    from analysis.results import WallResult
-    from service.ifc_export import IMPUTED_TRANSPARENCY
-    from service.usd_export import IMPUTED_OPACITY
 
     _, _, rep = analysed("hexagon", "als")
     report = Report.from_dict(rep)

@@ -17,11 +17,19 @@ import random
 import re
 import resource
 import struct
+import sys
+import tempfile
 import time
 import traceback
 from pathlib import Path
 
+import laspy
 import numpy as np
+import pye57
+import pyproj
+
+from analysis.errors import HBIMError
+from analysis.readers import read_cloud, sniff_format
 
 CASES = 10_000
 SEED = int(os.environ.get("HBIM_FUZZ_SEED", "20261212"))
@@ -61,10 +69,6 @@ def _lzf_literals(data: bytes) -> bytes:
 
 def make_seeds(folder: Path) -> list[Path]:
     """Small valid files of every format and dialect the readers take."""
-    import laspy
-    import pye57
-    import pyproj
-
     rng = np.random.default_rng(0)
     pts = rng.uniform(0, 10, (200, 3))
     seeds = []
@@ -207,9 +211,6 @@ def _status_kb(key: str) -> int:
 
 
 def _one(path: Path) -> str:
-    from analysis.errors import HBIMError
-    from analysis.readers import read_cloud, sniff_format
-
     try:
         sniff_format(path)
         cloud = read_cloud(path)
@@ -223,10 +224,9 @@ def _one(path: Path) -> str:
 def fuzz_worker(conn, seed_paths: list[str], start: int, stop: int, folder: str) -> None:
     """Run cases ``start..stop``; send ("start", i) before each and ("done", i, outcome,
     seconds, MB) after; an exception that is not an HBIMError is sent as the outcome."""
-    import analysis.readers  # noqa: F401 - imports paid before the first case's clock starts
-    import laspy  # noqa: F401
+    # open3d (heavy, compressed PCD only) is imported here, in the case workers, before the
+    # first case's clock starts, and not by the test process
     import open3d  # noqa: F401
-    import pye57  # noqa: F401
 
     soft, hard = resource.getrlimit(resource.RLIMIT_AS)
     resource.setrlimit(resource.RLIMIT_AS, (_status_kb("VmSize") * 1024 + ADDRESS_SPACE_SLACK, hard))
@@ -323,9 +323,6 @@ def test_fuzz_sniffers_and_readers(tmp_path):
 
 
 if __name__ == "__main__":  # a quick look: python tests/test_fuzz_readers.py [cases]
-    import sys
-    import tempfile
-
     with tempfile.TemporaryDirectory() as d:
         res = run_fuzz(Path(d), int(sys.argv[1]) if len(sys.argv) > 1 else 1000)
         print(res[0], res[2], res[3])

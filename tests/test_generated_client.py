@@ -14,10 +14,10 @@ import time
 from pathlib import Path
 
 import pytest
-
-from analysis import synthetic as sy
 from helpers import ROOT
 from service_helpers import KEYS, Server
+
+from analysis import synthetic as sy
 
 BIN = Path(sys.executable).parent
 PACKAGE = "hbim_generated_client"

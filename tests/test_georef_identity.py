@@ -8,11 +8,19 @@ import dataclasses
 import json
 import math
 
+import ifcopenshell
+import ifcopenshell.util.element as ue
+import laspy
 import numpy as np
+import pyproj
 import pytest
+from pxr import Usd
 
+from analysis.errors import ParameterError
 from analysis.results import Report
+from service.cli import main
 from service.export import export_all
+from service.ifc_export import element_guid
 from service.params import ExportOptions
 
 ORIGIN_TOL_M = 1e-3  # spec: the base point's input coordinates back to 1 mm
@@ -20,7 +28,6 @@ NORTH_TOL = 1e-9  # TrueNorth components against pyproj's convergence
 
 
 def _ifc(path):
-    import ifcopenshell
 
     return ifcopenshell.open(str(path))
 
@@ -31,7 +38,6 @@ def _context(f):
 
 
 def _building_props(f, pset_name="Pset_HBIMSymmetry"):
-    import ifcopenshell.util.element as ue
 
     return ue.get_psets(f.by_type("IfcBuilding")[0])[pset_name]
 
@@ -47,7 +53,6 @@ def octagon_crs(analysed, tmp_path_factory):
 def test_true_north_is_pyprojs_meridian_convergence(octagon_crs):
     """TrueNorth = geographic north in model coordinates: the grid's +Y turned by pyproj's
     convergence at the origin; checked also by projecting a step due north."""
-    import pyproj
 
     rep, f = octagon_crs
     (mc,) = f.by_type("IfcMapConversion")
@@ -131,11 +136,7 @@ def test_tls_and_als_scans_keep_every_global_id(analysed, tmp_path):
 def test_las_with_a_crs_is_georeferenced_without_the_option(tower, tmp_path):
     """A LAS file whose header names EPSG:3346 (a WKT VLR) gives IfcMapConversion and
     IfcProjectedCRS without --crs; --tower-id reaches the GlobalIds."""
-    import laspy
-    import pyproj
 
-    from service.cli import main
-    from service.ifc_export import element_guid
 
     syn, _ = tower("hexagon", "als")
     header = laspy.LasHeader(point_format=3, version="1.4")
@@ -155,7 +156,6 @@ def test_las_with_a_crs_is_georeferenced_without_the_option(tower, tmp_path):
     assert rep.tower_id == "T-1" and rep.input["crs"] == "EPSG:3346"
     wall = f.by_type("IfcWall")[0]
     assert wall.GlobalId == element_guid(rep, "IfcWall", wall.Name)
-    from pxr import Usd
 
     assert Usd.Stage.Open(str(out / "scene.usda")).GetPrimAtPath("/Tower").GetAttribute("hbim:crs").Get() == "EPSG:3346"
 
@@ -163,7 +163,6 @@ def test_las_with_a_crs_is_georeferenced_without_the_option(tower, tmp_path):
 def test_an_unusable_crs_in_the_input_leaves_the_origin_only(analysed, tmp_path):
     """A CRS code in the file that PROJ does not know: no map conversion, LocalOriginX/Y/Z still
     there, TrueNorth +Y; the same code given as the option is the user's error."""
-    from analysis.errors import ParameterError
 
     _, _, rep = analysed("hexagon", "als")
     report = dataclasses.replace(Report.from_dict(rep), input={**rep["input"], "crs": "EPSG:999999"})

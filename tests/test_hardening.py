@@ -11,15 +11,22 @@ import socket
 import subprocess
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
+import hostile_files as hf
 import httpx
 import pytest
-
-import hostile_files as hf
-from analysis import synthetic as sy
-from service.store import Store
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from service_helpers import BIN, KEYS, Server, submit, wait
+
+from analysis import synthetic as sy
+from service.app import create_app
+from service.job_routes import validate_params
+from service.problems import Problem
+from service.settings import Settings, SettingsError
+from service.store import Store
 
 PARAMS = {"n_sides": 6, "segment_bounds": [120.0, 126.0, 131.0], "sensor": "ALS"}
 SLOW_PARAMS = {"segment_bounds": [120.0, 125.0, 129.5, 133.5, 137.0]}
@@ -139,7 +146,6 @@ def tower(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def slow_tower(tmp_path_factory) -> Path:
     """1.4M points: an analysis of ~10 s on this machine."""
-    from dataclasses import replace
 
     spec, sampling = sy.preset("gediminas")
     return sy.write_cloud(sy.generate(spec, replace(sampling, density=3000.0)).points,
@@ -465,10 +471,7 @@ def test_params_are_finite_and_bounded_at_the_edge(srv, tmp_path, raw, status, w
 
 def test_no_json_gives_a_500(tmp_path):
     """Any JSON value (hypothesis) given as params: 400/422 or accepted, never anything else."""
-    from hypothesis import given, settings, strategies as st
 
-    from service.job_routes import validate_params
-    from service.problems import Problem
 
     scalars = st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=20)
     values = st.recursive(scalars, lambda kids: st.lists(kids, max_size=4) | st.dictionaries(st.text(max_size=8), kids, max_size=4),
@@ -605,8 +608,6 @@ def test_open_mode_is_loopback_only_in_the_app(tmp_path):
                          env={k: v for k, v in os.environ.items() if k != "HBIM_API_KEYS"}, capture_output=True,
                          text=True, timeout=60)
     assert res.returncode != 0 and "refusing to serve without HBIM_API_KEYS on 0.0.0.0" in res.stderr
-    from service.app import create_app
-    from service.settings import Settings, SettingsError
 
     with pytest.raises(SettingsError, match="bind to 127.0.0.1"):
         create_app(Settings(DATA_DIR=tmp_path / "o3", HOST="0.0.0.0"))

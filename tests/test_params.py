@@ -15,8 +15,17 @@ import yaml
 from analysis.params import ANALYSIS_PARAMETERS, AnalysisParams, InvalidParameter
 from service.cli import build_parser
 from service.job_routes import validate_params
-from service.params import (EXPORT_PARAMETERS, PARAMETERS, README_BEGIN, README_END, ExportOptions, cli_values,
-                            job_params, markdown_table, options_from)
+from service.params import (
+    EXPORT_PARAMETERS,
+    PARAMETERS,
+    README_BEGIN,
+    README_END,
+    ExportOptions,
+    cli_values,
+    job_params,
+    markdown_table,
+    options_from,
+)
 from service.problems import Problem
 
 BIN = Path(sys.executable).parent

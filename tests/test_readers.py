@@ -4,12 +4,19 @@ from __future__ import annotations
 
 import re
 import struct
+import time
+from pathlib import Path
 
+import hostile_files as hf
 import numpy as np
+import pye57
 import pytest
 
-from analysis.errors import CorruptFileError, EmptyCloudError, UnsupportedFormatError
-from analysis.readers import read_cloud, sniff_format
+from analysis.errors import CorruptFileError, EmptyCloudError, InputError, TooManyPointsError, UnsupportedFormatError
+from analysis.pipeline import analyze
+from analysis.readers import _e57, read_cloud, sniff_format
+from analysis.readers import _pcd as pcd_reader
+from analysis.readers._ascii import parse_numeric_lines
 from analysis.synthetic import write_cloud
 
 # file -> (format, points returned, points in the file)
@@ -68,8 +75,6 @@ def test_real_bad_files(real_clouds, name, error, words):
 
 
 def test_degrees_are_refused_by_the_analysis(real_clouds):
-    from analysis.errors import InputError
-    from analysis.pipeline import analyze
 
     with pytest.raises(InputError, match="metres"):
         analyze(read_cloud(real_clouds / "laspy_simple1_4.las"))
@@ -227,19 +232,18 @@ def test_chunked_read_equals_whole(tmp_path, pts):
 
 @pytest.mark.parametrize("name", ["pcl_milk.pcd", "pcl_table_scene_mug_stereo_textured.pcd"])
 def test_compressed_pcd_fast_path_equals_reference_decoder(real_clouds, name):
-    from analysis.readers import _pcd
 
     path = real_clouds / name
-    hdr, start = _pcd._header(path)
+    hdr, start = pcd_reader._header(path)
     fields = hdr["FIELDS"]
     dtypes = [np.dtype(f"<{ {'F': 'f', 'I': 'i', 'U': 'u'}[t]}{s}") for t, s in zip(hdr["TYPE"], hdr["SIZE"])]
     counts = [int(c) for c in hdr["COUNT"]]
     n = int(hdr["POINTS"][0])
-    fast = _pcd._open3d_xyz(path, n)
+    fast = pcd_reader._open3d_xyz(path, n)
     with open(path, "rb") as fh:
         fh.seek(start)
         comp, raw = struct.unpack("<II", fh.read(8))
-        buf = _pcd.lzf_decompress(fh.read(comp), raw)
+        buf = pcd_reader.lzf_decompress(fh.read(comp), raw)
     ref = np.empty((n, 3))
     off = 0
     for f, dt, c in zip(fields, dtypes, counts):
@@ -254,12 +258,11 @@ def test_compressed_pcd_fast_path_equals_reference_decoder(real_clouds, name):
 # --- hostile files (issue 9): refused in bounded time and memory, the lying field named ----
 def _peak_mb_of(fn) -> tuple[float, BaseException | None]:
     """Run ``fn``; (growth of this process's VmHWM in MB, its exception)."""
-    from pathlib import Path as _P
 
     def field(name):
-        return int(next(l for l in _P("/proc/self/status").read_text().splitlines() if l.startswith(name)).split()[1])
+        return int(next(l for l in Path("/proc/self/status").read_text().splitlines() if l.startswith(name)).split()[1])
 
-    _P("/proc/self/clear_refs").write_text("5")  # VmHWM := VmRSS
+    Path("/proc/self/clear_refs").write_text("5")  # VmHWM := VmRSS
     rest = field("VmRSS:")
     try:
         fn()
@@ -271,9 +274,7 @@ def _peak_mb_of(fn) -> tuple[float, BaseException | None]:
 
 @pytest.mark.parametrize("tokens", [24, 34, 200])
 def test_backtracking_text_is_linear(tmp_path, tokens):
-    import time
 
-    import hostile_files as hf
 
     path = hf.backtracking_text(tmp_path, tokens)
     t0 = time.perf_counter()
@@ -290,9 +291,7 @@ def test_backtracking_text_is_linear(tmp_path, tokens):
     ("las14_claiming", CorruptFileError, r"number_of_point_records \(64-bit, LAS 1\.4\) says 4,611,686,018,427,387,904"),
 ])
 def test_hostile_files_fail_at_once_with_the_field_named(tmp_path, make, error, words):
-    import time
 
-    import hostile_files as hf
 
     path = getattr(hf, make)(tmp_path)
     t0 = time.perf_counter()
@@ -302,7 +301,6 @@ def test_hostile_files_fail_at_once_with_the_field_named(tmp_path, make, error, 
 
 
 def test_point_cap_is_refused_before_allocation(tmp_path, pts):
-    from analysis.errors import TooManyPointsError
 
     path = write_cloud(pts, tmp_path / "c.las")
     with pytest.raises(TooManyPointsError, match="more than the 999 one analysis takes"):
@@ -322,7 +320,6 @@ def test_text_rows_with_long_lines_later_in_the_file(tmp_path):
 
 def test_text_blocks_equal_one_parse(tmp_path):
     """Block boundaries (small blocks here) change nothing: comments, blank lines, CRLF."""
-    from analysis.readers._ascii import parse_numeric_lines
 
     rng = np.random.default_rng(3)
     rows = [f"{x:.4f} {y:.4f} {z:.4f}" for x, y, z in rng.uniform(-9, 9, (500, 3))]
@@ -350,9 +347,7 @@ def test_ply_and_pcd_header_limits(tmp_path):
 
 
 def test_e57_lying_record_count_and_dtd(tmp_path):
-    import pye57
 
-    from analysis.readers import _e57
 
     path = tmp_path / "s.e57"
     e57 = pye57.E57(str(path), mode="w")

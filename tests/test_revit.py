@@ -9,6 +9,7 @@ import uuid
 import pytest
 
 from service.cli import main
+from service.ifc_templates import TEMPLATE_DIR
 from service.pset import PROPS, sigma_props
 
 REVIT_TYPES = {"LENGTH", "ANGLE", "NUMBER", "INTEGER", "TEXT"}
@@ -113,7 +114,6 @@ def test_import_mapping_table(tmp_path):
 
 @pytest.mark.parametrize("name", ["Pset_HBIMSymmetry"])
 def test_committed_revit_files_are_current(tmp_path, name):
-    from service.ifc_templates import TEMPLATE_DIR
 
     assert main(["templates", "--pset-name", name, "--out", str(tmp_path)]) == 0
     for path in _files(tmp_path):

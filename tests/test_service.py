@@ -3,19 +3,27 @@ workers and, the same tests, with Celery (Redis broker) and PostgreSQL."""
 
 from __future__ import annotations
 
+import hashlib
 import json
+import re
 import signal
 import time
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 
+import ifcopenshell
 import numpy as np
+import psutil
 import pytest
-
-from analysis import synthetic as sy
 from service_helpers import CeleryWorker, Server, celery_env, postgres_database, submit, wait
 
+from analysis import synthetic as sy
+from service.params import job_params
+from service.store import Store
+
 PARAMS = {"n_sides": 6, "segment_bounds": [120.0, 126.0, 131.0], "sensor": "ALS"}
+RFC3339 = re.compile(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d{3}Z")
 
 
 @pytest.fixture(scope="session")
@@ -54,13 +62,13 @@ def test_upload_analyse_download(server, tower_file, tmp_path):
         assert r.status_code == 202, r.text
         job = r.json()
         assert job["status"] == "queued" and r.headers["location"] == f"/v1/jobs/{job['id']}"
-        import hashlib
-
         assert job["input_sha256"] == hashlib.sha256(tower_file.read_bytes()).hexdigest()
         assert job["input_format"] == "las" and job["input_size"] == tower_file.stat().st_size
         done = wait(c, job["id"])
         assert done["status"] == "succeeded", done
         assert done["progress"] == 1.0 and done["finished_at"] >= done["started_at"] >= done["created_at"]
+        assert all(RFC3339.fullmatch(done[k]) for k in ("created_at", "started_at", "finished_at")), done
+        assert done["params"] == {**job_params({}), **PARAMS} and done["warnings"] == []
         arts = c.get(f"/v1/jobs/{job['id']}/artifacts").json()["items"]
         names = {a["name"]: a for a in arts}
         assert {"report.json", "model.ifc", "scene.usda", "scene.usdz"} <= set(names)
@@ -74,8 +82,6 @@ def test_upload_analyse_download(server, tower_file, tmp_path):
         assert abs(report["cardinal_angle_deg"] - truth["cardinal_angle_deg"]) < 0.05
         ifc = c.get(f"/v1/jobs/{job['id']}/artifacts/model.ifc")
         (tmp_path / "model.ifc").write_bytes(ifc.content)
-        import ifcopenshell
-
         f = ifcopenshell.open(str(tmp_path / "model.ifc"))
         assert len(f.by_type("IfcWall")) == 12
         etag = rep.headers["etag"]
@@ -90,6 +96,28 @@ def test_upload_analyse_download(server, tower_file, tmp_path):
         assert 'hbim_jobs{status="succeeded"}' in metrics and "hbim_queue_depth" in metrics
         assert c.delete(f"/v1/jobs/{job['id']}").status_code == 204
         assert c.get(f"/v1/jobs/{job['id']}").status_code == 404
+
+
+@pytest.fixture(scope="session")
+def partial_wall_file(tmp_path_factory) -> Path:
+    """The hexagon with 70 % of its east wall's lowest segment unseen: a wall_partial warning."""
+    spec, _ = sy.preset("hexagon")
+    p = sy.generate(spec, sy.Sampling.als(density=250.0)).points
+    az = np.degrees(np.arctan2(p[:, 1] - spec.origin[1], p[:, 0] - spec.origin[0]))
+    z0, z1 = spec.bounds[0], spec.bounds[1]
+    hidden = (np.abs(az) < 25) & (p[:, 2] > z0) & (p[:, 2] < z0 + 0.7 * (z1 - z0))
+    return sy.write_cloud(p[~hidden], tmp_path_factory.mktemp("partial") / "partial.laz")
+
+
+def test_the_reports_warnings_are_in_the_job_status(server, partial_wall_file):
+    """Issue 5 point 7: a client sees the report's warnings without downloading it."""
+    with server.client() as c:
+        job = wait(c, submit(c, partial_wall_file, PARAMS).json()["id"])
+        assert job["status"] == "succeeded", job
+        report = c.get(f"/v1/jobs/{job['id']}/artifacts/report.json").json()
+        assert report["warnings"] and job["warnings"] == report["warnings"]
+        assert {(w["code"], w["segment"]) for w in job["warnings"]} == {("wall_partial", 1)}
+        assert any(j["id"] == job["id"] and j["warnings"] == job["warnings"] for j in c.get("/v1/jobs").json()["items"])
 
 
 def test_keys_isolate_jobs(server, tower_file):
@@ -171,8 +199,6 @@ def test_many_jobs_at_once(server, tower_file):
 def slow_tower_file(tmp_path_factory) -> Path:
     """A denser tower, so that a job runs long enough to be killed in the middle."""
     spec, sampling = sy.preset("gediminas")
-    from dataclasses import replace
-
     syn = sy.generate(spec, replace(sampling, density=3000.0))
     return sy.write_cloud(syn.points, tmp_path_factory.mktemp("slow") / "gediminas.laz")
 
@@ -202,10 +228,6 @@ def test_killed_worker_job_still_ends(server, slow_tower_file, tower_file):
 
 def _kill_worker_running(server, job_id: str) -> bool:
     """Kill the worker process that holds ``job_id`` (found by its heartbeat's worker name)."""
-    import psutil
-
-    from service.store import Store
-
     url = server.env.get("HBIM_DATABASE_URL") or f"sqlite:///{(server.data_dir / 'jobs.db').resolve()}"
     st = Store(url)
     job = st.get(job_id)
@@ -251,8 +273,6 @@ def test_cancel_stops_the_job(server, tower_file):
 def test_job_timeout_fails_the_job_with_a_reason(tmp_path):
     """A run longer than HBIM_JOB_TIMEOUT_S ends as failed/timeout; the worker goes on."""
     spec, sampling = sy.preset("gediminas")
-    from dataclasses import replace
-
     big = sy.write_cloud(sy.generate(spec, replace(sampling, density=6000.0)).points, tmp_path / "big.laz")
     srv = Server(tmp_path / "timeout", {"HBIM_JOB_TIMEOUT_S": "5", "HBIM_WORKERS": "1"}).start()
     try:

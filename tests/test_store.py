@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import sqlite3
 import threading
 import time
 
 import pytest
+from service_helpers import postgres_database
 
 from service.store import Job, JobId, Lease, Store, WorkerId
-from service_helpers import postgres_database
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])
@@ -123,7 +124,6 @@ def test_active_jobs_cap_per_owner(store):
 
 
 def test_an_old_store_gains_the_new_columns(tmp_path):
-    import sqlite3
 
     path = tmp_path / "old.db"
     conn = sqlite3.connect(path)

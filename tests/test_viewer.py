@@ -8,17 +8,22 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import os
 import shutil
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
-
-from analysis.results import Report
 from helpers import ROOT
+from PIL import Image
+from service_helpers import KEYS, Server, submit, wait
+
+from analysis import synthetic as sy
+from analysis.results import Report
 from service import colours
 from service.export import export_all
+from service.ifc_export import element_guid
 from service.params import ExportOptions
 
 CHROMIUM = "/usr/bin/chromium"
@@ -37,7 +42,7 @@ SIGMA_DN_DEG = 0.0123  # a planted sigma, to see it in the page
 def browser():
     if not Path(CHROMIUM).exists():
         pytest.fail(f"{CHROMIUM} is missing: run `make setup` (scripts/system-deps.sh installs Debian's chromium)")
-    from playwright.sync_api import sync_playwright
+    from playwright.sync_api import sync_playwright  # optional heavy: a browser driver, for these page tests only
 
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
@@ -84,7 +89,6 @@ def _open(browser, url: str, headers: dict | None = None):
 
 
 def _view_pixels(page) -> np.ndarray:
-    from PIL import Image
 
     img = np.asarray(Image.open(io.BytesIO(page.screenshot())).convert("RGB")).astype(int)
     return img[:, : VIEWPORT["width"] - SIDE_PX]
@@ -142,8 +146,6 @@ def test_viewer_page_is_self_contained(page_file):
 def test_job_viewer_route(browser, tmp_path):
     """GET /v1/jobs/{id}/viewer of a real server (API keys on): 401 without a key, the page
     with it, and the page works in Chromium with only the server's origin reachable."""
-    from analysis import synthetic as sy
-    from service_helpers import KEYS, Server, submit, wait
 
     spec, _ = sy.preset("hexagon")
     syn = sy.generate(spec, sy.Sampling.als(density=250.0))
@@ -173,7 +175,6 @@ def test_job_viewer_route(browser, tmp_path):
         assert "NormalDeviation" in page.inner_text("#properties")
         assert not problems and not blocked, (problems, blocked)
         assert report.n_sides == 6 and report.tower_id == "route-test"  # tower_id through the API
-        from service.ifc_export import element_guid
 
         model = srv.client("alice").get(f"/v1/jobs/{job['id']}/artifacts/model.ifc").content
         assert element_guid(report, "IfcWall", "Wall 1-E").encode() in model
@@ -185,7 +186,6 @@ def test_job_viewer_route(browser, tmp_path):
 def test_bundle_is_current(tmp_path):
     """service/viewer_assets/viewer.js is what `npm run build` in viewer/ makes from the lock
     file (committed so that a fresh clone, the Docker image and the worker have it)."""
-    import os
 
     viewer = ROOT / "viewer"
     if shutil.which("node") is None or not (viewer / "node_modules" / "esbuild").is_dir():

@@ -1102,9 +1102,9 @@ components:
           - dz_top_left_m
           - dz_top_right_m
           title: Colour Parameter
-          description: wall parameter the IFC's surface colours and legend show (a length). Accepts one
-            of 'dz_mean_m', 'rms_m', 'rms_pcse_m', 'dl_bot_m', 'dl_top_m', 'dm_bot_m', 'dm_top_m', 'dz_bot_left_m',
-            'dz_bot_right_m', 'dz_top_left_m', 'dz_top_right_m'.
+          description: wall quantity (a length) the walls' colours show in the IFC (with its legend),
+            the USD and the viewer page. Accepts one of 'dz_mean_m', 'rms_m', 'rms_pcse_m', 'dl_bot_m',
+            'dl_top_m', 'dm_bot_m', 'dm_top_m', 'dz_bot_left_m', 'dz_bot_right_m', 'dz_top_left_m', 'dz_top_right_m'.
           default: dz_mean_m
       additionalProperties: false
       type: object

@@ -78,8 +78,9 @@ EXPORT_PARAMETERS: tuple[Param, ...] = (
     Param("sensor", "text", None, "sensor label for the IFC (TLS, ALS, ...)", max_length=SENSOR_MAX,
           pattern=".{1,%d}" % SENSOR_MAX, rule=f"1-{SENSOR_MAX} printable characters", nullable=True,
           none_means="none", more=_printable, group="export"),
-    Param("colour_parameter", "choice", colours.DEFAULT_PARAMETER, "wall parameter the IFC's surface colours and "
-          "legend show (a length)", choices=colours.LENGTH_PARAMETERS, group="export"),
+    Param("colour_parameter", "choice", colours.DEFAULT_PARAMETER, "wall quantity (a length) the walls' colours "
+          "show in the IFC (with its legend), the USD and the viewer page", choices=colours.LENGTH_PARAMETERS,
+          group="export"),
 )
 PARAMETERS: tuple[Param, ...] = ANALYSIS_PARAMETERS + EXPORT_PARAMETERS
 PARAMETER: dict[str, Param] = {p.name: p for p in PARAMETERS}
@@ -186,11 +187,12 @@ def _roi_check(cls, data):
 
 
 RoiParams = create_model(
-    "RoiParams", __config__=ConfigDict(extra="forbid"), __doc__=PARAMETER["roi"].help,
+    "RoiParams", __config__=ConfigDict(extra="forbid", allow_inf_nan=False), __doc__=PARAMETER["roi"].help,
     __validators__={"check": model_validator(mode="before")(classmethod(_roi_check))},
     **{m.name.split(".")[-1]: _field(m) for m in ROI_MEMBERS})
 JobParams = create_model(
-    "JobParams", __config__=ConfigDict(extra="forbid"), __validators__={"check": _checked(PARAMETERS, "params")},
+    "JobParams", __config__=ConfigDict(extra="forbid", allow_inf_nan=False),
+    __validators__={"check": _checked(PARAMETERS, "params")},
     __doc__="Analysis and export parameters of a job (spec section 1): one table, service.params.PARAMETERS.",
     **{p.name: _field(p, RoiParams) for p in PARAMETERS})
 

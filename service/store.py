@@ -67,7 +67,6 @@ _INDEX2 = "CREATE INDEX IF NOT EXISTS jobs_owner_created ON jobs (owner, created
 # (A store from before worker_host/pid/tag keeps its unused ``worker`` text column.)
 _ADDED = (("lease_gen", "INTEGER NOT NULL DEFAULT 0"), ("peak_rss_mb", "DOUBLE PRECISION"), ("worker_host", "TEXT"),
           ("worker_pid", "INTEGER"), ("worker_tag", "TEXT"), ("warnings", "TEXT NOT NULL DEFAULT '[]'"))
-ACTIVE = ("queued", "running")
 # SQLite: a writer waits this long for the lock (claims and heartbeats of every worker share it;
 # a transaction holds it for milliseconds, so 30 s means the disk is stuck)
 SQLITE_BUSY_S = 30

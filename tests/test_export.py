@@ -38,7 +38,8 @@ WEBIFC = ROOT / "tests" / "webifc"
 CASES = {
     "octagon": ("gediminas", "tls", ExportOptions(sensor="TLS")),
     "octagon-crs": ("gediminas", "tls", ExportOptions(sensor="TLS", crs="EPSG:3346")),
-    "hexagon-crs": ("hexagon", "als", ExportOptions(sensor="ALS", crs="EPSG:3346", wall_thickness=0.8)),
+    "hexagon-crs": ("hexagon", "als", ExportOptions(sensor="ALS", crs="EPSG:3346", wall_thickness=0.8,
+                                                    colour_parameter="dl_bot_m")),
     "compliant-name": ("hexagon", "als", ExportOptions(pset_name="HBIM_Symmetry")),
 }
 
@@ -421,11 +422,11 @@ def test_usd_materials_and_extents(export):
     rep, opts, paths = export
     stage = Usd.Stage.Open(str(paths["scene.usda"]))
     typed = Report.from_dict(rep)
-    rng = colours.legend(typed)
+    rng = colours.legend(typed, opts.colour_parameter)
     for seg in typed.segments:
         for w in seg.walls:
             sh = _surface(stage.GetPrimAtPath(f"/Tower/Segment_{seg.index}/Walls/Wall_{w.eta}"))
-            want = colours.linear_rgb(colours.wall_t(w, colours.DEFAULT_PARAMETER, rng))
+            want = colours.linear_rgb(colours.wall_t(w, opts.colour_parameter, rng))
             assert tuple(sh.GetInput("diffuseColor").Get()) == pytest.approx(want, abs=1e-6)
             assert sh.GetInput("opacity").Get() == (0.4 if getattr(w, "status", "measured") == "imputed" else 1.0)
     assert _surface(stage.GetPrimAtPath("/Tower/ReferencePrism")).GetInput("opacity").Get() == pytest.approx(0.25)

@@ -12,6 +12,7 @@ import subprocess
 import threading
 import time
 from dataclasses import replace
+from datetime import datetime
 from pathlib import Path
 
 import hostile_files as hf
@@ -229,7 +230,7 @@ def test_hostile_files_fail_with_a_code_and_bounded_worker_memory(srv, tmp_path)
             job = wait(c, r.json()["id"], timeout=60)
             assert job["status"] == "failed" and job["error"]["code"] == code, (path.name, job)
             assert words in job["error"]["message"], (path.name, job["error"])
-            took = job["finished_at"] - job["started_at"]
+            took = (datetime.fromisoformat(job["finished_at"]) - datetime.fromisoformat(job["started_at"])).total_seconds()
             report.append((path.name, path.stat().st_size, took, job["peak_rss_mb"]))
             assert job["peak_rss_mb"] - idle <= 128, (path.name, job["peak_rss_mb"], idle)
             assert took < 5, (path.name, took)

@@ -11,7 +11,9 @@ from pathlib import Path
 
 import pytest
 import yaml
+from service_helpers import KEYS, Server, submit
 
+from analysis import synthetic as sy
 from analysis.params import ANALYSIS_PARAMETERS, AnalysisParams, InvalidParameter
 from service.cli import build_parser
 from service.job_routes import validate_params
@@ -29,6 +31,20 @@ from service.params import (
 from service.problems import Problem
 
 BIN = Path(sys.executable).parent
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    srv = Server(tmp_path_factory.mktemp("params"), {"HBIM_WORKERS": "1"}).start()
+    yield srv
+    srv.stop()
+
+
+@pytest.fixture(scope="module")
+def hexagon(tmp_path_factory) -> Path:
+    spec, _ = sy.preset("hexagon")
+    return sy.write_cloud(sy.generate(spec, sy.Sampling.als(density=250.0)).points,
+                          tmp_path_factory.mktemp("hexagon") / "hexagon.laz")
 
 
 def _rows():
@@ -168,3 +184,22 @@ def test_unknown_and_malformed_parameters_name_the_field():
         validate_params('{"crs": "EPSG:4326"}')
     assert exc.value.extra["field"] == "crs" and "not a projected CRS" in exc.value.detail
     assert validate_params('{"crs": "3346"}')["crs"] == "EPSG:3346"
+
+
+def test_submit_sends_the_options_and_a_real_server_answers_as_the_cli(server, hexagon, tmp_path):
+    """``hbim-symmetry submit`` with table-generated options runs a job and downloads it;
+    Pset_Façade is refused by the CLI before any upload and by the server with the same words."""
+    cmd = [str(BIN / "hbim-symmetry"), "submit", str(hexagon), "--server", server.url, "--api-key", KEYS["alice"], "-q"]
+    res = subprocess.run([*cmd, "--n-sides", "6", "--segment-bounds", "120,126,131", "--roi-z-min", "100",
+                          "--tower-id", "cli-hexagon", "--wait", "--out", str(tmp_path / "out")],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["tower_id"] == "cli-hexagon" and report["parameters"]["roi"]["z_min"] == 100.0
+    assert report["parameters"]["segment_bounds"] == [120.0, 126.0, 131.0]
+    refused = subprocess.run([*cmd, "--pset-name", "Pset_Façade"], capture_output=True, text=True, timeout=120)
+    with server.client() as c:
+        r = submit(c, hexagon, {"pset_name": "Pset_Façade"})
+    assert r.status_code == 422 and r.json()["field"] == "pset_name"
+    assert refused.returncode == 2 and "queued" not in refused.stdout
+    assert refused.stderr.strip() == f"hbim-symmetry: error: {r.json()['detail'].removeprefix('params.')}"

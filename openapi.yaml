@@ -712,9 +712,7 @@ paths:
           content:
             application/json:
               schema:
-                additionalProperties: true
-                type: object
-                title: Response Health
+                $ref: '#/components/schemas/HealthOut'
   /v1/ready:
     get:
       tags:
@@ -727,7 +725,8 @@ paths:
           description: Successful Response
           content:
             application/json:
-              schema: {}
+              schema:
+                $ref: '#/components/schemas/ReadyOut'
         '503':
           description: Service Unavailable
           content:
@@ -807,6 +806,20 @@ components:
       - media_type
       - url
       title: ArtifactOut
+    HealthOut:
+      properties:
+        status:
+          type: string
+          const: ok
+          title: Status
+        version:
+          type: string
+          title: Version
+      type: object
+      required:
+      - status
+      - version
+      title: HealthOut
     JobError:
       properties:
         code:
@@ -957,6 +970,7 @@ components:
             minItems: 2
           - type: string
             const: auto
+          - type: 'null'
           title: Segment Bounds
           description: heights z0 < z1 < ... < zS splitting the cloud into S segments, or 'auto' (found
             from the walls' steps and changes of inclination). Accepts 'auto' or at least two heights
@@ -1171,6 +1185,24 @@ components:
       - detail
       - code
       title: ProblemOut
+    ReadyOut:
+      properties:
+        status:
+          type: string
+          const: ready
+          title: Status
+        store:
+          type: boolean
+          title: Store
+        queue:
+          type: boolean
+          title: Queue
+      type: object
+      required:
+      - status
+      - store
+      - queue
+      title: ReadyOut
     RoiParams:
       properties:
         center:

@@ -125,7 +125,7 @@ def options_from(values: Mapping[str, Any]) -> tuple[AnalysisParams, ExportOptio
 def _annotation(p: Param, roi_model):
     ann = {"int": int, "number": float, "text": str, "choice": Literal[p.choices] if p.choices else str,
            "heights": Union[list[float], Literal["auto"]], "xy": list[float], "object": roi_model}[p.kind]
-    return Optional[ann] if p.nullable and p.kind != "heights" else ann
+    return Optional[ann] if p.nullable else ann
 
 
 def _constraints(p: Param) -> dict:

@@ -78,6 +78,17 @@ class ArtifactList(BaseModel):
     items: list[ArtifactOut]
 
 
+class HealthOut(BaseModel):
+    status: Literal["ok"]
+    version: str
+
+
+class ReadyOut(BaseModel):
+    status: Literal["ready"]
+    store: bool
+    queue: bool
+
+
 def job_out(job: Job) -> JobOut:
     err = JobError(code=job.error_code, message=job.error_message or "") if job.error_code else None
     return JobOut(id=job.id, status=job.status, progress=job.progress, stage=job.stage,

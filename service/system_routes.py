@@ -16,6 +16,7 @@ from analysis import __version__
 from service.deps import Cfg, Docs, St, guard_metrics
 from service.metrics import render
 from service.problems import errors, problem_response
+from service.schemas import HealthOut, ReadyOut
 
 logger = logging.getLogger("hbim.api")
 TITLE = "HBIM Symmetry"
@@ -25,13 +26,13 @@ PAGES = {"/docs": get_swagger_ui_html(openapi_url="/openapi.json", title=TITLE).
 router = APIRouter(tags=["service"])
 
 
-@router.get("/v1/health", operation_id="health", responses={200: {"content": {"application/json": {}}}})
-def health() -> dict:
+@router.get("/v1/health", operation_id="health", response_model=HealthOut)
+def health() -> HealthOut:
     """Liveness: the API process answers."""
-    return {"status": "ok", "version": __version__}
+    return HealthOut(status="ok", version=__version__)
 
 
-@router.get("/v1/ready", operation_id="ready", responses={200: {"content": {"application/json": {}}}, **errors(503)})
+@router.get("/v1/ready", operation_id="ready", response_model=ReadyOut, responses=errors(503))
 def ready(st: St, settings: Cfg, request: Request):
     """Ready when the job store and the queue answer."""
     checks = {"store": _store_ok(st)}
@@ -41,7 +42,7 @@ def ready(st: St, settings: Cfg, request: Request):
         pool = getattr(request.app.state, "pool", None)
         checks["queue"] = bool(pool and any(p.is_alive() for p in pool.procs.values()))
     if all(checks.values()):
-        return {"status": "ready", **checks}
+        return ReadyOut(status="ready", **checks)
     return problem_response(503, "not_ready", f"not ready: {', '.join(k for k, v in checks.items() if not v)}")
 
 

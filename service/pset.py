@@ -134,22 +134,12 @@ def sigma_props(on: str) -> list[Prop]:
 
 def values(on: str, ctx: dict) -> dict[str, Any]:
     """{name: value} of one variant for one element; nulls left out (spec section 16)."""
-    out = {}
-    for p in props(on):
-        v = p.get(ctx)
-        if v is not None:
-            out[p.name] = v
-    return out
+    return {p.name: v for p in props(on) if (v := p.get(ctx)) is not None}
 
 
 def sigma_values(on: str, ctx: dict) -> dict[str, Any]:
     """{name: sigma} of one variant for one element, in IFC units; absent sigmas left out."""
-    out = {}
-    for p in sigma_props(on):
-        v = p.get_sigma(ctx)
-        if v is not None:
-            out[p.name] = v
-    return out
+    return {p.name: v for p in sigma_props(on) if (v := p.get_sigma(ctx)) is not None}
 
 
 def uncertainty_name(pset_name: str) -> str:

@@ -332,18 +332,22 @@ def test_text_blocks_equal_one_parse(tmp_path):
     assert np.allclose(small, [[float(v) for v in r.split()] for r in rows], atol=1e-4)
 
 
-def test_ply_and_pcd_header_limits(tmp_path):
-    p = tmp_path / "h.ply"
-    p.write_bytes(b"ply\nformat ascii 1.0\nelement vertex 1\n" + b"property float a\n" * 2000 + b"end_header\n")
-    with pytest.raises(CorruptFileError, match="more than 1024 properties"):
-        read_cloud(p)
-    p.write_bytes(b"ply\nformat ascii 1.0\nelement vertex " + b"9" * 40 + b"\nend_header\n")
-    with pytest.raises(CorruptFileError, match="malformed PLY element"):
-        read_cloud(p)
-    q = tmp_path / "h.pcd"
-    q.write_bytes(b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH \xb2\nPOINTS 1\nDATA ascii\n1 2 3\n")
-    with pytest.raises(CorruptFileError, match="WIDTH must be whole numbers"):
-        read_cloud(q)
+HEADER_LIMITS = {
+    "ply-2000-properties": ("h.ply", b"ply\nformat ascii 1.0\nelement vertex 1\n" + b"property float a\n" * 2000
+                            + b"end_header\n", "more than 1024 properties"),
+    "ply-40-digit-count": ("h.ply", b"ply\nformat ascii 1.0\nelement vertex " + b"9" * 40 + b"\nend_header\n",
+                           "malformed PLY element"),
+    "pcd-superscript-width": ("h.pcd", b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH \xb2\nPOINTS 1\n"
+                              b"DATA ascii\n1 2 3\n", "WIDTH must be whole numbers"),
+}
+
+
+@pytest.mark.parametrize("case", HEADER_LIMITS)
+def test_ply_and_pcd_header_limits(tmp_path, case):
+    name, data, match = HEADER_LIMITS[case]
+    (tmp_path / name).write_bytes(data)
+    with pytest.raises(CorruptFileError, match=match):
+        read_cloud(tmp_path / name)
 
 
 def test_e57_lying_record_count_and_dtd(tmp_path):

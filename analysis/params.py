@@ -276,7 +276,7 @@ class Roi:
     @classmethod
     def of(cls, value) -> "Roi | None":
         """A Roi from its JSON form ({"center": [x, y], "radius": r, "z_min": z, "z_max": z}) or None."""
-        return PARAMETER["roi"].check(value)
+        return _BY_NAME["roi"].check(value)
 
     def mask(self, points: np.ndarray) -> np.ndarray:
         """(M,) bool: the points (M, 3) F0 inside the region."""
@@ -292,7 +292,7 @@ class Roi:
 
 # --- the table -----------------------------------------------------------------------------
 def _below_n_sides(shift: int, earlier: Mapping[str, Any]) -> int:
-    n = earlier.get("n_sides", PARAMETER["n_sides"].default)
+    n = earlier.get("n_sides", _BY_NAME["n_sides"].default)
     if shift >= n:
         raise ValueError(f"must be below n_sides ({n})")
     return shift
@@ -330,7 +330,7 @@ ANALYSIS_PARAMETERS: tuple[Param, ...] = (
           nullable=True, none_means="the whole cloud"),
     Param("uncertainty", "choice", "on", "compute the standard uncertainties (spec 19)", choices=("on", "off")),
 )
-PARAMETER: dict[str, Param] = {p.name: p for p in ANALYSIS_PARAMETERS}
+_BY_NAME: dict[str, Param] = {p.name: p for p in ANALYSIS_PARAMETERS}
 
 
 def check_all(table: Sequence[Param], values: Mapping[str, Any]) -> dict[str, Any]:
@@ -380,9 +380,9 @@ def default_tower_id(n_sides: int, base_xy) -> str:
 
 def parse_bounds(text: str | Sequence[float] | None) -> tuple[float, ...] | None:
     """``"auto"``/None -> None; ``"z0,z1,..."`` or a sequence -> the checked heights."""
-    p = PARAMETER["segment_bounds"]
+    p = _BY_NAME["segment_bounds"]
     return p.check(p.from_text(text) if isinstance(text, str) else text)
 
 
-__all__ = ["ANALYSIS_PARAMETERS", "AnalysisParams", "InvalidParameter", "PARAMETER", "Param", "Roi", "check_all",
+__all__ = ["ANALYSIS_PARAMETERS", "AnalysisParams", "InvalidParameter", "Param", "Roi", "check_all",
            "default_tower_id", "parse_bounds"]

@@ -164,35 +164,37 @@ def _field(p: Param, roi_model=None):
     return (_annotation(p, roi_model), Field(p.to_json(p.default), description=desc, json_schema_extra=_schema_extra(p)))
 
 
-def _checked(table, where: str):
-    """A before-validator running the table's validation: its message, the field in ctx."""
-    def validate(cls, data):
-        if not isinstance(data, Mapping):
-            raise PydanticCustomError("invalid_parameters", "{where} must be a JSON object", {"where": where})
-        try:
-            checked = check_all(table, data)
-        except InvalidParameter as exc:
-            raise PydanticCustomError("invalid_parameter", "{message}", {"message": exc.message, "field": exc.field})
-        return {p.name.split(".")[-1]: p.to_json(v) for p, v in zip(table, checked.values())}
-    return model_validator(mode="before")(classmethod(validate))
+def _as_pydantic(exc: InvalidParameter) -> PydanticCustomError:
+    """The table's message as a pydantic error, the field in its ctx."""
+    return PydanticCustomError("invalid_parameter", "{message}", {"message": exc.message, "field": exc.field})
 
 
-def _roi_check(cls, data):
-    if isinstance(data, Mapping):
-        try:
-            PARAMETER["roi"].check(data)
-        except InvalidParameter as exc:
-            raise PydanticCustomError("invalid_parameter", "{message}", {"message": exc.message, "field": exc.field})
+def _check_job(cls, data):
+    """JobParams' validation is :func:`job_params` (the model then holds the JSON form)."""
+    if not isinstance(data, Mapping):
+        raise PydanticCustomError("invalid_parameters", "params must be a JSON object")
+    try:
+        return job_params(data)
+    except InvalidParameter as exc:
+        raise _as_pydantic(exc) from None
+
+
+def _check_roi(cls, data):
+    """RoiParams' validation (when the model is used on its own): the roi row's."""
+    try:
+        PARAMETER["roi"].check(data)
+    except InvalidParameter as exc:
+        raise _as_pydantic(exc) from None
     return data
 
 
 RoiParams = create_model(
     "RoiParams", __config__=ConfigDict(extra="forbid", allow_inf_nan=False), __doc__=PARAMETER["roi"].help,
-    __validators__={"check": model_validator(mode="before")(classmethod(_roi_check))},
+    __validators__={"check": model_validator(mode="before")(classmethod(_check_roi))},
     **{m.name.split(".")[-1]: _field(m) for m in ROI_MEMBERS})
 JobParams = create_model(
     "JobParams", __config__=ConfigDict(extra="forbid", allow_inf_nan=False),
-    __validators__={"check": _checked(PARAMETERS, "params")},
+    __validators__={"check": model_validator(mode="before")(classmethod(_check_job))},
     __doc__="Analysis and export parameters of a job (spec section 1): one table, service.params.PARAMETERS.",
     **{p.name: _field(p, RoiParams) for p in PARAMETERS})
 

@@ -32,6 +32,7 @@ from analysis.pipeline import Timings, analyze
 from analysis.readers import read_cloud
 from analysis.results import Report
 from service.params import PARAMETER, add_cli_options, cli_values, job_params, options_from
+from service.settings import Settings
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT = 0, 1, 2
 # submit: bytes read from the cloud per request body chunk, and the job's polling period
@@ -104,8 +105,7 @@ def cmd_analyze(args) -> int:
 def cmd_serve(args) -> int:
     import uvicorn  # the server's stack (FastAPI, uvicorn): only for serve
 
-    from service.app import create_app
-    from service.settings import Settings
+    from service.app import create_app  # likewise
 
     if args.data_dir:
         os.environ["HBIM_DATA_DIR"] = str(Path(args.data_dir).resolve())

@@ -543,7 +543,9 @@ paths:
         required: true
         schema:
           type: string
+          description: an artifact's name, as listArtifacts gives it (report.json, model.ifc, ...)
           title: Name
+        description: an artifact's name, as listArtifacts gives it (report.json, model.ifc, ...)
       - name: job_id
         in: path
         required: true

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request, Response
+from typing import Annotated
+
+from fastapi import APIRouter, Path, Request, Response
 from fastapi.responses import FileResponse
 
 from service.deps import Cfg, TheJob
@@ -21,6 +23,8 @@ MEDIA = {
 IDS_MEDIA = "application/xml"  # NAME.ids, whatever the set's name
 # A finished run's artifacts never change (a new run is a new job): caches may keep them.
 ARTIFACT_CACHE = "private, max-age=86400, immutable"
+
+ArtifactName = Annotated[str, Path(description="an artifact's name, as listArtifacts gives it (report.json, model.ifc, ...)")]
 
 router = APIRouter(prefix="/v1/jobs/{job_id}/artifacts", tags=["artifacts"])
 
@@ -58,7 +62,7 @@ class _RangedFile(FileResponse):
 @router.get("/{name}", operation_id="getArtifact",
             responses={**ERRORS, **errors(416), 200: {"content": {"application/octet-stream": {}}},
                        206: {"description": "Partial Content"}, 304: {"description": "Not Modified"}})
-def artifact(job: TheJob, name: str, settings: Cfg, request: Request):
+def artifact(job: TheJob, name: ArtifactName, settings: Cfg, request: Request):
     """One artifact: ETag and If-None-Match (weak comparison, ``*``: 304), Range (206; an
     invalid range is ignored, an unsatisfiable one is 416), cacheable (immutable)."""
     if job.status != "succeeded" or name not in job.artifacts:

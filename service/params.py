@@ -222,7 +222,7 @@ def add_cli_options(parser: argparse.ArgumentParser, only: tuple[str, ...] | Non
             continue
         for row in _cli_rows(p):
             parser.add_argument(row.flag, dest=row.name, default=None, metavar=_metavar(row),
-                                help=f"{row.help}; {row.range_words()}; default {_default_words(row)}".replace("%", "%%"))
+                                help=f"{row.help}; {row.range_words()}; default {default_words(row)}".replace("%", "%%"))
 
 
 def _metavar(p: Param) -> str:
@@ -247,7 +247,7 @@ def cli_values(args: argparse.Namespace) -> dict[str, Any]:
 
 
 # --- the README's table --------------------------------------------------------------------
-def _default_words(p: Param, code: str = "") -> str:
+def default_words(p: Param, code: str = "") -> str:
     if p.default is None:
         return p.none_means or "none"
     return f"{code}{p.to_json(p.default)}{code}"
@@ -260,7 +260,7 @@ def markdown_table() -> str:
     for p in PARAMETERS:
         for row in (p, *p.members):
             flag = "" if row.kind == "object" else f"`{row.flag}`"
-            rows.append(f"| `{row.name}` | {flag} | {_default_words(row, '`')} | {row.range_words()} | {row.help} |")
+            rows.append(f"| `{row.name}` | {flag} | {default_words(row, '`')} | {row.range_words()} | {row.help} |")
     return "\n".join(rows)
 
 

@@ -24,6 +24,7 @@ from service.params import (
     README_END,
     ExportOptions,
     cli_values,
+    default_words,
     job_params,
     markdown_table,
     options_from,
@@ -68,6 +69,7 @@ def test_cli_api_readme_and_dataclasses_list_the_same_parameters(root):
             assert opts[row.name].option_strings == [row.flag], row.name
             assert opts[row.name].default is None  # "not given": the table's default applies
             assert row.range_words() in opts[row.name].help, row.name
+            assert opts[row.name].help.endswith(f"; default {default_words(row)}"), row.name
     assert [f for f in AnalysisParams.__dataclass_fields__] == [p.name for p in ANALYSIS_PARAMETERS]
     assert [f for f in ExportOptions.__dataclass_fields__] == [p.name for p in EXPORT_PARAMETERS]
     readme = (root / "README.md").read_text()

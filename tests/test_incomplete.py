@@ -4,8 +4,11 @@ of a segment are seen to imply the rest."""
 
 from __future__ import annotations
 
+import ifcopenshell
+import ifcopenshell.util.element as ue
 import numpy as np
 import pytest
+from pxr import Usd
 
 from analysis import scansim as ss
 from analysis.errors import HiddenWallsError
@@ -13,7 +16,7 @@ from analysis.params import AnalysisParams
 from analysis.pipeline import analyze
 from analysis.results import Report
 from service.export import export_all
-from service.ifc_export import ExportOptions
+from service.params import ExportOptions
 
 
 def _run(walls, segment=1, partial=None):
@@ -49,9 +52,6 @@ def test_one_hidden_wall_is_imputed_and_flagged(one_hidden, tmp_path):
     assert [(x.segment, x.wall) for x in warned] == [(2, w.eta)] and w.label in warned[0].message
     # IFC and USD say so too
     paths = export_all(rep, tmp_path, ExportOptions(), points=syn.points)
-    import ifcopenshell
-    import ifcopenshell.util.element as ue
-    from pxr import Usd
 
     f = ifcopenshell.open(str(paths["model.ifc"]))
     statuses = {el.Name: ue.get_psets(el)["Pset_HBIMSymmetry"] for el in f.by_type("IfcWall")}

@@ -60,21 +60,6 @@ def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
     return normal, float(-normal @ c), c
 
 
-def group_moments(points: np.ndarray, labels: np.ndarray, n_groups: int, shift: np.ndarray):
-    """Per-label count (G,), sums (G, 3) and second moments (G, 3, 3) of ``points - shift``
-    with bincount (one pass per moment, no loop over points or groups). Labels < 0 ignored."""
-    keep = labels >= 0
-    lab = labels[keep]
-    q = points[keep] - shift
-    count = np.bincount(lab, minlength=n_groups).astype(np.float64)
-    s1 = np.stack([np.bincount(lab, q[:, a], minlength=n_groups) for a in range(3)], axis=1)
-    s2 = np.empty((n_groups, 3, 3))
-    for a in range(3):
-        for b in range(a, 3):
-            s2[:, a, b] = s2[:, b, a] = np.bincount(lab, q[:, a] * q[:, b], minlength=n_groups)
-    return count, s1, s2
-
-
 def fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """PCA line of (K, 3) points: (mean point, unit direction with V_z > 0, RMS of the
     orthogonal distances in metres)."""

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from analysis import _jit
 from analysis._geometry import fit_plane
 
 
@@ -40,15 +41,27 @@ def hypotheses(points: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndar
     return n, d, valid
 
 
-def score(points: np.ndarray, normals: np.ndarray, d: np.ndarray, threshold: float) -> np.ndarray:
-    """Inlier counts (H,) of H planes on (E, 3) centred points, one matrix product.
+@_jit.jit
+def _count_within(points, normals, d, threshold, out):
+    for h in range(normals.shape[0]):
+        nx, ny, nz, dh = normals[h, 0], normals[h, 1], normals[h, 2], d[h]
+        c = 0
+        for i in range(points.shape[0]):
+            if abs(points[i, 0] * nx + points[i, 1] * ny + points[i, 2] * nz + dh) < threshold:
+                c += 1
+        out[h] = c
 
-    In float32: ranking hypotheses needs ~1e-6 m on centred coordinates, and the product is
-    memory bound. The refinement that follows is float64."""
-    r = points.astype(np.float32) @ normals.T.astype(np.float32)
-    r += d.astype(np.float32)
-    np.abs(r, out=r)
-    return np.count_nonzero(r < threshold, axis=0)
+
+def score(points: np.ndarray, normals: np.ndarray, d: np.ndarray, threshold: float) -> np.ndarray:
+    """Inlier counts (H,) of H planes on (E, 3) centred points (one compiled loop, no (E, H)
+    array).
+
+    In float32: ranking hypotheses needs ~1e-6 m on centred coordinates. The refinement that
+    follows is float64."""
+    out = np.empty(len(normals), dtype=np.int64)
+    _count_within(np.ascontiguousarray(points, dtype=np.float32), np.ascontiguousarray(normals, dtype=np.float32),
+                  np.ascontiguousarray(d, dtype=np.float32), np.float32(threshold), out)
+    return out
 
 
 REFINE_MAX = 200_000

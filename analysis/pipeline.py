@@ -15,13 +15,15 @@ import numpy as np
 
 from analysis import axis as axis_mod
 from analysis import __version__
+from analysis._geometry import division_planes
 from analysis._polygon import fit_polygon, implied_plane
+from analysis.assign import assign
+from analysis.assign import plan as assign_plan
 from analysis.derive import Batch, Frame, _eta_order, derive, geometry
 from analysis.errors import InputError, NotATowerError, TooFewPointsError
-from analysis.moments import planes_from_moments, segment_moments
+from analysis.moments import planes_from_moments
 from analysis.orient import cardinal_angle, wall_labels
 from analysis.params import AnalysisParams, default_tower_id
-from analysis.partition import partition
 from analysis.pcse import auto_reference_radius, reference_prism
 from analysis.preprocess import prepare
 from analysis.quantities import at
@@ -32,12 +34,19 @@ from analysis.segment import auto_segments, manual_segments, walls_extent_spread
 from analysis.tower import find_tower, stray_planes
 from analysis.uncertainty import REPLICATES, magnitude_sigmas, replicate_batch, spread
 from analysis.verticalize import segment_rotation
-from analysis.wall_planes import away_from_ends, fit_wall_planes, restrict, surface_agrees
+from analysis.wall_planes import fit_wall_planes, restrict
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
 MIN_POINTS = 200
+# The fits run on at most this many prepared points. The planes' least squares at the end use
+# every point, so this bounds only how well the tower's outline, the segment limits, the
+# planes' first guesses and the coverage are found: at 10^6 points a wall of 30 m^2 keeps
+# ~15 points per 0.25 m cell (the coverage grid and the patches need 5). The test scans
+# (0.2-0.9 M points) are their own sample.
+FIT_POINTS = 1_000_000
+SAMPLE_CHUNK = 1 << 20
 AUTO_MARGIN_M = 1.0
 UNCERTAINTY_METHOD = f"block bootstrap ({REPLICATES} replicates of the walls' 0.25 m cells), imputed walls and transitions drawn from their models"
 UNCERTAINTY_STREAM = 1905  # the uncertainty step's own random stream, beside the analysis seed
@@ -57,6 +66,20 @@ class Timings:
         now = time.perf_counter()
         self.stages[name] = self.stages.get(name, 0.0) + now - self._t
         self._t = now
+
+
+def fit_sample(points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The prepared points the tower, the segments and the wall planes are found on, float64:
+    all of them up to FIT_POINTS, else each kept with probability FIT_POINTS / M (drawn in
+    chunks: no index array of the whole cloud), in their order. The final least squares and
+    the uncertainty use every point (:mod:`analysis.assign`)."""
+    m = len(points)
+    if m <= FIT_POINTS:
+        return np.asarray(points, dtype=np.float64)
+    share = FIT_POINTS / m
+    keep = [start + np.flatnonzero(rng.random(min(SAMPLE_CHUNK, m - start), dtype=np.float32) < share)
+            for start in range(0, m, SAMPLE_CHUNK)]
+    return np.asarray(points[np.concatenate(keep)], dtype=np.float64)
 
 
 def check_points(points: np.ndarray, finite: bool = False) -> np.ndarray:
@@ -93,12 +116,11 @@ def _fit_segments(points, wall_dir, patch_normals, tower, seg, params, origin, r
     n, s_count = params.n_sides, len(seg.bounds) - 1
     auto = seg.mode == "auto"
     seg_idx = seg.assign(points, margin=AUTO_MARGIN_M if auto else 0.0)
-    walls, seg_points, seg_normals = [], [], []
+    walls, seg_points = [], []
     for i in range(s_count):
         say("wall_planes", 0.15 + 0.35 * i / s_count)
         sel = seg_idx == i
         sp = points[sel]
-        seg_normals.append(patch_normals[sel])
         what = f"segment {i + 1} ({seg.bounds[i] + origin[2]:.2f}-{seg.bounds[i + 1] + origin[2]:.2f} m)"
         if len(sp) < 20 * n:
             raise TooFewPointsError(f"{what} holds {len(sp)} points; check segment_bounds against the cloud's heights.")
@@ -118,8 +140,7 @@ def _fit_segments(points, wall_dir, patch_normals, tower, seg, params, origin, r
             keep = (seg_points[k][:, 2] >= z_min) & (seg_points[k][:, 2] <= z_max)
             walls[k] = restrict(walls[k], seg_points[k], keep)
             seg_points[k] = seg_points[k][keep]
-            seg_normals[k] = seg_normals[k][keep]
-    return walls, seg_points, seg_normals, seg, z_min, z_max, end_spread
+    return walls, seg_points, seg, z_min, z_max, end_spread
 
 
 def _wall_ends(wp, points, n_sides: int) -> tuple[float, float, float, float]:
@@ -173,22 +194,13 @@ class _Final:
     points: list
     frame: Frame
     end_sigma: tuple
+    used: int
 
 
 def _batch_of(normals, d, planes, z_min: float, z_max: float) -> Batch:
     return Batch(normals=[nn[None] for nn in normals], d=[dd[None] for dd in d],
                  trans_n=[n[None] for n, _ in planes], trans_d=[np.array([dd]) for _, dd in planes],
                  z_min=np.array([z_min]), z_max=np.array([z_max]))
-
-
-def _segment_inliers(sp, pn, wp, p, v, po, limits):
-    """Partition labels (spec 8) and the inliers of the final fits: given to a fitted wall,
-    within its threshold, on a patch facing like it, away from its ends."""
-    lab = partition(sp, p, v, po, wp.normals, wp.d)
-    dist = np.abs(np.einsum("ij,ij->i", sp, wp.normals[lab]) + wp.d[lab])
-    ok = wp.fitted[lab] & (dist < wp.threshold_m) & surface_agrees(pn, wp.normals, lab)
-    ok &= away_from_ends(sp, *limits, wp.threshold_m)
-    return lab, np.where(ok, lab, -1)
 
 
 def _final_planes(mom, wp, z_mid: float):
@@ -208,7 +220,25 @@ def _final_planes(mom, wp, z_mid: float):
     return normals, d
 
 
-def _final_fits(walls, seg_points, seg_normals, seg, z_min: float, z_max: float, end_spread, params) -> _Final:
+def _assign_plan(tower, walls, seg_points, seg, geo0, heights, thickness: float):
+    """The tables of the pass over every point (:mod:`analysis.assign`): per segment the
+    division planes through the fitted walls' edges, the planes and their inlier rules, and
+    the moments' origin (the sample's inliers' centroid, for precision)."""
+    segments = []
+    for i, (wp, sp) in enumerate(zip(walls, seg_points)):
+        m, e = division_planes(geo0.p[i][0], geo0.v[i][0], geo0.po[0, i])
+        has = wp.labels >= 0
+        bottom, top = _limits(seg, i)
+        segments.append({"divm": m, "dive": e, "normals": wp.normals, "d": wp.d, "fitted": wp.fitted,
+                         "threshold": wp.threshold_m, "bottom": bottom, "top": top, "heights": heights[i],
+                         "shift": (sp[has] if has.any() else sp).mean(axis=0),
+                         "z_mid": 0.5 * float(seg.bounds[i] + seg.bounds[i + 1])})
+    return assign_plan(tower, seg.bounds, seg.planes, segments, thickness)
+
+
+def _final_fits(walls, seg_points, seg, z_min: float, z_max: float, end_spread, params, tower, cloud) -> _Final:
+    """The final fits from every point of ``cloud`` (prepared, centred): one pass assigns them
+    (partition, inliers, cell moments), the planes are the least squares of those moments."""
     n, s_count = params.n_sides, len(walls)
     heights = [axis_mod.section_heights(seg.bounds[i], seg.bounds[i + 1], params.section_spacing) for i in range(s_count)]
     fitted = [wp.fitted for wp in walls]
@@ -216,14 +246,13 @@ def _final_fits(walls, seg_points, seg_normals, seg, z_min: float, z_max: float,
                   numbering=[np.arange(n)] * s_count, shift=0, radius=1.0, a=1.0, h=1.0,
                   thickness=params.section_thickness)
     geo0 = geometry(_batch_of([wp.normals for wp in walls], [wp.d for wp in walls], seg.planes, z_min, z_max), frame)
-    moments, normals, ds, points, z_mids = [], [], [], [], []
-    for i, (wp, sp) in enumerate(zip(walls, seg_points)):
-        lab, inl = _segment_inliers(sp, seg_normals[i], wp, geo0.p[i][0], geo0.v[i][0], geo0.po[0, i], _limits(seg, i))
-        mom = segment_moments(sp, inl, wp.normals, heights[i], params.section_thickness)
+    done = assign(cloud, _assign_plan(tower, walls, seg_points, seg, geo0, heights, params.section_thickness))
+    moments, normals, ds, z_mids = done.moments, [], [], []
+    for i, wp in enumerate(walls):
         z_mid = 0.5 * float(seg.bounds[i] + seg.bounds[i + 1])
-        nn, dd = _final_planes(mom, wp, z_mid)
-        moments.append(mom), normals.append(nn), ds.append(dd), z_mids.append(z_mid)
-        points.append(np.bincount(lab, minlength=n))
+        nn, dd = _final_planes(moments[i], wp, z_mid)
+        normals.append(nn), ds.append(dd), z_mids.append(z_mid)
+    points = list(done.part)
     geo1 = geometry(_batch_of(normals, ds, seg.planes, z_min, z_max), frame)
     rots = [segment_rotation(dirs[0]) for dirs in geo1.axis_dir]
     phi = [np.arctan2(*(nn @ r.T)[:, [1, 0]].T) for nn, r in zip(normals, rots)]
@@ -239,7 +268,7 @@ def _final_fits(walls, seg_points, seg_normals, seg, z_min: float, z_max: float,
     floor = max(END_SIGMA_FLOOR_M, 0.5 * float(np.nanmedian([walls[0].noise_m, walls[-1].noise_m])))
     end_sigma = (max(floor, end_spread[0]), max(floor, end_spread[1]))
     return _Final(moments=moments, normals=normals, d=ds, fitted=fitted, z_mids=z_mids, points=points, frame=frame,
-                  end_sigma=end_sigma)
+                  end_sigma=end_sigma, used=int(done.used.sum()))
 
 
 @dataclass
@@ -357,8 +386,9 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
             "and the removal of isolated points: the cloud is too sparse for an analysis (a tower's walls need "
             "points a few centimetres apart); lower voxel_size if it is the subsampling.")
     say("find_tower", 0.06)
-    tower = find_tower(prep.points, n, rng)
-    points = prep.points[tower.inside(prep.points)]
+    sample = fit_sample(prep.points, rng)
+    tower = find_tower(sample, n, rng)
+    points = sample[tower.inside(sample)]
     wall_dir = tower.wall_direction(points)
     patch_normals = tower.point_normals(points)
     timings.mark("find_tower")
@@ -370,12 +400,12 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
         seg = auto_segments(points, n, rng, wall_dir=wall_dir, tower=tower, threshold=params.ransac_threshold)
     timings.mark("segment")
     s_count = len(seg.bounds) - 1
-    walls, seg_points, seg_normals, seg, z_min, z_max, end_spread = _fit_segments(points, wall_dir, patch_normals, tower, seg, params, origin,
-                                                         rng, say, timings)
+    walls, seg_points, seg, z_min, z_max, end_spread = _fit_segments(points, wall_dir, patch_normals, tower, seg,
+                                                                      params, origin, rng, say, timings)
     notes = _wall_warnings(walls, origin, seg)
 
     say("factors", 0.55)
-    fin = _final_fits(walls, seg_points, seg_normals, seg, z_min, z_max, end_spread, params)
+    fin = _final_fits(walls, seg_points, seg, z_min, z_max, end_spread, params, tower, prep.points)
     timings.mark("inliers")
     count = REPLICATES if params.uncertainty == "on" else 0
     batch, weights = replicate_batch(fin.moments, fin.normals, fin.d, fin.fitted, fin.z_mids, seg.planes,
@@ -398,7 +428,7 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
                       **({"step_heights_per_wall_m": [[z + origin[2] for z in w] for w in seg.info["step_heights_per_wall"]]}
                          if "step_heights_per_wall" in seg.info else {})},
         preprocessing={"origin": origin.tolist(), "points_after_voxel": prep.after_voxel,
-                       "outliers_removed": prep.outliers_removed, "points_used": int(sum(len(s) for s in seg_points)),
+                       "outliers_removed": prep.outliers_removed, "points_used": fin.used,
                        "ransac_threshold_m": [w.threshold_m for w in walls], "noise_m": [w.noise_m for w in walls],
                        "z_min_m": z_min + origin[2], "z_max_m": z_max + origin[2],
                        "tower": {"share_of_points": tower.share_points, "share_of_wall_surfaces": tower.share_walls,

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from analysis import _jit
 from analysis.errors import NotATowerError, SceneError
 from analysis.preprocess import _cell_keys, _sorted_groups, bounds
 
@@ -154,28 +155,88 @@ class _Patches:
 
 
 def _wrap(a):
-    return np.angle(np.exp(1j * a))
+    """Angles wrapped to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(a), 2 * np.pi)
+
+
+def _facing(n2: np.ndarray, theta0: float, n_sides: int):
+    """For each patch and each sign of its normal (+, -): the polygon direction k (C,) it
+    snaps to, whether it is within SNAP of it, and that direction's unit vector (C, 2)."""
+    step = 2 * np.pi / n_sides
+    out = []
+    for sgn in (1.0, -1.0):
+        phi = np.arctan2(sgn * n2[:, 1], sgn * n2[:, 0])
+        k = np.rint((phi - theta0) / step)
+        ok = np.abs(_wrap(phi - theta0 - k * step)) < SNAP * step
+        a = theta0 + k * step
+        out.append((np.mod(k, n_sides).astype(np.int64), ok, np.column_stack([np.cos(a), np.sin(a)])))
+    return out
 
 
 def _on_polygon(xy, n2, cand: np.ndarray, theta0: float, n_sides: int, tol=None):
     """For polygon hypotheses ``cand`` (H, 3) = (c_x, c_y, a) and patches: (H, C) support mask
     and the (H, C) direction index k of each patch (its normal turned outward from c).
     ``tol``: the apothem tolerance (m): a number, a pair (below, above) a, or by default
-    SCORE_TOL_M + SCORE_TOL_REL * a."""
+    SCORE_TOL_M + SCORE_TOL_REL * a.
+
+    A patch supports a polygon when, its normal turned away from the centre, it faces one of
+    the polygon's directions (within SNAP), lies within the tolerance of that wall's line and
+    within the wall's sector (widened by SECTOR_SLACK). The angles are taken per patch once;
+    per hypothesis the tests are products and comparisons (cos of the sector's half angle)."""
     step = 2 * np.pi / n_sides
-    rel = xy[None] - cand[:, None, :2]
-    proj = np.einsum("hcj,cj->hc", rel, n2)
-    sgn = np.where(proj >= 0, 1.0, -1.0)
-    phi = np.arctan2(sgn * n2[None, :, 1], sgn * n2[None, :, 0])
-    k = np.rint((phi - theta0) / step)
-    dev = _wrap(phi - theta0 - k * step)
-    sector = _wrap(np.arctan2(rel[..., 1], rel[..., 0]) - theta0 - k * step)
+    (kp, okp, up), (km, okm, um) = _facing(n2, theta0, n_sides)
+    rx = xy[None, :, 0] - cand[:, 0:1]
+    ry = xy[None, :, 1] - cand[:, 1:2]
+    proj = rx * n2[None, :, 0] + ry * n2[None, :, 1]
+    plus = proj >= 0
     tol = SCORE_TOL_M + SCORE_TOL_REL * cand[:, 2:3] if tol is None else tol
     below, above = (tol, tol) if np.ndim(tol) == 0 or np.shape(tol) != (2,) else tol
     off = np.abs(proj) - cand[:, 2:3]
-    ok = (off > -below) & (off < above) & (np.abs(dev) < SNAP * step) & \
-        (np.abs(sector) < SECTOR_SLACK * step / 2)
-    return ok, np.mod(k, n_sides).astype(np.int64)
+    along = np.where(plus, rx * up[None, :, 0] + ry * up[None, :, 1], rx * um[None, :, 0] + ry * um[None, :, 1])
+    in_sector = along > np.hypot(rx, ry) * np.cos(min(SECTOR_SLACK * step / 2, np.pi))
+    ok = (off > -below) & (off < above) & np.where(plus, okp[None], okm[None]) & in_sector
+    return ok, np.where(plus, kp[None], km[None])
+
+
+@_jit.jit
+def _support_kernel(xy, n2, cand, kp, okp, up, km, okm, um, cos_sector, tol_m, tol_rel, n_sides, count, dirs):
+    seen = np.zeros(n_sides, dtype=np.bool_)
+    for h in range(cand.shape[0]):
+        cx, cy, a = cand[h, 0], cand[h, 1], cand[h, 2]
+        tol = tol_m + tol_rel * a
+        seen[:] = False
+        for c in range(xy.shape[0]):
+            rx, ry = xy[c, 0] - cx, xy[c, 1] - cy
+            proj = rx * n2[c, 0] + ry * n2[c, 1]
+            off = abs(proj) - a
+            if off <= -tol or off >= tol:
+                continue
+            if proj >= 0:
+                if not okp[c] or rx * up[c, 0] + ry * up[c, 1] <= np.sqrt(rx * rx + ry * ry) * cos_sector:
+                    continue
+                k = kp[c]
+            else:
+                if not okm[c] or rx * um[c, 0] + ry * um[c, 1] <= np.sqrt(rx * rx + ry * ry) * cos_sector:
+                    continue
+                k = km[c]
+            count[h] += 1
+            if not seen[k]:
+                seen[k] = True
+                dirs[h] += 1
+
+
+def _support(xy, n2, cand: np.ndarray, theta0: float, n_sides: int) -> tuple[np.ndarray, np.ndarray]:
+    """``_on_polygon`` with the default tolerance, reduced: per hypothesis (H,) the number of
+    supporting patches and of distinct directions among them (one compiled loop, no (H, C)
+    arrays)."""
+    step = 2 * np.pi / n_sides
+    (kp, okp, up), (km, okm, um) = _facing(n2, theta0, n_sides)
+    count = np.zeros(len(cand), dtype=np.int64)
+    dirs = np.zeros(len(cand), dtype=np.int64)
+    _support_kernel(np.ascontiguousarray(xy, dtype=float), np.ascontiguousarray(n2, dtype=float),
+                    np.ascontiguousarray(cand, dtype=float), kp, okp, up, km, okm, um,
+                    float(np.cos(min(SECTOR_SLACK * step / 2, np.pi))), SCORE_TOL_M, SCORE_TOL_REL, n_sides, count, dirs)
+    return count, dirs
 
 
 def _hypotheses(p: _Patches, theta0: float, n_sides: int, rng) -> np.ndarray:
@@ -193,8 +254,8 @@ def _hypotheses(p: _Patches, theta0: float, n_sides: int, rng) -> np.ndarray:
     sol = sol[(sol[:, 2] > 0.5) & (sol[:, 2] < 60.0)]
     if not len(sol):
         return sol
-    ok, _ = _on_polygon(p.xy, p.n2, sol, theta0, n_sides)
-    return sol[ok.sum(axis=1) >= 3]
+    count, _ = _support(p.xy, p.n2, sol, theta0, n_sides)
+    return sol[count >= 3]
 
 
 def _fit_band(p: _Patches, theta0: float, n_sides: int, rng) -> tuple[np.ndarray, np.ndarray, int] | None:
@@ -206,9 +267,8 @@ def _fit_band(p: _Patches, theta0: float, n_sides: int, rng) -> tuple[np.ndarray
     if not len(cand):
         return None
     ev = np.arange(len(p.xy)) if len(p.xy) <= SCORE_MAX else rng.choice(len(p.xy), SCORE_MAX, replace=False)
-    ok, k = _on_polygon(p.xy[ev], p.n2[ev], cand, theta0, n_sides)
-    dirs = np.array([len(np.unique(kk[o])) for kk, o in zip(k, ok)])
-    score = ok.sum(axis=1) * np.minimum(dirs, n_sides)
+    count, dirs = _support(p.xy[ev], p.n2[ev], cand, theta0, n_sides)
+    score = count * np.minimum(dirs, n_sides)
     best = cand[int(np.argmax(score))]
     step = 2 * np.pi / n_sides
     tol = None
@@ -227,6 +287,46 @@ def _fit_band(p: _Patches, theta0: float, n_sides: int, rng) -> tuple[np.ndarray
                             TIGHT_TOL_M, SCORE_TOL_M + SCORE_TOL_REL * best[2]))
     ok1, k1 = _on_polygon(p.xy, p.n2, best[None], theta0, n_sides)
     return best, ok1[0], len(np.unique(k1[0][ok1[0]]))
+
+
+@_jit.jit
+def _interp(x, xp, fp):
+    """np.interp for one value (xp increasing; the ends held)."""
+    b = len(xp)
+    if x <= xp[0] or b == 1:
+        return fp[0]
+    if x >= xp[b - 1]:
+        return fp[b - 1]
+    lo, hi = 0, b - 1
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if xp[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    return fp[lo] + (fp[hi] - fp[lo]) / (xp[hi] - xp[lo]) * (x - xp[lo])
+
+
+@_jit.jit
+def inside_point(x, y, z, band_z, band_c, band_a, dirs, z_floor):
+    """``Tower.inside`` for one point."""
+    if z < z_floor:
+        return False
+    a = max(max(_interp(z - BAND_M, band_z, band_a), _interp(z + BAND_M, band_z, band_a)), _interp(z, band_z, band_a))
+    limit = a + MARGIN_M + MARGIN_REL * a
+    rx = x - _interp(z, band_z, band_c[:, 0])
+    ry = y - _interp(z, band_z, band_c[:, 1])
+    for k in range(dirs.shape[0]):
+        if rx * dirs[k, 0] + ry * dirs[k, 1] > limit:
+            return False
+    return True
+
+
+@_jit.jit
+def _inside_mask(pts, start, stop, band_z, band_c, band_a, dirs, z_floor, out):
+    for i in range(start, stop):
+        out[i] = inside_point(np.float64(pts[i, 0]), np.float64(pts[i, 1]), np.float64(pts[i, 2]), band_z, band_c,
+                              band_a, dirs, z_floor)
 
 
 @dataclass(frozen=True)
@@ -273,15 +373,16 @@ class Tower:
         a = self.theta0 + 2 * np.pi * np.arange(self.n_sides) / self.n_sides
         return np.column_stack([np.cos(a), np.sin(a)])
 
-    def inside(self, points: np.ndarray, margin: float | None = None) -> np.ndarray:
-        """(M,) points inside the polygon inflated by the margin, from BELOW_M under the walls'
-        foot up (the roof included)."""
-        z = points[:, 2]
-        a = self.apothem_at(z)
-        m = (MARGIN_M + MARGIN_REL * a) if margin is None else margin
-        rel = points[:, :2] - self.centre_at(z)
-        ok = (rel @ self.directions().T <= (a + m)[:, None]).all(axis=1)
-        return ok & (z >= self.z_lo - BELOW_M)
+    def inside(self, points: np.ndarray) -> np.ndarray:
+        """(M,) points inside the polygon inflated by the margin (MARGIN_M + MARGIN_REL a), from
+        BELOW_M under the walls' foot up (the roof included). One compiled pass."""
+        pts = np.ascontiguousarray(points)
+        out = np.empty(len(pts), dtype=np.bool_)
+        args = (np.ascontiguousarray(self.band_z, dtype=float), np.ascontiguousarray(self.band_centre, dtype=float),
+                np.ascontiguousarray(self.band_apothem, dtype=float), np.ascontiguousarray(self.directions()),
+                float(self.z_lo - BELOW_M), out)
+        _jit.run(lambda a, b: _inside_mask(pts, a, b, *args), _jit.ranges(len(pts)))
+        return out
 
     def point_normals(self, points: np.ndarray) -> np.ndarray:
         """Unit normal (M, 3) of each point's surface patch: NaN where the patch has too few
@@ -388,12 +489,11 @@ def _apothem_about(p: _Patches, centre: np.ndarray, theta0: float, n_sides: int)
     cand = cand[(cand[:, 2] > 0.5)][:: max(1, len(cand) // HYPOTHESES)]
     if not len(cand):
         return None
-    ok, k = _on_polygon(p.xy, p.n2, cand, theta0, n_sides)
-    dirs = np.array([len(np.unique(kk[o])) for kk, o in zip(k, ok)])
-    best = int(np.argmax(ok.sum(axis=1) * dirs))
+    count, dirs = _support(p.xy, p.n2, cand, theta0, n_sides)
+    best = int(np.argmax(count * dirs))
     if dirs[best] < 3:
         return None
-    sel = ok[best]
+    sel = _on_polygon(p.xy, p.n2, cand[best : best + 1], theta0, n_sides)[0][0]
     return float(np.median(np.abs(np.einsum("ij,ij->i", p.xy[sel] - centre, p.n2[sel]))))
 
 

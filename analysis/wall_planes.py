@@ -21,18 +21,19 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from analysis._geometry import (compass16, edge_lines, group_moments, plane_from_moments, polygon_at, polygon_centroids,
-                                wedge_labels)
+from analysis import _jit
+from analysis._geometry import compass16, division_planes, edge_lines, polygon_at, polygon_centroids, wedge_labels
+from analysis._kernels import N_MOMENTS, label_points
 from analysis._polygon import fit_polygon, implied_plane
 from analysis._ransac import ransac_plane
 from analysis.errors import HiddenWallsError, NotATowerError, TooFewPointsError
+from analysis.moments import planes_from_moments
 
 MAX_WALL_TILT_DEG = 30.0  # walls steeper than 60 deg from horizontal are not walls
 THRESHOLD_BOUNDS_M = (0.005, 0.10)
 COARSE_THRESHOLD_M = 0.05
 SUBSAMPLE = 150_000  # RANSAC and the first two re-weighting rounds run on at most this many points
 REFINE_SUBSAMPLE = 400_000
-CHUNK = 1_000_000
 DIRECTION_SLACK = 0.3  # a wall's RANSAC normal: within 0.3 of a step of its polygon direction
 COVERAGE_CELL_M = 0.25  # spec 20
 MEASURED, PARTIAL = 0.5, 0.05  # coverage limits of the statuses (spec 20)
@@ -143,14 +144,6 @@ def away_from_ends(points: np.ndarray, bottom, top, threshold: float) -> np.ndar
     return (np.abs(points @ bottom[0] + bottom[1]) > margin) & (np.abs(points @ top[0] + top[1]) > margin)
 
 
-def _distance(points, normals, d, labels) -> np.ndarray:
-    dist = np.empty(len(points))
-    for s in range(0, len(points), CHUNK):
-        q, lab = points[s : s + CHUNK], labels[s : s + CHUNK]
-        dist[s : s + CHUNK] = np.abs(np.einsum("ij,ij->i", q, normals[lab]) + d[lab])
-    return dist
-
-
 def _subsample(m: int, cap: int, rng) -> np.ndarray | slice:
     return slice(None) if m <= cap else np.sort(rng.choice(m, cap, replace=False))
 
@@ -168,6 +161,34 @@ def _initial_planes(points, wall_dir, n_sides: int, theta0: float, coarse: float
     return found
 
 
+def _label(points, patch_normals, normals, d, fitted, thr: float, ends, z_mid: float, shift):
+    """One compiled pass (:func:`analysis._kernels.label_points`) over the segment's points
+    with the planes' current wedges (as :func:`wedges`): labels (M,) of the inliers (the
+    rules of :func:`surface_agrees` and :func:`away_from_ends` applied), reach (M,) (within
+    the threshold of a fitted wall, whatever the patch), the distances (M,) to the wedge's
+    wall and the inliers' moments about ``shift`` per wall (N, 10)."""
+    p, v, _ = edge_lines(normals, d, z_mid)
+    c2, _ = polygon_centroids(polygon_at(p, v, np.array([z_mid]))[..., :2])
+    m, e = division_planes(p, v, np.array([c2[0, 0], c2[0, 1], z_mid]))
+    n, count = len(d), len(points)
+    pts = np.ascontiguousarray(points)
+    pn = np.empty((0, 3), dtype=np.float32) if patch_normals is None else np.ascontiguousarray(patch_normals, dtype=np.float32)
+    labels, reach = np.empty(count, dtype=np.int32), np.empty(count, dtype=np.int32)
+    dist = np.empty(count)
+    planes = np.array([np.r_[ends[0][0], ends[0][1]]]), np.array([np.r_[ends[1][0], ends[1][1]]])
+    cos_slack = float(np.float32(np.cos(np.radians(SURFACE_SLACK_DEG))))
+    tables = (m[None], e[None], np.ascontiguousarray(normals, dtype=float)[None], np.asarray(d, dtype=float)[None],
+              np.asarray(fitted, dtype=np.bool_)[None], float(thr), *planes, float(thr) + END_SLACK_M, cos_slack,
+              np.asarray(shift, dtype=float))
+
+    def one(start: int, stop: int) -> np.ndarray:
+        mom = np.zeros((n, N_MOMENTS))
+        label_points(pts, start, stop, pn, *tables, labels, reach, dist, mom)
+        return mom
+
+    return labels, reach, dist, sum(_jit.run(one, _jit.ranges(count)))
+
+
 def _refine(points, patch_normals, normals, d, fitted, threshold, n_sides: int, z_mid: float, rng,
             fixed_threshold: bool, ends):
     """Least squares of the fitted planes on their wedges' inliers: twice on a subsample, once
@@ -178,16 +199,12 @@ def _refine(points, patch_normals, normals, d, fitted, threshold, n_sides: int, 
     sub = _subsample(len(points), REFINE_SUBSAMPLE, rng)
     ref, ref_n = points[sub], None if patch_normals is None else patch_normals[sub]
     for it, (pts, pn) in enumerate(((ref, ref_n), (ref, ref_n), (points, patch_normals))):
-        labels = wedges(pts, normals, d, z_mid)
-        dist = _distance(pts, normals, d, labels)
-        labels[(dist >= thr) | ~fitted[labels] | ~surface_agrees(pn, normals, labels) | ~away_from_ends(pts, *ends, thr)] = -1
         shift = pts[:: max(1, len(pts) // 1000)].mean(axis=0)
-        count, s1, s2 = group_moments(pts, labels, n_sides, shift)
-        for j in np.flatnonzero(fitted & (count >= 3)):
-            nj, dj, _ = plane_from_moments(count[j], s1[j], s2[j])
-            if nj @ normals[j] < 0:
-                nj, dj = -nj, -dj
-            normals[j], d[j] = nj, dj - nj @ shift
+        labels, _, dist, mom = _label(pts, pn, normals, d, fitted, thr, ends, z_mid, shift)
+        nn, dd, _ = planes_from_moments(mom, shift)
+        for j in np.flatnonzero(fitted & (mom[:, 0] >= 3)):
+            nj, dj = (nn[j], dd[j]) if nn[j] @ normals[j] >= 0 else (-nn[j], -dd[j])
+            normals[j], d[j] = nj, dj
         if it == 0:
             inl = labels >= 0
             noise = float(1.4826 * np.median(dist[inl])) if inl.any() else float("nan")
@@ -351,11 +368,7 @@ def fit_wall_planes(points: np.ndarray, n_sides: int, rng: np.random.Generator, 
 
 def _final(points, patch_normals, normals, d, fitted, thr, bottom, top, z_mid):
     """Inliers of the final planes (labels, counts, RMS) and the panels' coverage."""
-    labels = wedges(points, normals, d, z_mid)
-    dist = _distance(points, normals, d, labels)
-    labels[(dist >= thr) | ~fitted[labels]] = -1
-    reach = labels.copy()  # the wall's points to its very ends (the extent is read on them)
-    labels[~surface_agrees(patch_normals, normals, labels) | ~away_from_ends(points, bottom, top, thr)] = -1
+    labels, reach, dist, _ = _label(points, patch_normals, normals, d, fitted, thr, (bottom, top), z_mid, np.zeros(3))
     has = labels >= 0
     counts = np.bincount(labels[has], minlength=len(d))
     rms = np.sqrt(np.bincount(labels[has], dist[has] ** 2, minlength=len(d)) / np.maximum(counts, 1))

@@ -214,7 +214,8 @@ def warm_up() -> None:
     import laspy  # noqa: F401
     import pxr.Usd  # noqa: F401
     import pye57  # noqa: F401
-    import service.export  # noqa: F401
+    import service.export.ifc  # noqa: F401
+    import service.export.usd  # noqa: F401
     from ifctester import ids  # noqa: F401
 
 

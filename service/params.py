@@ -31,7 +31,7 @@ from pydantic_core import PydanticCustomError
 
 from analysis.errors import ParameterError
 from analysis.params import ANALYSIS_PARAMETERS, ROI_MEMBERS, AnalysisParams, InvalidParameter, Param, check_all
-from service import colours
+from service.export import colours
 from service.georef import canonical_crs, projected_crs
 
 DEFAULT_PSET_NAME = "Pset_HBIMSymmetry"

@@ -24,15 +24,15 @@ from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, HalfspaceIntersection
 
 from analysis.results import Report, WallResult
-from service import colours
+from service.export import colours
 from service.export import export_all
 from service.georef import base_origin
-from service.ifc_export import AXIS_COLOUR, IMPUTED_TRANSPARENCY
+from service.export.ifc import AXIS_COLOUR, IMPUTED_TRANSPARENCY
 from service.ifc_templates import TEMPLATE_DIR, VIEW_DEFINITION, build_template_file, write_templates
 from service.params import ExportOptions
 from service.pset import AXIS_OBJECT_TYPE, PROPS, props, sigma_props
 from service.pset import values as pset_values
-from service.usd_export import AXIS_KEYS, IMPUTED_OPACITY, WALL_KEYS, validate_usd
+from service.export.usd import AXIS_KEYS, IMPUTED_OPACITY, WALL_KEYS, validate_usd
 
 WEBIFC = ROOT / "tests" / "webifc"
 CASES = {

@@ -20,7 +20,7 @@ from analysis.errors import ParameterError
 from analysis.results import Report
 from service.cli import main
 from service.export import export_all
-from service.ifc_export import element_guid
+from service.export.ifc import element_guid
 from service.params import ExportOptions
 
 ORIGIN_TOL_M = 1e-3  # spec: the base point's input coordinates back to 1 mm

@@ -21,9 +21,9 @@ from service_helpers import KEYS, Server, submit, wait
 
 from analysis import synthetic as sy
 from analysis.results import Report
-from service import colours
+from service.export import colours
 from service.export import export_all
-from service.ifc_export import element_guid
+from service.export.ifc import element_guid
 from service.params import ExportOptions
 
 CHROMIUM = "/usr/bin/chromium"

@@ -2,7 +2,7 @@
 
 Project (metre, degree), site, one building (the tower), one storey per segment (Elevation =
 its height above the tower's base); one IfcWall per wall panel whose Body is a closed mitred
-solid (:mod:`service.wall_solids`: the walls of a segment form a ring, sharing their end
+solid (:mod:`service.export.wall_solids`: the walls of a segment form a ring, sharing their end
 faces, no volume counted twice); one IfcBuildingElementProxy per segment axis (a thin rod as
 Body, the axis line as Axis); Pset_WallCommon, Qto_WallBaseQuantities (Height, Length, Width,
 GrossSideArea, GrossVolume, NetVolume) and the HBIM property set on the building, the axes
@@ -13,7 +13,7 @@ grid's; IfcMapConversion + IfcProjectedCRS (datum, map unit) when the CRS is kno
 input file), IfcSite latitude/longitude, TrueNorth from the meridian convergence, and the
 origin's input coordinates as LocalOriginX/Y/Z always.
 
-Presentation: each wall's surface style comes from the colour map of :mod:`service.colours`
+Presentation: each wall's surface style comes from the colour map of :mod:`service.export.colours`
 (the legend on the building), axes in one contrasting colour, imputed walls translucent;
 layers HBIM-Walls and HBIM-Axes; the material "Masonry (scanned outer surface)".
 
@@ -31,12 +31,12 @@ import ifcopenshell.api
 import numpy as np
 
 from analysis.results import Report
-from service import colours
+from service.export import colours
+from service.export.wall_solids import FACES, quad_area, segment_solids, volume
 from service.georef import LocalFrame, dms, local_frame
 from service.ifc_templates import VIEW_DEFINITION, fix_header, load_templates, stable_guid, templates_by_variant
 from service.params import ExportOptions
 from service.pset import AXIS_OBJECT_TYPE, sigma_values, uncertainty_name, values
-from service.wall_solids import FACES, quad_area, segment_solids, volume
 
 AXIS_RADIUS_M = 0.05
 WALL_MATERIAL = "Masonry (scanned outer surface)"

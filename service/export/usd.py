@@ -14,7 +14,7 @@ an attribute ``hbim:<report key>`` of its prim in the report's units, each estim
 offset d, the segments' heights) are given in the stage's local frame like the points.
 
 Colours are UsdPreviewSurface materials (and displayColor for viewers without materials)
-from the colour map of :mod:`service.colours`; the prism and imputed walls are translucent
+from the colour map of :mod:`service.export.colours`; the prism and imputed walls are translucent
 through the material's opacity. Every Mesh and BasisCurves has an authored extent. The .usdz
 holds the stage as usdc and is byte-identical across runs (fixed zip times and order).
 """
@@ -31,10 +31,10 @@ from pxr import Gf, Kind, Sdf, Usd, UsdGeom, UsdShade, UsdValidation, Vt
 
 from analysis.quantities import at
 from analysis.results import Report
-from service import colours
+from service.export import colours
+from service.export.ifc import element_guid
+from service.export.wall_solids import outer_faces
 from service.georef import LocalFrame, local_frame
-from service.ifc_export import element_guid
-from service.wall_solids import outer_faces
 
 MAX_CLOUD_POINTS = 100_000
 AXIS_WIDTH_M, TRANSITION_WIDTH_M, POINT_WIDTH_M = 0.1, 0.05, 0.01

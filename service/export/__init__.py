@@ -1,0 +1,47 @@
+"""The exporters, one module per format, all taking the typed results
+(:class:`analysis.results.Report`, :class:`analysis.compare.Comparison`):
+
+- :mod:`service.export.ifc` (model.ifc) with :mod:`service.export.wall_solids` (the walls' solids);
+- :mod:`service.export.usd` (scene.usda, scene.usdz);
+- :mod:`service.export.viewer` (viewer.html: model.ifc in an offline web viewer);
+- :mod:`service.export.colours`, the one colour map they all share.
+
+:func:`export_all` writes every output of one analysis, as the CLI and the worker do. This
+module imports no exporter at import time (ifcopenshell, pxr, matplotlib are heavy; the
+parameter table reads the colour map from here and must stay light).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def export_all(report, out_dir: str | Path, opts=None, *, points: np.ndarray | None = None) -> dict[str, Path]:
+    """Write report.json, model.ifc, NAME.ids, scene.usda, scene.usdz and viewer.html (the
+    offline viewer page of model.ifc) into ``out_dir``.
+
+    ``report`` is an :class:`analysis.results.Report`; ``opts`` a
+    :class:`service.params.ExportOptions` (None: the defaults); ``points`` (M, 3) F0 feeds the
+    USD cloud subsample."""
+    from service.export.ifc import write_ifc
+    from service.export.usd import write_usd
+    from service.export.viewer import write_viewer
+    from service.ifc_templates import build_ids
+    from service.params import ExportOptions
+
+    opts = opts or ExportOptions()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"report.json": out / "report.json"}
+    paths["report.json"].write_text(report.to_json())
+    paths["model.ifc"] = write_ifc(report, out / "model.ifc", opts)
+    ids_path = out / f"{opts.pset_name}.ids"
+    build_ids(opts.pset_name).to_xml(str(ids_path))
+    paths[ids_path.name] = ids_path
+    usda, usdz = write_usd(report, out / "scene.usda", points=points, crs=opts.crs,
+                           color_parameter=opts.colour_parameter)
+    paths["scene.usda"], paths["scene.usdz"] = usda, usdz
+    paths["viewer.html"] = write_viewer(paths["model.ifc"], out / "viewer.html", opts.pset_name, opts.colour_parameter)
+    return paths

@@ -1122,6 +1122,15 @@ components:
             the USD and the viewer page. Accepts one of 'dz_mean_m', 'rms_m', 'rms_pcse_m', 'dl_bot_m',
             'dl_top_m', 'dm_bot_m', 'dm_top_m', 'dz_bot_left_m', 'dz_bot_right_m', 'dz_top_left_m', 'dz_top_right_m'.
           default: dz_mean_m
+        datasheet_pdf:
+          type: string
+          enum:
+          - 'on'
+          - 'off'
+          title: Datasheet Pdf
+          description: print datasheet.html to datasheet.pdf with the machine's headless Chromium (skipped
+            when there is none). Accepts one of 'on', 'off'.
+          default: 'on'
       additionalProperties: false
       type: object
       title: JobParams

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import PurePath
 from typing import Annotated
 
 from fastapi import APIRouter, Path, Request, Response
@@ -19,7 +20,12 @@ MEDIA = {
     "scene.usda": "model/vnd.usda",
     "scene.usdz": "model/vnd.usdz+zip",
     "viewer.html": "text/html; charset=utf-8",
+    "datasheet.html": "text/html; charset=utf-8",
+    "datasheet.pdf": "application/pdf",
 }
+# by suffix: the datasheet's figures (datasheet-<figure>.svg), the comparison's files
+SUFFIX_MEDIA = {".svg": "image/svg+xml", ".html": "text/html; charset=utf-8", ".csv": "text/csv; charset=utf-8",
+                ".json": "application/json", ".pdf": "application/pdf"}
 IDS_MEDIA = "application/xml"  # NAME.ids, whatever the set's name
 # A finished run's artifacts never change (a new run is a new job): caches may keep them.
 ARTIFACT_CACHE = "private, max-age=86400, immutable"
@@ -30,7 +36,9 @@ router = APIRouter(prefix="/v1/jobs/{job_id}/artifacts", tags=["artifacts"])
 
 
 def media_type(name: str) -> str:
-    return IDS_MEDIA if name.endswith(".ids") else MEDIA.get(name, "application/octet-stream")
+    if name.endswith(".ids"):
+        return IDS_MEDIA
+    return MEDIA.get(name) or SUFFIX_MEDIA.get(PurePath(name).suffix, "application/octet-stream")
 
 
 @router.get("", response_model=ArtifactList, responses=ERRORS, operation_id="listArtifacts")

@@ -207,13 +207,14 @@ def _record(settings: Settings, store: Store, lease: Lease, outcome: Outcome, fo
 def warm_up() -> None:
     """Import what every analysis needs once, in the worker, so that each forked child
     starts with it loaded (and shares its pages): the pipeline, the LAS/E57 libraries and
-    the exporters' (ifcopenshell, ifctester, pxr). open3d (compressed PCD only) is left to
-    the child that needs it."""
+    the exporters' (ifcopenshell, ifctester, pxr, matplotlib). open3d (compressed PCD only) is
+    left to the child that needs it."""
     import analysis.pipeline  # noqa: F401 - heavy modules, imported for the children
     import ifcopenshell.api  # noqa: F401
     import laspy  # noqa: F401
     import pxr.Usd  # noqa: F401
     import pye57  # noqa: F401
+    import service.export.datasheet  # noqa: F401 - matplotlib
     import service.export.ifc  # noqa: F401
     import service.export.usd  # noqa: F401
     from ifctester import ids  # noqa: F401

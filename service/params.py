@@ -81,6 +81,8 @@ EXPORT_PARAMETERS: tuple[Param, ...] = (
     Param("colour_parameter", "choice", colours.DEFAULT_PARAMETER, "wall quantity (a length) the walls' colours "
           "show in the IFC (with its legend), the USD and the viewer page", choices=colours.LENGTH_PARAMETERS,
           group="export"),
+    Param("datasheet_pdf", "choice", "on", "print datasheet.html to datasheet.pdf with the machine's headless "
+          "Chromium (skipped when there is none)", choices=("on", "off"), group="export"),
 )
 PARAMETERS: tuple[Param, ...] = ANALYSIS_PARAMETERS + EXPORT_PARAMETERS
 PARAMETER: dict[str, Param] = {p.name: p for p in PARAMETERS}

@@ -465,9 +465,11 @@ def test_compliant_name_everywhere(analysed, tmp_path):
     syn, _, rep = analysed("hexagon", "als")
     opts = ExportOptions(pset_name="HBIM_Symmetry", crs="EPSG:3346")
     paths = export_all(Report.from_dict(rep), tmp_path, opts, points=syn.points)
-    assert set(paths) == {"report.json", "model.ifc", "HBIM_Symmetry.ids", "scene.usda", "scene.usdz", "viewer.html"}
+    assert set(paths) == {"report.json", "model.ifc", "HBIM_Symmetry.ids", "scene.usda", "scene.usdz", "viewer.html",
+                          "datasheet.html", "datasheet.pdf", "datasheet-pcse.svg", "datasheet-axis.svg",
+                          "datasheet-plan.svg", "datasheet-edges.svg"}
     for name, p in paths.items():
-        if p.suffix == ".usdz":
+        if p.suffix in (".usdz", ".pdf"):
             continue
         if p.suffix == ".html":  # the IFC is inside as base64: the page names the set it reads
             assert "Pset_HBIMSymmetry" not in p.read_text().split('id="hbim-ifc"')[0], name

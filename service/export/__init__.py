@@ -4,6 +4,8 @@
 - :mod:`service.export.ifc` (model.ifc) with :mod:`service.export.wall_solids` (the walls' solids);
 - :mod:`service.export.usd` (scene.usda, scene.usdz);
 - :mod:`service.export.viewer` (viewer.html: model.ifc in an offline web viewer);
+- :mod:`service.export.datasheet` (datasheet.html, its figures as SVG, datasheet.pdf) with its
+  figures (:mod:`service.export.figures`) and the printable page (:mod:`service.export.page`);
 - :mod:`service.export.colours`, the one colour map they all share.
 
 :func:`export_all` writes every output of one analysis, as the CLI and the worker do. This
@@ -19,12 +21,14 @@ import numpy as np
 
 
 def export_all(report, out_dir: str | Path, opts=None, *, points: np.ndarray | None = None) -> dict[str, Path]:
-    """Write report.json, model.ifc, NAME.ids, scene.usda, scene.usdz and viewer.html (the
-    offline viewer page of model.ifc) into ``out_dir``.
+    """Write report.json, model.ifc, NAME.ids, scene.usda, scene.usdz, viewer.html (the
+    offline viewer page of model.ifc), datasheet.html with its figures (datasheet-*.svg) and
+    datasheet.pdf (with ``datasheet_pdf`` on and a Chromium on the machine) into ``out_dir``.
 
     ``report`` is an :class:`analysis.results.Report`; ``opts`` a
     :class:`service.params.ExportOptions` (None: the defaults); ``points`` (M, 3) F0 feeds the
-    USD cloud subsample."""
+    USD cloud subsample and the datasheet's PCSE image (each caps its own sample)."""
+    from service.export.datasheet import write_datasheet
     from service.export.ifc import write_ifc
     from service.export.usd import write_usd
     from service.export.viewer import write_viewer
@@ -44,4 +48,5 @@ def export_all(report, out_dir: str | Path, opts=None, *, points: np.ndarray | N
                            color_parameter=opts.colour_parameter)
     paths["scene.usda"], paths["scene.usdz"] = usda, usdz
     paths["viewer.html"] = write_viewer(paths["model.ifc"], out / "viewer.html", opts.pset_name, opts.colour_parameter)
+    paths.update(write_datasheet(report, out, points, pdf=opts.datasheet_pdf == "on"))
     return paths

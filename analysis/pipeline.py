@@ -20,12 +20,12 @@ from analysis._polygon import fit_polygon, implied_plane
 from analysis.assign import assign
 from analysis.assign import plan as assign_plan
 from analysis.derive import Batch, Frame, _eta_order, derive, geometry
-from analysis.errors import InputError, NotATowerError, TooFewPointsError
+from analysis.errors import InputError, NotATowerError, ParameterError, TooFewPointsError
 from analysis.moments import planes_from_moments
 from analysis.orient import cardinal_angle, wall_labels
 from analysis.params import AnalysisParams, default_tower_id
 from analysis.pcse import auto_reference_radius, reference_prism
-from analysis.preprocess import prepare
+from analysis.preprocess import Prepared, prepare, prepare_file
 from analysis.quantities import at
 from analysis.readers import Cloud
 from analysis.results import (AnalysisWarning, AxisResult, EdgeResult, Report, SegmentResult, TransitionResult,
@@ -354,37 +354,69 @@ def _transition_results(ctx: _Context) -> list:
     return out
 
 
-def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
-            progress: Progress | None = None, timings: Timings | None = None) -> Report:
-    """Run the symmetry analysis of one tower cloud and return its :class:`Report`."""
-    params = params or AnalysisParams()
-    timings = timings if timings is not None else Timings()
-    say = progress or (lambda stage, frac: None)
-    meta = cloud.metadata if isinstance(cloud, Cloud) else None
+def _check_units(meta) -> None:
     if meta is not None and meta.horizontal_unit in ("degree", "foot", "US survey foot"):
         raise InputError(
             f"the cloud's coordinates are in {meta.horizontal_unit}s ({meta.crs or 'CRS in the file'}); the analysis "
             "needs metres: reproject it to a projected CRS in metres first."
         )
-    raw = cloud.points if isinstance(cloud, Cloud) else cloud
-    pts = check_points(raw, finite=isinstance(cloud, Cloud))
-    n = params.n_sides
-    rng = np.random.default_rng(params.seed)
 
-    say("preprocess", 0.02)
-    if params.roi is not None:
-        pts = pts[params.roi.mask(pts)]
-        if len(pts) < MIN_POINTS:
-            raise TooFewPointsError(f"only {len(pts)} points lie inside roi; check its centre, radius and heights "
-                                    "against the cloud's own coordinates.")
-    prep = prepare(pts, params.voxel_size)
-    timings.mark("preprocess")
-    origin = prep.origin
+
+def _prepared(cloud, params: AnalysisParams) -> tuple[Prepared, dict]:
+    """Spec 2 for an array, a read Cloud, or a cloud already gridded while reading
+    (:func:`analysis.preprocess.prepare_file`, with these parameters' voxel size and roi); and
+    the report's ``input`` block."""
+    if isinstance(cloud, Prepared):
+        if cloud.voxel_size != params.voxel_size or cloud.roi != params.roi:
+            raise ParameterError(f"the cloud was gridded with voxel_size {cloud.voxel_size} and roi {cloud.roi}, "
+                                 f"not the parameters' {params.voxel_size} and {params.roi}: grid it again.")
+        prep = cloud
+        _check_units(prep.metadata)
+        if prep.input_count < MIN_POINTS and params.roi is None:
+            raise TooFewPointsError(f"the cloud has {prep.input_count} finite points; an analysis needs at least "
+                                    f"{MIN_POINTS}.")
+    else:
+        meta = cloud.metadata if isinstance(cloud, Cloud) else None
+        _check_units(meta)
+        pts = check_points(cloud.points if isinstance(cloud, Cloud) else cloud, finite=isinstance(cloud, Cloud))
+        prep = prepare(pts, params.voxel_size, params.roi, meta)
+    source = (prep.metadata.to_dict() if prep.metadata is not None else
+              {"source_format": "array", "point_count": int(len(cloud.points if isinstance(cloud, Cloud) else cloud))})
+    if params.roi is not None and prep.input_count < MIN_POINTS:
+        raise TooFewPointsError(f"only {prep.input_count} points lie inside roi; check its centre, radius and heights "
+                                "against the cloud's own coordinates.")
     if len(prep.points) < MIN_POINTS:
         raise TooFewPointsError(
-            f"only {len(prep.points)} of {len(pts)} points remain after the voxel subsampling ({params.voxel_size} m) "
-            "and the removal of isolated points: the cloud is too sparse for an analysis (a tower's walls need "
-            "points a few centimetres apart); lower voxel_size if it is the subsampling.")
+            f"only {len(prep.points)} of {prep.input_count} points remain after the voxel subsampling "
+            f"({params.voxel_size} m) and the removal of isolated points: the cloud is too sparse for an analysis (a "
+            "tower's walls need points a few centimetres apart); lower voxel_size if it is the subsampling.")
+    return prep, source
+
+
+def analyze_file(path, params: AnalysisParams | None = None, *, max_points: int | None = None,
+                 progress: Progress | None = None, timings: Timings | None = None) -> tuple[Report, Prepared]:
+    """Read ``path`` into the voxel grid as it decodes (:func:`prepare_file`), then
+    :func:`analyze` it. Returns the report and the prepared cloud (for the exports' sample)."""
+    params = params or AnalysisParams()
+    timings = timings if timings is not None else Timings()
+    kw = {} if max_points is None else {"max_points": max_points}
+    prep = prepare_file(path, params.voxel_size, params.roi, **kw)
+    timings.mark("read")
+    return analyze(prep, params, progress=progress, timings=timings), prep
+
+
+def analyze(cloud: Cloud | np.ndarray | Prepared, params: AnalysisParams | None = None, *,
+            progress: Progress | None = None, timings: Timings | None = None) -> Report:
+    """Run the symmetry analysis of one tower cloud and return its :class:`Report`."""
+    params = params or AnalysisParams()
+    timings = timings if timings is not None else Timings()
+    say = progress or (lambda stage, frac: None)
+    n = params.n_sides
+    rng = np.random.default_rng(params.seed)
+    say("preprocess", 0.02)
+    prep, source = _prepared(cloud, params)
+    timings.mark("preprocess")
+    origin = prep.origin
     say("find_tower", 0.06)
     sample = fit_sample(prep.points, rng)
     tower = find_tower(sample, n, rng)
@@ -416,7 +448,7 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
     say("done", 1.0)
     ctx = _Context(n=n, origin=origin, seg=seg, walls=walls, fin=fin, geo=geo, values=values, count=count)
     return Report(
-        **_tower_fields(ctx), point_count=int(len(pts)), cardinal_shift=params.cardinal_shift,
+        **_tower_fields(ctx), point_count=int(prep.input_count), cardinal_shift=params.cardinal_shift,
         tower_id=params.tower_id or default_tower_id(n, geo.bot[0, 0, :2] + origin[:2]),
         segments=[_segment_result(ctx, i) for i in range(s_count)], transitions=_transition_results(ctx),
         warnings=[*_stray_warnings(tower, origin),
@@ -433,7 +465,7 @@ def analyze(cloud: Cloud | np.ndarray, params: AnalysisParams | None = None, *,
                        "z_min_m": z_min + origin[2], "z_max_m": z_max + origin[2],
                        "tower": {"share_of_points": tower.share_points, "share_of_wall_surfaces": tower.share_walls,
                                  "points_kept": int(len(points))}},
-        input=meta.to_dict() if meta is not None else {"source_format": "array", "point_count": int(len(raw))},
+        input=source,
         parameters={k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(params).items()},
         software={"name": "hbim-symmetry", "version": __version__},
     )

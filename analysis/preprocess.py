@@ -1,4 +1,4 @@
-"""Pre-processing (spec section 2): local origin, voxel subsampling, gross outliers, height crop.
+"""Pre-processing (spec section 2): local origin, voxel subsampling, gross outliers, region of interest.
 
 Georeferenced coordinates (582000, 6061000, ...) lose precision in products and squares, so
 a local origin is subtracted first and every later step works in centred coordinates.
@@ -11,20 +11,36 @@ from dataclasses import dataclass
 import numpy as np
 
 from analysis.errors import TooFewPointsError
+from analysis.readers import DEFAULT_MAX_POINTS, CloudMetadata, stream_cloud
+from analysis.voxel import VoxelGrid
 
 
 @dataclass(frozen=True)
 class Prepared:
-    """Centred points (M, 3) float64 (metres, F0 minus ``origin``) and what was removed."""
+    """The cloud after spec section 2: centred points (M, 3) float32 (metres, F0 minus
+    ``origin``), the points read (``input_count``, inside the roi), the cells of the voxel
+    grid and the gross outliers removed among them; what they were made with (voxel size,
+    roi) and the reader's metadata (None for an array)."""
 
     points: np.ndarray
     origin: np.ndarray
     input_count: int
     after_voxel: int
     outliers_removed: int
+    voxel_size: float = 0.0
+    roi: object = None
+    metadata: CloudMetadata | None = None
+
+    def sample_f0(self, cap: int, seed: int) -> np.ndarray:
+        """At most ``cap`` of the points, in F0 (float64), a seeded subsample in their order:
+        what the exports draw (the USD point cloud, the datasheet's figures)."""
+        m = len(self.points)
+        idx = slice(None) if m <= cap else np.sort(np.random.default_rng(seed).choice(m, cap, replace=False))
+        return self.points[idx].astype(np.float64) + self.origin
 
 
 CHUNK = 1 << 16
+READ_CHUNK = 1 << 21  # points per decoded block: 2^21 x 24 B = 48 MB of float64, ~40 LAZ chunks decoded in parallel
 
 
 def _columns(points: np.ndarray):
@@ -133,13 +149,38 @@ def remove_gross_outliers(points: np.ndarray, cell: float = 0.25, min_fraction: 
     return per_point >= limit
 
 
-def prepare(points: np.ndarray, voxel_size: float) -> Prepared:
-    """Centre, voxel-subsample and remove gross outliers. ``points`` (N, 3) F0, finite."""
-    n_in = len(points)
-    box = bounds(points)
-    origin = local_origin(points, box)
-    vox = voxel_centroids(points, voxel_size, shift=origin, box=box)
-    keep = remove_gross_outliers(vox)
+ARRAY_CHUNK = 1 << 20  # an array is merged into the grid in blocks of this many rows (bounded temporaries)
+
+
+def _finish(grid: VoxelGrid, roi, metadata) -> Prepared:
+    """The grid's cells less the gross outliers (spec 2)."""
+    vox = grid.points()
+    n_in = grid.points_in
+    if n_in == 0:
+        raise TooFewPointsError("no point lies inside roi; check its centre, radius and heights against the cloud's "
+                                "own coordinates.")
+    keep = remove_gross_outliers(vox) if len(vox) else np.zeros(0, dtype=bool)
     kept = vox[keep] if not keep.all() else vox
-    return Prepared(points=np.ascontiguousarray(kept), origin=origin, input_count=n_in,
-                    after_voxel=len(vox), outliers_removed=int(len(vox) - len(kept)))
+    return Prepared(points=np.ascontiguousarray(kept), origin=grid.origin, input_count=n_in, after_voxel=len(vox),
+                    outliers_removed=int(len(vox) - len(kept)), voxel_size=grid.size, roi=roi, metadata=metadata)
+
+
+def prepare(points: np.ndarray, voxel_size: float, roi=None, metadata: CloudMetadata | None = None) -> Prepared:
+    """Spec 2 on an array: ``points`` (N, 3) F0, finite; ``roi`` (analysis.params.Roi) keeps
+    the points inside it. The origin is the whole-metre centre of the kept points' box."""
+    inside = points if roi is None else points[roi.mask(points)]
+    grid = VoxelGrid(voxel_size, origin=local_origin(inside) if len(inside) else None, roi=roi)
+    grid.begin(len(inside))
+    for s in range(0, len(points), ARRAY_CHUNK):
+        grid.add_xyz(points[s : s + ARRAY_CHUNK])
+    return _finish(grid, roi, metadata)
+
+
+def prepare_file(path, voxel_size: float, roi=None, *, max_points: int = DEFAULT_MAX_POINTS,
+                 chunk_points: int = READ_CHUNK) -> Prepared:
+    """Spec 2 while reading ``path``: each decoded block is cropped to ``roi`` and merged into
+    the voxel grid at once (:mod:`analysis.voxel`), so the memory is the grid's, not the
+    file's. The origin is the whole-metre centre of the first block's box."""
+    grid = VoxelGrid(voxel_size, roi=roi)
+    meta = stream_cloud(path, grid, chunk_points=chunk_points, max_points=max_points)
+    return _finish(grid, roi, meta)

@@ -14,6 +14,13 @@ COORD_KEYS = {"bottom", "top", "plane", "point", "bounds_m", "z_bottom_m", "z_to
               "step_heights_per_wall_m", "tower_id", "plane_sigma"}  # (the F0 offset d and its sigma move with the cloud)
 
 
+# The centred points are float32 (issue 8: 0.5 um per ulp at 5 m from the origin). Adding 1e6 m
+# re-rounds the float64 input at 1.2e-10 m, which flips about 1e-4 of the centroids by one
+# float32 ulp; measured on this tower the worst quantity moves by 4.2e-6 of itself (a sigma of
+# 2e-5 m by 9e-11 m). With float64 points the bound was 1e-6.
+SHIFT_REL = 1e-5
+
+
 def _flatten(obj, prefix=""):
     if isinstance(obj, dict):
         for k, v in obj.items():
@@ -47,7 +54,7 @@ def test_shift_by_a_million_metres_changes_only_coordinates(small):
         if leaf in COORD_KEYS or key.startswith("parameters.segment_bounds") or key.startswith("input"):
             continue
         if isinstance(va, float) or (isinstance(va, list) and va and isinstance(va[0], float)):
-            assert vb == pytest.approx(va, rel=1e-6, abs=1e-9), key
+            assert vb == pytest.approx(va, rel=SHIFT_REL, abs=1e-9), key
         else:
             assert va == vb, key
     # coordinates move by exactly the shift

@@ -8,11 +8,12 @@ file's own frame F0 (spec section 0) with the non-finite points already dropped 
 from __future__ import annotations
 
 import logging
+from dataclasses import replace
 from pathlib import Path
 
 from analysis.errors import EmptyCloudError, UnsupportedFormatError
 from analysis.readers._ascii import looks_like_xyz, read_xyz
-from analysis.readers._common import DEFAULT_MAX_POINTS, Cloud, CloudMetadata, finish
+from analysis.readers._common import DEFAULT_MAX_POINTS, Cloud, CloudMetadata, Sink, check_not_empty, finish
 from analysis.readers._e57 import read_e57
 from analysis.readers._las import read_las
 from analysis.readers._pcd import looks_like_pcd, read_pcd
@@ -27,7 +28,7 @@ FORMATS = ("las", "e57", "ply", "pcd", "xyz")
 SNIFF_BYTES = 4096
 _READERS = {"las": read_las, "e57": read_e57, "ply": read_ply, "pcd": read_pcd, "xyz": read_xyz}
 
-__all__ = ["Cloud", "CloudMetadata", "read_cloud", "sniff_format", "sniff_head", "FORMATS", "DEFAULT_MAX_POINTS",
+__all__ = ["Cloud", "CloudMetadata", "read_cloud", "stream_cloud", "Sink", "sniff_format", "sniff_head", "FORMATS", "DEFAULT_MAX_POINTS",
            "SNIFF_BYTES"]
 
 
@@ -63,6 +64,22 @@ def sniff_head(head: bytes, name: str, *, whole: bool) -> str:
         f"{name} is not a point cloud format this product reads "
         "(LAS/LAZ/COPC, E57, PLY, PCD, or XYZ/TXT/CSV/PTS text with x y z columns)."
     )
+
+
+def stream_cloud(path: str | Path, sink: Sink, *, chunk_points: int = 1_000_000,
+                 max_points: int = DEFAULT_MAX_POINTS) -> CloudMetadata:
+    """Read a point cloud file and hand its points to ``sink`` block by block instead of
+    returning them: the memory is one block's (E57: one scan's; a compressed PCD: the
+    file's). The same checks and errors as :func:`read_cloud`. The sink (a
+    :class:`analysis.voxel.VoxelGrid`) counts the non-finite points; the metadata returned
+    says how many were dropped."""
+    path = Path(path)
+    fmt = sniff_format(path)
+    _, meta = _READERS[fmt](path, chunk_points=chunk_points, max_points=max_points, sink=sink)
+    meta = replace(meta, dropped_nonfinite=meta.dropped_nonfinite + sink.nonfinite)
+    check_not_empty(sink.finite, meta, path)
+    logger.info("streamed %s: %d finite points (%s)", path.name, sink.finite, fmt)
+    return meta
 
 
 def read_cloud(path: str | Path, *, chunk_points: int = 1_000_000, max_points: int = DEFAULT_MAX_POINTS) -> Cloud:

@@ -174,9 +174,10 @@ def skip_lines(fh, n: int, *, name: str, max_cols: int = MAX_COLUMNS) -> None:
 
 def parse_numeric_lines(fh, count: int | None, cols, *, name: str, delimiter=None, max_cols: int = MAX_COLUMNS,
                         max_points: int = DEFAULT_MAX_POINTS, first_line: int = 1,
-                        block_bytes: int = BLOCK_BYTES) -> np.ndarray:
+                        block_bytes: int = BLOCK_BYTES, sink=None) -> np.ndarray | int:
     """Parse ``count`` (or all remaining) text rows of ``fh`` (binary file object), keeping
-    columns ``cols`` as float64 (M, 3).
+    columns ``cols`` as float64 (M, 3), or handing each block's rows to ``sink`` (then the
+    result is the number of rows).
 
     ``max_cols`` sets the line-length cap (a row of ``max_cols`` numbers); ``first_line`` is
     the file's line number at the current position, for messages. Raises CorruptFileError
@@ -197,7 +198,10 @@ def parse_numeric_lines(fh, count: int | None, cols, *, name: str, delimiter=Non
                 f"{name}: in the rows from line {line_no}, a row is not numeric or has fewer than {max(cols) + 1} "
                 f"columns ({exc})."
             ) from exc
-        parts.append(part)
+        if sink is not None:
+            sink.add_xyz(part)
+        else:
+            parts.append(part)
         read += len(part)
         if read > max_points:
             raise TooManyPointsError(f"{name} holds more than {max_points:,} points, the limit of one analysis; "
@@ -206,6 +210,8 @@ def parse_numeric_lines(fh, count: int | None, cols, *, name: str, delimiter=Non
             break
     if count is not None and read < count:
         raise CorruptFileError(f"{name} is truncated: {read} of the {count} announced points are present.")
+    if sink is not None:
+        return read
     if not parts:
         return np.empty((0, 3))
     return np.concatenate(parts) if len(parts) > 1 else parts[0]
@@ -233,17 +239,20 @@ def _skip_header(fh, name: str) -> tuple[int, int | None, bytes]:
     raise CorruptFileError(f"{name}: no numeric x y z rows in the first {MAX_HEADER_LINES} lines.")
 
 
-def read_xyz(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POINTS) -> tuple[np.ndarray, CloudMetadata]:
-    """Read a text cloud. ``chunk_points`` is unused (text is parsed in byte blocks)."""
+def read_xyz(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POINTS,
+             sink=None) -> tuple[np.ndarray | None, CloudMetadata]:
+    """Read a text cloud (float64 (N, 3), or each block's rows handed to ``sink``).
+    ``chunk_points`` is unused (text is parsed in byte blocks)."""
     name = path.name
     with open(path, "rb") as fh:
         header_lines, count, first = _skip_header(fh, name)
         pts = parse_numeric_lines(fh, None, (0, 1, 2), name=name, delimiter=_delimiter(first),
-                                  max_points=max_points, first_line=header_lines + 1)
+                                  max_points=max_points, first_line=header_lines + 1, sink=sink)
     fmt = {".pts": "pts", ".csv": "csv", ".txt": "txt"}.get(path.suffix.lower(), "xyz")
-    if len(pts) == 0:
+    n = pts if sink is not None else len(pts)
+    if n == 0:
         raise EmptyCloudError(f"{name} holds no numeric x y z rows.")
     extra = {"header_lines": header_lines}
-    if count is not None and count != len(pts):
+    if count is not None and count != n:
         extra["declared_count"] = count
-    return pts, CloudMetadata(source_format=fmt, point_count=len(pts), extra=extra)
+    return (None if sink is not None else pts), CloudMetadata(source_format=fmt, point_count=n, extra=extra)

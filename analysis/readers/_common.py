@@ -54,6 +54,23 @@ class Cloud:
         return len(self.points)
 
 
+class Sink:
+    """What a streaming read hands its points to (:func:`analysis.readers.stream_cloud`);
+    :class:`analysis.voxel.VoxelGrid` is one. Blocks are the reader's: a sink uses them at
+    once and keeps no reference. Non-finite points arrive as they are (the sink counts them)."""
+
+    def begin(self, count: int | None) -> None:
+        """The number of points the file announces, before the first block (when known)."""
+
+    def add_xyz(self, block: np.ndarray) -> None:
+        """(C, 3) float64 coordinates in F0."""
+        raise NotImplementedError
+
+    def add_scaled(self, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, scale, offset) -> None:
+        """Integer coordinates (LAS records): x = xs * scale[0] + offset[0], ..."""
+        self.add_xyz(np.column_stack([xs * scale[0] + offset[0], ys * scale[1] + offset[1], zs * scale[2] + offset[2]]))
+
+
 def human_bytes(n: int) -> str:
     """``n`` bytes for a message: "54 MB", "4 KiB", "880 bytes"."""
     if n >= 1_000_000:
@@ -108,10 +125,15 @@ def finish(points: np.ndarray, meta: CloudMetadata, path: Path) -> Cloud:
     if n_bad:
         points = points[finite]
     meta = replace(meta, dropped_nonfinite=meta.dropped_nonfinite + n_bad)
-    if len(points) == 0:
+    check_not_empty(len(points), meta, path)
+    return Cloud(points=points, metadata=meta)
+
+
+def check_not_empty(finite: int, meta: CloudMetadata, path: Path) -> None:
+    """EmptyCloudError when none of the file's points is finite."""
+    if finite == 0:
         if meta.point_count == 0:
             raise EmptyCloudError(f"{path.name} is a valid {meta.source_format.upper()} file but holds no points.")
         raise EmptyCloudError(
             f"{path.name} holds {meta.point_count} points but none has finite coordinates (all NaN or infinite)."
         )
-    return Cloud(points=points, metadata=meta)

@@ -15,7 +15,7 @@ from xml.etree import ElementTree
 
 import numpy as np
 
-from analysis.errors import CorruptFileError, EmptyCloudError
+from analysis.errors import CorruptFileError, EmptyCloudError, HBIMError
 from analysis.readers._common import DEFAULT_MAX_POINTS, CloudMetadata, check_count, human_bytes, short
 
 # E57 pages: 1020 bytes of data and a 4-byte checksum (ASTM E2807, section 8.2).
@@ -135,7 +135,10 @@ def check_scans(path: Path, max_points: int) -> None:
         check_count(name, "sum of the scans' recordCounts", total, max_points)
 
 
-def read_e57(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POINTS) -> tuple[np.ndarray, CloudMetadata]:
+def read_e57(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POINTS,
+             sink=None) -> tuple[np.ndarray | None, CloudMetadata]:
+    """Every scan's points (transformed to the file's frame), float64 (N, 3), or each scan
+    handed to ``sink`` as it is read (libE57 reads a scan at once)."""
     import pye57  # optional heavy dependency (libE57Format), loaded with the first E57 file
 
     check_scans(path, max_points)
@@ -144,7 +147,7 @@ def read_e57(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POI
     except Exception as exc:
         raise CorruptFileError(f"{path.name}: the E57 file cannot be opened ({short(exc)}); it is damaged or not E57.") from exc
     parts = []
-    total = 0
+    total = kept = 0
     try:
         n_scans = e57.scan_count
         if n_scans == 0:
@@ -155,8 +158,12 @@ def read_e57(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POI
             data = e57.read_scan(index, ignore_missing_fields=True, transform=True)
             xyz = np.column_stack([data["cartesianX"], data["cartesianY"], data["cartesianZ"]]).astype(np.float64)
             total += int(e57.get_header(index).point_count)
-            parts.append(xyz)
-    except EmptyCloudError:
+            kept += len(xyz)
+            if sink is not None:
+                sink.add_xyz(xyz)
+            else:
+                parts.append(xyz)
+    except HBIMError:
         raise
     except Exception as exc:
         raise CorruptFileError(f"{path.name}: reading the E57 scans failed ({short(exc)}); the file is damaged.") from exc
@@ -165,8 +172,8 @@ def read_e57(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POI
             e57.close()
         except Exception:  # closing a half-read file may fail again; the first error matters
             pass
-    points = np.concatenate(parts) if len(parts) > 1 else parts[0]
-    invalid = total - len(points)
+    points = None if sink is not None else (np.concatenate(parts) if len(parts) > 1 else parts[0])
+    invalid = total - kept
     meta = CloudMetadata(
         source_format="e57",
         point_count=total,

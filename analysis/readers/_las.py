@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.errors import CorruptFileError, EmptyCloudError
+from analysis.errors import CorruptFileError, EmptyCloudError, HBIMError
 from analysis.readers._common import DEFAULT_MAX_POINTS, CloudMetadata, check_count, human_bytes, reraise_fatal, short
 
 # GeoTIFF keys (GeoKeyDirectoryTag) used to name the CRS and its linear unit.
@@ -242,8 +242,10 @@ def _crs_from_vlrs(vlrs) -> tuple[str | None, str | None, str | None]:
     return crs, wkt, unit
 
 
-def read_las(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POINTS) -> tuple[np.ndarray, CloudMetadata]:
-    """Decode a LAS/LAZ file chunk by chunk into a float64 (N, 3) array.
+def read_las(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POINTS,
+             sink=None) -> tuple[np.ndarray | None, CloudMetadata]:
+    """Decode a LAS/LAZ file chunk by chunk into a float64 (N, 3) array, or hand each chunk
+    to ``sink`` (:class:`analysis.readers.Sink`) and return None.
 
     The header is checked against the file first (``check_header``). An uncompressed file's
     count is then exact, so the output is allocated once; a compressed file's output grows
@@ -272,7 +274,7 @@ def read_las(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POI
         compressed = header.are_points_compressed
         if compressed:
             check_laz(path, header, size)
-        out = _decode(reader, path.name, count, chunk_points, size if compressed else count)
+        out = _decode(reader, path.name, count, chunk_points, size if compressed else count, sink)
         version = f"{header.version.major}.{header.version.minor}"
         meta = CloudMetadata(
             source_format="laz" if compressed else "las",
@@ -285,26 +287,35 @@ def read_las(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POI
     return out, meta
 
 
-def _decode(reader, name: str, count: int, chunk_points: int, first_alloc: int) -> np.ndarray:
+def _decode(reader, name: str, count: int, chunk_points: int, first_alloc: int, sink=None) -> np.ndarray | None:
     """Scaled coordinates of ``count`` points straight into the output rows (no stacking
-    copy); the output starts at ``first_alloc`` rows and doubles as real points arrive."""
-    out = np.empty((min(count, max(first_alloc, 1)), 3), dtype=np.float64)
+    copy); the output starts at ``first_alloc`` rows and doubles as real points arrive. With
+    ``sink``, each chunk goes to it through one reused buffer instead."""
+    out = None if sink is not None else np.empty((min(count, max(first_alloc, 1)), 3), dtype=np.float64)
     filled = 0
+    if sink is not None:
+        sink.begin(count)
+        scale, offset = np.asarray(reader.header.scales, dtype=float), np.asarray(reader.header.offsets, dtype=float)
     try:
         for chunk in reader.chunk_iterator(chunk_points):
             n = min(len(chunk), count - filled)
-            if filled + n > len(out):
-                grown = np.empty((min(count, max(2 * len(out), filled + n)), 3), dtype=np.float64)
-                grown[:filled] = out[:filled]
-                out = grown
-            out[filled : filled + n, 0] = chunk.x[:n]
-            out[filled : filled + n, 1] = chunk.y[:n]
-            out[filled : filled + n, 2] = chunk.z[:n]
+            if sink is not None:  # the integer records as they are: the sink scales them in its own loop
+                sink.add_scaled(chunk.X[:n], chunk.Y[:n], chunk.Z[:n], scale, offset)
+            else:
+                if filled + n > len(out):
+                    grown = np.empty((min(count, max(2 * len(out), filled + n)), 3), dtype=np.float64)
+                    grown[:filled] = out[:filled]
+                    out = grown
+                out[filled : filled + n, 0] = chunk.x[:n]
+                out[filled : filled + n, 1] = chunk.y[:n]
+                out[filled : filled + n, 2] = chunk.z[:n]
             filled += n
             if filled >= count:
                 break
     except BaseException as exc:  # laspy and lazrs raise many types, lazrs panics too
         reraise_fatal(exc)
+        if isinstance(exc, HBIMError):  # the sink's own refusal (a cloud beyond the voxel grid's reach)
+            raise
         raise CorruptFileError(
             f"{name}: decoding stopped after {filled} of {count} points ({exc}); the file is damaged or truncated."
         ) from exc

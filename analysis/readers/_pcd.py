@@ -85,7 +85,10 @@ def _layout(name: str, hdr: dict):
     return fields, dtypes, counts, n, width, height
 
 
-def read_pcd(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POINTS) -> tuple[np.ndarray, CloudMetadata]:
+def read_pcd(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POINTS,
+             sink=None) -> tuple[np.ndarray | None, CloudMetadata]:
+    """x, y, z as float64 (N, 3), or handed to ``sink`` in blocks (ascii, binary) or at once
+    (binary_compressed: the LZF block decodes as a whole)."""
     name = path.name
     hdr, start = _header(path)
     fields, dtypes, counts, n, width, height = _layout(name, hdr)
@@ -97,6 +100,8 @@ def read_pcd(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POI
         col_of[f] = col
         col += c
     meta = CloudMetadata(source_format="pcd", point_count=n, extra={"pcd_data": data, "width": width, "height": height})
+    if sink is not None:
+        sink.begin(n)
     size = path.stat().st_size
     rec = np.dtype([(f"{f}_{i}" if c > 1 else f, (dt, (c,)) if c > 1 else dt) for i, (f, dt, c) in enumerate(zip(fields, dtypes, counts))])
     if data == "ascii":
@@ -104,19 +109,29 @@ def read_pcd(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POI
         check_count(name, "POINTS", n, max_points, room=size - start + 1, per_point=2 * col)
         with open(path, "rb") as fh:
             fh.seek(start)
-            pts = parse_numeric_lines(fh, n, [col_of[a] for a in "xyz"], name=name, max_cols=col, max_points=max_points)
+            pts = parse_numeric_lines(fh, n, [col_of[a] for a in "xyz"], name=name, max_cols=col, max_points=max_points,
+                                      sink=sink)
         return pts, meta
     if data == "binary":
         check_count(name, "POINTS", n, max_points, room=size - start, per_point=rec.itemsize)
         arr = np.memmap(path, dtype=rec, mode="r", offset=start, shape=(n,))
-        out = np.empty((n, 3), dtype=np.float64)
+        step = n if sink is None else max(1, chunk_points)
+        out = np.empty((min(n, step), 3), dtype=np.float64)
         with np.errstate(invalid="ignore"):  # NaN placeholders are dropped and counted later
-            for k, axis in enumerate("xyz"):
-                out[:, k] = arr[axis]
+            for s0 in range(0, n, step):
+                block = arr[s0 : s0 + step]
+                for k, axis in enumerate("xyz"):
+                    out[: len(block), k] = block[axis]
+                if sink is not None:
+                    sink.add_xyz(out[: len(block)])
         del arr
-        return out, meta
+        return (out if sink is None else None), meta
     if data == "binary_compressed":
-        return _read_compressed(path, start, n, fields, dtypes, counts, max_points), meta
+        pts = _read_compressed(path, start, n, fields, dtypes, counts, max_points)
+        if sink is None:
+            return pts, meta
+        sink.add_xyz(pts)
+        return None, meta
     raise UnsupportedFormatError(f"{name}: PCD DATA type {data!r} is not ascii, binary or binary_compressed.")
 
 

@@ -79,7 +79,9 @@ def _parse_header(fh, name: str):
     return fmt, elements, fh.tell()
 
 
-def read_ply(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POINTS) -> tuple[np.ndarray, CloudMetadata]:
+def read_ply(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POINTS,
+             sink=None) -> tuple[np.ndarray | None, CloudMetadata]:
+    """The vertices' x, y, z as float64 (N, 3), or each block of them handed to ``sink``."""
     name = path.name
     size = path.stat().st_size
     with open(path, "rb") as fh:
@@ -98,12 +100,14 @@ def read_ply(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POI
         if len({p[0] for p in elem["props"]}) != len(elem["props"]):
             raise CorruptFileError(f"{name}: the PLY element {elem['name'][:40]!r} names a property twice.")
     meta = CloudMetadata(source_format="ply", point_count=count, extra={"ply_format": fmt})
+    if sink is not None:
+        sink.begin(count)
     if fmt == "ascii":
-        return _read_ascii(path, elements, vertex, data_start, size, max_points), meta
-    return _read_binary(path, fmt, elements, vertex, data_start, size, chunk_points, max_points), meta
+        return _read_ascii(path, elements, vertex, data_start, size, max_points, sink), meta
+    return _read_binary(path, fmt, elements, vertex, data_start, size, chunk_points, max_points, sink), meta
 
 
-def _read_ascii(path: Path, elements, vertex, data_start: int, size: int, max_points: int) -> np.ndarray:
+def _read_ascii(path: Path, elements, vertex, data_start: int, size: int, max_points: int, sink=None) -> np.ndarray | None:
     name = path.name
     prop_names = [p[0] for p in vertex["props"]]
     index = elements.index(vertex)
@@ -118,11 +122,12 @@ def _read_ascii(path: Path, elements, vertex, data_start: int, size: int, max_po
     with open(path, "rb") as fh:
         fh.seek(data_start)
         skip_lines(fh, skip, name=name, max_cols=MAX_PROPERTIES)
-        return parse_numeric_lines(fh, count, cols, name=name, max_cols=len(prop_names), max_points=max_points)
+        return parse_numeric_lines(fh, count, cols, name=name, max_cols=len(prop_names), max_points=max_points,
+                                   sink=sink)
 
 
 def _read_binary(path: Path, fmt: str, elements, vertex, data_start: int, size: int, chunk_points: int,
-                 max_points: int) -> np.ndarray:
+                 max_points: int, sink=None) -> np.ndarray | None:
     name = path.name
     order = "<" if fmt == "binary_little_endian" else ">"
     offset = data_start
@@ -142,10 +147,13 @@ def _read_binary(path: Path, fmt: str, elements, vertex, data_start: int, size: 
     count = vertex["count"]
     check_count(name, "element vertex count", count, max_points, room=size - offset, per_point=dtype.itemsize)
     rec = np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=(count,))
-    out = np.empty((count, 3), dtype=np.float64)
+    out = np.empty((count if sink is None else min(count, chunk_points), 3), dtype=np.float64)
     for start in range(0, count, chunk_points):
         block = rec[start : start + chunk_points]
+        dest = out[start : start + len(block)] if sink is None else out[: len(block)]
         for k, axis in enumerate("xyz"):
-            out[start : start + len(block), k] = block[axis]
+            dest[:, k] = block[axis]
+        if sink is not None:
+            sink.add_xyz(dest)
     del rec
-    return out
+    return out if sink is None else None

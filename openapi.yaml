@@ -2,7 +2,8 @@ openapi: 3.1.0
 info:
   title: HBIM Symmetry
   description: 'Symmetry analysis of polygonal towers from point clouds: upload a cloud, follow the job,
-    download report.json, model.ifc, scene.usda and scene.usdz.'
+    download report.json, model.ifc, scene.usda, scene.usdz and the datasheet; compare two analyses; follow
+    a tower''s history.'
   version: 0.1.0
 paths:
   /v1/jobs:
@@ -308,7 +309,9 @@ paths:
       tags:
       - jobs
       summary: Delete Job
-      description: Cancel the job (stopping its worker) and delete it with its files.
+      description: 'Cancel the job (stopping its worker) and delete it with its files. 409 while a
+
+        comparison refers to it: delete the comparison first.'
       operationId: deleteJob
       security:
       - HTTPBearer: []
@@ -374,6 +377,15 @@ paths:
               schema:
                 type: integer
           description: Too Many Requests
+        '409':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Conflict
   /v1/jobs/{job_id}/events:
     get:
       tags:
@@ -701,6 +713,744 @@ paths:
               schema:
                 type: integer
           description: Too Many Requests
+  /v1/comparisons:
+    post:
+      tags:
+      - comparisons
+      summary: Submit
+      description: 'Queue the comparison of two of the caller''s succeeded analyses with the same N and
+
+        number of segments (B - A, with sigmas and 2-sigma flags; cloud-to-cloud distances).
+
+        404: no such job; 409: not succeeded; 422: a bad pair (the reason says why); 429: the
+
+        key''s active jobs are at the limit.'
+      operationId: submitComparison
+      security:
+      - HTTPBearer: []
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/ComparisonIn'
+      responses:
+        '202':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ComparisonOut'
+        '400':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Bad Request
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Unauthorized
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Not Found
+        '422':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Unprocessable Entity
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Too Many Requests
+        '409':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Conflict
+    get:
+      tags:
+      - comparisons
+      summary: List Comparisons
+      description: The caller's comparisons, newest first.
+      operationId: listComparisons
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: limit
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 200
+          minimum: 1
+          default: 50
+          title: Limit
+      - name: offset
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 1000000000
+          minimum: 0
+          default: 0
+          title: Offset
+      - name: status
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - enum:
+            - queued
+            - running
+            - succeeded
+            - failed
+            - cancelled
+            type: string
+          - type: 'null'
+          title: Status
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ComparisonList'
+        '400':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Bad Request
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Unauthorized
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Not Found
+        '422':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Unprocessable Entity
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Too Many Requests
+  /v1/comparisons/{comparison_id}:
+    get:
+      tags:
+      - comparisons
+      summary: Get Comparison
+      description: The comparison's status, progress, timestamps, error and files.
+      operationId: getComparison
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: comparison_id
+        in: path
+        required: true
+        schema:
+          type: string
+          description: 'the comparison''s id: 32 hexadecimal digits'
+          title: Comparison Id
+        description: 'the comparison''s id: 32 hexadecimal digits'
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ComparisonOut'
+        '400':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Bad Request
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Unauthorized
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Not Found
+        '422':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Unprocessable Entity
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Too Many Requests
+    delete:
+      tags:
+      - comparisons
+      summary: Delete Comparison
+      description: 'Cancel the comparison (stopping its worker) and delete it with its files; its two
+
+        analyses can be deleted then.'
+      operationId: deleteComparison
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: comparison_id
+        in: path
+        required: true
+        schema:
+          type: string
+          description: 'the comparison''s id: 32 hexadecimal digits'
+          title: Comparison Id
+        description: 'the comparison''s id: 32 hexadecimal digits'
+      responses:
+        '204':
+          description: Successful Response
+        '400':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Bad Request
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Unauthorized
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Not Found
+        '422':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Unprocessable Entity
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Too Many Requests
+  /v1/comparisons/{comparison_id}/events:
+    get:
+      tags:
+      - comparisons
+      summary: Events
+      description: 'The comparison''s status as server-sent events (event: status), until it ends.'
+      operationId: getComparisonEvents
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: comparison_id
+        in: path
+        required: true
+        schema:
+          type: string
+          description: 'the comparison''s id: 32 hexadecimal digits'
+          title: Comparison Id
+        description: 'the comparison''s id: 32 hexadecimal digits'
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema: {}
+            text/event-stream: {}
+        '400':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Bad Request
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Unauthorized
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Not Found
+        '422':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Unprocessable Entity
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Too Many Requests
+  /v1/comparisons/{comparison_id}/artifacts:
+    get:
+      tags:
+      - comparisons
+      - artifacts
+      summary: Comparison Artifacts
+      description: 'The comparison''s files (none until it succeeded): comparison.json, comparison.csv,
+
+        comparison.html, its figures as SVG, c2c.csv.'
+      operationId: listComparisonArtifacts
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: comparison_id
+        in: path
+        required: true
+        schema:
+          type: string
+          description: 'the comparison''s id: 32 hexadecimal digits'
+          title: Comparison Id
+        description: 'the comparison''s id: 32 hexadecimal digits'
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ArtifactList'
+        '400':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Bad Request
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Unauthorized
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Not Found
+        '422':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Unprocessable Entity
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Too Many Requests
+  /v1/comparisons/{comparison_id}/artifacts/{name}:
+    get:
+      tags:
+      - comparisons
+      - artifacts
+      summary: Comparison Artifact
+      description: One file of the comparison, as getArtifact serves a job's.
+      operationId: getComparisonArtifact
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: name
+        in: path
+        required: true
+        schema:
+          type: string
+          description: an artifact's name, as listArtifacts gives it (report.json, model.ifc, ...)
+          title: Name
+        description: an artifact's name, as listArtifacts gives it (report.json, model.ifc, ...)
+      - name: comparison_id
+        in: path
+        required: true
+        schema:
+          type: string
+          description: 'the comparison''s id: 32 hexadecimal digits'
+          title: Comparison Id
+        description: 'the comparison''s id: 32 hexadecimal digits'
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema: {}
+            application/octet-stream: {}
+        '400':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Bad Request
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Unauthorized
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Not Found
+        '422':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Unprocessable Entity
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Too Many Requests
+        '416':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Requested Range Not Satisfiable
+        '206':
+          description: Partial Content
+        '304':
+          description: Not Modified
+  /v1/towers/{tower_id}/history:
+    get:
+      tags:
+      - towers
+      summary: History
+      description: 'Every succeeded analysis of the tower by date, each tracked quantity''s values with
+
+        sigmas and changes from the epoch before (flagged beyond 2 sigma).'
+      operationId: getTowerHistory
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: tower_id
+        in: path
+        required: true
+        schema:
+          type: string
+          minLength: 1
+          maxLength: 64
+          description: the tower's id (report.tower_id), URL-encoded
+          title: Tower Id
+        description: the tower's id (report.tower_id), URL-encoded
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HistoryOut'
+        '400':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Bad Request
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Unauthorized
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Not Found
+        '422':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Unprocessable Entity
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Too Many Requests
+  /v1/towers/{tower_id}/history.html:
+    get:
+      tags:
+      - towers
+      summary: History Page
+      description: The same as a self-contained page with the trend plots (history.html).
+      operationId: getTowerHistoryPage
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: tower_id
+        in: path
+        required: true
+        schema:
+          type: string
+          minLength: 1
+          maxLength: 64
+          description: the tower's id (report.tower_id), URL-encoded
+          title: Tower Id
+        description: the tower's id (report.tower_id), URL-encoded
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            text/html:
+              schema:
+                type: string
+        '400':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            text/html:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Bad Request
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            text/html:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Unauthorized
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            text/html:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Not Found
+        '422':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            text/html:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          description: Unprocessable Entity
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            text/html:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Too Many Requests
   /v1/health:
     get:
       tags:
@@ -808,6 +1558,139 @@ components:
       - media_type
       - url
       title: ArtifactOut
+    ComparisonIn:
+      properties:
+        a:
+          type: string
+          pattern: ^[0-9a-f]{32}$
+          title: A
+          description: a finished analysis job's id
+          examples:
+          - 6f0c2d9a4b1e4c7f8a3d5e6f7a8b9c0d
+        b:
+          type: string
+          pattern: ^[0-9a-f]{32}$
+          title: B
+          description: a finished analysis job's id
+          examples:
+          - 6f0c2d9a4b1e4c7f8a3d5e6f7a8b9c0d
+        threshold_m:
+          type: number
+          maximum: 1.0
+          exclusiveMinimum: 0.0
+          title: Threshold M
+          description: cloud-to-cloud distances are truncated here (m)
+          default: 0.05
+      additionalProperties: false
+      type: object
+      required:
+      - a
+      - b
+      title: ComparisonIn
+      description: 'Two finished analyses of the caller''s to compare (spec 15): differences B - A.'
+    ComparisonList:
+      properties:
+        items:
+          items:
+            $ref: '#/components/schemas/ComparisonOut'
+          type: array
+          title: Items
+        total:
+          type: integer
+          title: Total
+        limit:
+          type: integer
+          title: Limit
+        offset:
+          type: integer
+          title: Offset
+      type: object
+      required:
+      - items
+      - total
+      - limit
+      - offset
+      title: ComparisonList
+    ComparisonOut:
+      properties:
+        id:
+          type: string
+          title: Id
+          description: 32 hexadecimal digits
+        status:
+          type: string
+          enum:
+          - queued
+          - running
+          - succeeded
+          - failed
+          - cancelled
+          title: Status
+        progress:
+          type: number
+          title: Progress
+        stage:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Stage
+        created_at:
+          type: string
+          format: date-time
+          title: Created At
+          examples:
+          - '2026-12-12T03:48:54.046Z'
+        started_at:
+          anyOf:
+          - type: string
+            format: date-time
+            examples:
+            - '2026-12-12T03:48:54.046Z'
+          - type: 'null'
+          title: Started At
+        finished_at:
+          anyOf:
+          - type: string
+            format: date-time
+            examples:
+            - '2026-12-12T03:48:54.046Z'
+          - type: 'null'
+          title: Finished At
+        attempts:
+          type: integer
+          title: Attempts
+        a:
+          type: string
+          title: A
+          description: the analysis A (the reference)
+        b:
+          type: string
+          title: B
+          description: the analysis B (B - A is reported)
+        threshold_m:
+          type: number
+          title: Threshold M
+        error:
+          anyOf:
+          - $ref: '#/components/schemas/JobError'
+          - type: 'null'
+        artifacts:
+          items:
+            type: string
+          type: array
+          title: Artifacts
+      type: object
+      required:
+      - id
+      - status
+      - progress
+      - created_at
+      - attempts
+      - a
+      - b
+      - threshold_m
+      - artifacts
+      title: ComparisonOut
     HealthOut:
       properties:
         status:
@@ -822,6 +1705,151 @@ components:
       - status
       - version
       title: HealthOut
+    HistoryEpochOut:
+      properties:
+        job:
+          type: string
+          title: Job
+        date:
+          type: string
+          format: date-time
+          title: Date
+          description: when the analysis was submitted (UTC)
+          examples:
+          - '2026-12-12T03:48:54.046Z'
+        filename:
+          type: string
+          title: Filename
+        comparable:
+          type: boolean
+          title: Comparable
+          description: the same N and number of segments as the first epoch
+        reason:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Reason
+      type: object
+      required:
+      - job
+      - date
+      - filename
+      - comparable
+      title: HistoryEpochOut
+    HistoryOut:
+      properties:
+        tower_id:
+          type: string
+          title: Tower Id
+        significance_sigmas:
+          type: number
+          title: Significance Sigmas
+        epochs:
+          items:
+            $ref: '#/components/schemas/HistoryEpochOut'
+          type: array
+          title: Epochs
+        series:
+          items:
+            $ref: '#/components/schemas/HistorySeriesOut'
+          type: array
+          title: Series
+        flagged:
+          items:
+            type: string
+          type: array
+          title: Flagged
+          description: '''<job> <level> <segment> [<wall label>] <quantity>'' of each change beyond 2
+            sigma'
+      type: object
+      required:
+      - tower_id
+      - significance_sigmas
+      - epochs
+      - series
+      - flagged
+      title: HistoryOut
+    HistoryPointOut:
+      properties:
+        job:
+          type: string
+          title: Job
+        value:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Value
+        sigma:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Sigma
+        change:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Change
+          description: change from the previous comparable epoch
+        change_sigma:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Change Sigma
+        significant:
+          anyOf:
+          - type: boolean
+          - type: 'null'
+          title: Significant
+          description: '|change| > 2 sigma'
+      type: object
+      required:
+      - job
+      - value
+      - sigma
+      title: HistoryPointOut
+    HistorySeriesOut:
+      properties:
+        level:
+          type: string
+          enum:
+          - axis
+          - wall
+          - transition
+          title: Level
+        quantity:
+          type: string
+          title: Quantity
+          description: the report key (a transition's components as t_mm[0..2])
+        unit:
+          type: string
+          title: Unit
+        segment:
+          type: integer
+          title: Segment
+          description: 1-based segment (a transition's lower one)
+        wall:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Wall
+        label:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Label
+        points:
+          items:
+            $ref: '#/components/schemas/HistoryPointOut'
+          type: array
+          title: Points
+      type: object
+      required:
+      - level
+      - quantity
+      - unit
+      - segment
+      - points
+      title: HistorySeriesOut
     JobError:
       properties:
         code:
@@ -1265,5 +2293,9 @@ tags:
   description: submit a cloud with its parameters, follow the job
 - name: artifacts
   description: 'a finished job''s files: report, IFC, IDS, USD, viewer page'
+- name: comparisons
+  description: compare two finished analyses (TLS vs ALS, two epochs), as a job
+- name: towers
+  description: 'a tower''s analyses by date: the trend of its lean, offsets and edges'
 - name: service
   description: health, readiness and metrics

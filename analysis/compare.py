@@ -1,12 +1,23 @@
 """Comparison of two analyses of one object: TLS vs ALS, or two epochs (spec section 15).
 
 Parameter differences B - A (angles wrapped to (-180, 180]) for every quantity of sections
-3, 5, 12, 13 and 14, with per segment the mean and standard deviation of the absolute
-differences; and, given both clouds, their cloud-to-cloud distances after each is brought
-into its own cardinal frame by one rigid (6-parameter Helmert, no scale) transform.
+3, 5, 12, 13 and 14, each with its standard uncertainty from the two analyses' sigmas (spec
+19; the scans are independent, so sigma = sqrt(sigma_A^2 + sigma_B^2)) and a ``significant``
+flag where |B - A| > ``SIGNIFICANCE`` sigma; with per segment the mean and standard deviation
+of the absolute differences; and, given both clouds, their cloud-to-cloud distances after
+each is brought into its own cardinal frame by one rigid (6-parameter Helmert, no scale)
+transform.
+
+:func:`compare` returns the typed :class:`Comparison` (one :class:`Difference` per quantity,
+segment, wall and transition component); :func:`compare_reports` its JSON form.
 """
 
 from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -19,6 +30,54 @@ from analysis.results import Report
 AXIS_QUANTITIES = tuple(q.key for q in scalar_estimates("axis"))
 WALL_QUANTITIES = tuple(q.key for q in scalar_estimates("wall"))
 WRAPS = {lv: {k for k, q in by_key(lv).items() if q.wraps} for lv in ("tower", "axis", "wall")}
+# a difference is a change when it exceeds this many of its sigmas (issue 11: 2 sigma, about a
+# 5 % false alarm rate per quantity when the sigmas are honest)
+SIGNIFICANCE = 2.0
+# quantities that describe the fit and the data rather than the tower: the scatter about a
+# plane or an axis is the sensor's noise and the surface's roughness, the angle between the two
+# axis methods a check of the method. Their differences are reported with their sigmas and
+# never flagged: a TLS and an ALS scan differ in noise by design, and a change of scatter
+# between epochs says the survey changed, not the tower.
+DIAGNOSTICS = frozenset({"rms_m", "rms_pcse_m", "sections_rms_m", "sections_angle_deg"})
+CSV_COLUMNS = ("level", "segment", "wall", "label", "quantity", "unit", "a", "b", "b_minus_a", "sigma", "significant")
+
+
+@dataclass(frozen=True)
+class Difference:
+    """B - A of one quantity: ``level`` tower, axis, wall or transition; ``key`` the report key
+    (a transition's components as ``t_mm[0]``..``t_mm[2]``); ``segment`` 1-based (the lower
+    one of a transition), ``wall`` eta; values in the report's ``unit``; ``sigma`` of the
+    difference, None when either analysis has none."""
+
+    level: str
+    key: str
+    unit: str
+    segment: int | None
+    wall: int | None
+    label: str | None
+    a: float | None
+    b: float | None
+    diff: float | None
+    sigma: float | None
+
+    @property
+    def significant(self) -> bool | None:
+        """|B - A| > SIGNIFICANCE sigma; None when the difference or its sigma is unknown, and
+        for the fit diagnostics (DIAGNOSTICS), which are not tested."""
+        if self.diff is None or not self.sigma or self.key in DIAGNOSTICS:
+            return None
+        return abs(self.diff) > SIGNIFICANCE * self.sigma
+
+    @property
+    def z(self) -> float | None:
+        """The difference in sigmas."""
+        return None if self.diff is None or not self.sigma else self.diff / self.sigma
+
+
+def _sigma(sa, sb) -> float | None:
+    if sa is None or sb is None:
+        return None
+    return math.hypot(sa, sb)
 
 
 def _diff(level: str, key: str, a, b):
@@ -35,29 +94,135 @@ def _stats(values: list) -> dict:
     return {"mean_abs": float(v.mean()), "std_abs": float(v.std()), "n": int(v.size)}
 
 
-def compare_reports(a: Report, b: Report) -> dict:
-    """Differences B - A of two typed reports with the same N and the same number of segments,
-    for every scalar estimate of the quantity table."""
+def check_pair(a: Report, b: Report) -> None:
+    """InputError (with the reason) unless the two analyses can be compared: the same N and
+    the same number of segments."""
     if a.n_sides != b.n_sides:
         raise InputError(f"the analyses have N = {a.n_sides} and N = {b.n_sides}: compare the same polygon.")
     if len(a.segments) != len(b.segments):
         raise InputError(f"the analyses have {len(a.segments)} and {len(b.segments)} segments: analyse both "
                          "with the same segment_bounds.")
-    out = {"n_sides": a.n_sides, **{q.key: _diff("tower", q.key, getattr(a, q.key), getattr(b, q.key))
-                                    for q in scalar_estimates("tower")},
-           "segments": [], "transitions": []}
+
+
+def _row(level, key, obj_a, obj_b, segment=None, wall=None, label=None) -> Difference:
+    q = by_key(level)[key]
+    va, vb = getattr(obj_a, key), getattr(obj_b, key)
+    return Difference(level, key, q.unit, segment, wall, label, va, vb, _diff(level, key, va, vb),
+                      _sigma(getattr(obj_a, q.sigma_key, None), getattr(obj_b, q.sigma_key, None)))
+
+
+def _transition_rows(ta, tb) -> list[Difference]:
+    sa, sb = ta.t_mm_sigma or [None] * 3, tb.t_mm_sigma or [None] * 3
+    return [Difference("transition", f"t_mm[{k}]", "mm", ta.lower, None, None, float(ta.t_mm[k]), float(tb.t_mm[k]),
+                       float(tb.t_mm[k] - ta.t_mm[k]), _sigma(sa[k], sb[k])) for k in range(3)]
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Two analyses compared (spec 15): every :class:`Difference`, in report order (tower,
+    then per segment its axis and its walls, then the transitions), and the cloud-to-cloud
+    statistics when both clouds were given."""
+
+    n_sides: int
+    segments: int
+    rows: tuple[Difference, ...]
+    cloud_to_cloud: dict | None = None
+    tower_ids: tuple[str | None, str | None] = (None, None)
+    meta: dict = field(default_factory=dict)
+
+    def select(self, level: str, segment: int | None = None, wall: int | None = None) -> list[Difference]:
+        return [r for r in self.rows if r.level == level and (segment is None or r.segment == segment)
+                and (wall is None or r.wall == wall)]
+
+    def flagged(self) -> list[Difference]:
+        """The differences beyond SIGNIFICANCE sigma."""
+        return [r for r in self.rows if r.significant]
+
+    def to_dict(self) -> dict:
+        """The JSON form (comparison.json): spec 15's layout, each difference followed by its
+        ``<key>_sigma`` and ``<key>_significant``."""
+        return _comparison_dict(self)
+
+    def to_csv(self) -> str:
+        """comparison.csv: one row per quantity, wall and segment (CSV_COLUMNS)."""
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(CSV_COLUMNS)
+        for r in self.rows:
+            w.writerow([r.level, "" if r.segment is None else r.segment, "" if r.wall is None else r.wall,
+                        r.label or "", r.key, r.unit, *("" if v is None else repr(v) for v in (r.a, r.b, r.diff,
+                                                                                               r.sigma)),
+                        "" if r.significant is None else str(r.significant).lower()])
+        return buf.getvalue()
+
+
+def compare(a: Report, b: Report) -> Comparison:
+    """B - A of two typed reports with the same N and the same number of segments, for every
+    scalar estimate of the quantity table and every transition component, with sigmas."""
+    check_pair(a, b)
+    rows = [_row("tower", q.key, a, b) for q in scalar_estimates("tower")]
     for sa, sb in zip(a.segments, b.segments):
-        axis = {k: _diff("axis", k, getattr(sa.axis, k), getattr(sb.axis, k)) for k in AXIS_QUANTITIES}
-        walls = []
+        rows += [_row("axis", k, sa.axis, sb.axis, sa.index) for k in AXIS_QUANTITIES]
         for wa, wb in zip(sa.walls, sb.walls):
-            walls.append({"eta": wa.eta, "label": wa.label,
-                          **{k: _diff("wall", k, getattr(wa, k), getattr(wb, k)) for k in WALL_QUANTITIES}})
-        summary = {k: _stats([w[k] for w in walls]) for k in WALL_QUANTITIES}
-        out["segments"].append({"index": sa.index, "axis": axis, "walls": walls, "walls_summary": summary})
+            rows += [_row("wall", k, wa, wb, sa.index, wa.eta, wa.label) for k in WALL_QUANTITIES]
     for ta, tb in zip(a.transitions, b.transitions):
-        out["transitions"].append({"lower": ta.lower, "upper": ta.upper,
-                                   "t_mm": [float(y - x) for x, y in zip(ta.t_mm, tb.t_mm)]})
+        rows += _transition_rows(ta, tb)
+    return Comparison(a.n_sides, len(a.segments), tuple(rows), tower_ids=(a.tower_id, b.tower_id))
+
+
+def _put(out: dict, r: Difference) -> None:
+    out[r.key] = r.diff
+    out[r.key + "_sigma"] = r.sigma
+    out[r.key + "_significant"] = r.significant
+
+
+def _comparison_dict(c: Comparison) -> dict:
+    out = {"n_sides": c.n_sides, "significance_sigmas": SIGNIFICANCE, "tower_ids": list(c.tower_ids)}
+    for r in c.select("tower"):
+        _put(out, r)
+    out["segments"], out["transitions"] = [], []
+    for i in range(1, c.segments + 1):
+        axis: dict = {}
+        for r in c.select("axis", i):
+            _put(axis, r)
+        walls = []
+        for eta in sorted({r.wall for r in c.select("wall", i)}):
+            rows = c.select("wall", i, eta)
+            w = {"eta": eta, "label": rows[0].label}
+            for r in rows:
+                _put(w, r)
+            walls.append(w)
+        summary = {k: _stats([w[k] for w in walls]) for k in WALL_QUANTITIES}
+        out["segments"].append({"index": i, "axis": axis, "walls": walls, "walls_summary": summary})
+    for lower in sorted({r.segment for r in c.select("transition")}):
+        rows = c.select("transition", lower)
+        out["transitions"].append({"lower": lower, "upper": lower + 1, "t_mm": [r.diff for r in rows],
+                                   "t_mm_sigma": [r.sigma for r in rows],
+                                   "t_mm_significant": [r.significant for r in rows]})
+    flagged = c.flagged()
+    out["significant"] = {"count": len(flagged), "compared": sum(r.significant is not None for r in c.rows),
+                          "quantities": [_where(r) for r in flagged]}
+    if c.cloud_to_cloud is not None:
+        out["cloud_to_cloud"] = c.cloud_to_cloud
+    if c.meta:
+        out["inputs"] = c.meta
     return out
+
+
+def _where(r: Difference) -> str:
+    """``axis 2 dv_deg``, ``wall 1 E dz_top_left_m``, ``transition 1-2 t_mm[0]``, ``tower cardinal_angle_deg``."""
+    if r.level == "tower":
+        return f"tower {r.key}"
+    if r.level == "transition":
+        return f"transition {r.segment}-{r.segment + 1} {r.key}"
+    if r.level == "axis":
+        return f"axis {r.segment} {r.key}"
+    return f"wall {r.segment} {r.label} {r.key}"
+
+
+def compare_reports(a: Report, b: Report) -> dict:
+    """The JSON form of :func:`compare` (what comparison.json holds, without the clouds)."""
+    return compare(a, b).to_dict()
 
 
 def cardinal_transform(report: Report) -> tuple[np.ndarray, np.ndarray]:
@@ -69,27 +234,54 @@ def cardinal_transform(report: Report) -> tuple[np.ndarray, np.ndarray]:
     return r, np.asarray(seg1.bottom, dtype=float)
 
 
-def cloud_distances(points_a: np.ndarray, report_a: Report, points_b: np.ndarray, report_b: Report, *,
-                    threshold_m: float = 0.05, seed: int = 0) -> dict:
+@dataclass(frozen=True)
+class CloudDistances:
+    """Cloud-to-cloud distances (spec 15): ``points`` (K, 3) the sparser cloud's points in its
+    own input frame F0 (m), ``distances`` (K,) to the nearest point of the denser one (m, not
+    truncated), ``source`` "a" or "b" (which cloud ``points`` are of); ``stats`` the truncated
+    statistics (threshold_m, points, fraction_within, mean_m, median_m, rms_m, std_m, from)."""
+
+    points: np.ndarray
+    distances: np.ndarray
+    source: str
+    stats: dict
+
+
+def _sample(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
+    return np.sort(rng.choice(n, k, replace=False))
+
+
+def cloud_to_cloud(points_a: np.ndarray, report_a: Report, points_b: np.ndarray, report_b: Report, *,
+                   threshold_m: float = 0.05, seed: int = 0, max_points: int | None = None) -> CloudDistances:
     """Nearest-neighbour distances from the sparser cloud to the denser one (the denser
-    subsampled to the sparser's count), both in their cardinal frames; statistics of the
-    distances within ``threshold_m`` and the fraction of points within it."""
+    subsampled to the sparser's count), both in their cardinal frames. ``max_points`` caps
+    the sparser cloud by a seeded sample first (None: every point)."""
     from scipy.spatial import cKDTree
 
-    ra, ta = cardinal_transform(report_a)
-    rb, tb = cardinal_transform(report_b)
-    ca = (points_a - ta) @ ra.T
-    cb = (points_b - tb) @ rb.T
-    sparse, dense = (ca, cb) if len(ca) <= len(cb) else (cb, ca)
     rng = np.random.default_rng(seed)
-    if len(dense) > len(sparse):
-        dense = dense[np.sort(rng.choice(len(dense), len(sparse), replace=False))]
-    d, _ = cKDTree(dense).query(sparse, k=1, workers=-1)
+    a_sparse = len(points_a) <= len(points_b)
+    (sp, sp_rep), (de, de_rep) = ((points_a, report_a), (points_b, report_b)) if a_sparse else \
+        ((points_b, report_b), (points_a, report_a))
+    if max_points is not None and len(sp) > max_points:
+        sp = sp[_sample(len(sp), max_points, rng)]
+    if len(de) > len(sp):
+        de = de[_sample(len(de), len(sp), rng)]
+    (rs, ts), (rd, td) = cardinal_transform(sp_rep), cardinal_transform(de_rep)
+    d, _ = cKDTree((de - td) @ rd.T).query((sp - ts) @ rs.T, k=1, workers=-1)
     within = d <= threshold_m
     dw = d[within]
     stats = {"mean_m": None, "median_m": None, "rms_m": None, "std_m": None}
     if dw.size:
         stats = {"mean_m": float(dw.mean()), "median_m": float(np.median(dw)), "rms_m": float(np.sqrt(np.mean(dw**2))),
                  "std_m": float(dw.std())}
-    return {"threshold_m": threshold_m, "points": int(len(sparse)), "fraction_within": float(within.mean()), **stats,
-            "from": "a" if len(ca) <= len(cb) else "b"}
+    source = "a" if a_sparse else "b"
+    return CloudDistances(np.asarray(sp), d, source, {"threshold_m": threshold_m, "points": int(len(sp)),
+                                                       "fraction_within": float(within.mean()), **stats,
+                                                       "from": source})
+
+
+def cloud_distances(points_a: np.ndarray, report_a: Report, points_b: np.ndarray, report_b: Report, *,
+                    threshold_m: float = 0.05, seed: int = 0) -> dict:
+    """The statistics of :func:`cloud_to_cloud` over every point of the sparser cloud: the
+    distances within ``threshold_m`` and the fraction of points within it."""
+    return cloud_to_cloud(points_a, report_a, points_b, report_b, threshold_m=threshold_m, seed=seed).stats

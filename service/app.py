@@ -23,7 +23,7 @@ from starlette.middleware.cors import CORSMiddleware
 from starlette.routing import Match
 
 from analysis import __version__
-from service import artifact_routes, job_routes, system_routes
+from service import artifact_routes, comparison_routes, job_routes, system_routes, tower_routes
 from service.deps import Owner, St, known_query_only  # noqa: F401 - what routers of other modules import
 from service.edge import EdgeMiddleware, RateLimiter, Slots
 from service.problems import ERRORS, Problem, problem_response  # noqa: F401 - likewise
@@ -43,9 +43,12 @@ CORS = dict(allow_methods=["GET", "POST", "DELETE"],
             allow_headers=["Authorization", "Content-Type", "Range", "If-None-Match", "If-Range"],
             expose_headers=["Location", "ETag", "Content-Range", "Content-Disposition", "Retry-After"], max_age=600)
 DESCRIPTION = ("Symmetry analysis of polygonal towers from point clouds: upload a cloud, follow the job, "
-               "download report.json, model.ifc, scene.usda and scene.usdz.")
+               "download report.json, model.ifc, scene.usda, scene.usdz and the datasheet; compare two analyses; "
+               "follow a tower's history.")
 TAGS = [{"name": "jobs", "description": "submit a cloud with its parameters, follow the job"},
         {"name": "artifacts", "description": "a finished job's files: report, IFC, IDS, USD, viewer page"},
+        {"name": "comparisons", "description": "compare two finished analyses (TLS vs ALS, two epochs), as a job"},
+        {"name": "towers", "description": "a tower's analyses by date: the trend of its lean, offsets and edges"},
         {"name": "service", "description": "health, readiness and metrics"}]
 
 
@@ -61,7 +64,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.uploads = Slots(settings.MAX_UPLOADS_PER_KEY)
     app.state.streams = Slots(settings.MAX_EVENT_STREAMS_PER_KEY)
     _handlers(app)
-    for router in (job_routes.router, artifact_routes.router, viewer_router, system_routes.router):
+    for router in (job_routes.router, artifact_routes.router, viewer_router, comparison_routes.router,
+                   tower_routes.router, system_routes.router):
         app.include_router(router)
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, **CORS)

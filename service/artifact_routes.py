@@ -13,6 +13,8 @@ from service.edge import etag_matches, parse_range
 from service.jobs import run_dir
 from service.problems import ERRORS, Problem, errors
 from service.schemas import ArtifactList, ArtifactOut
+from service.settings import Settings
+from service.store import Job
 
 MEDIA = {
     "report.json": "application/json",
@@ -44,13 +46,18 @@ def media_type(name: str) -> str:
 @router.get("", response_model=ArtifactList, responses=ERRORS, operation_id="listArtifacts")
 def artifacts(job: TheJob, settings: Cfg) -> ArtifactList:
     """The job's files (none until it succeeded): name, size, media type, URL."""
+    return artifact_list(job, settings, f"/v1/jobs/{job.id}/artifacts")
+
+
+def artifact_list(job: Job, settings: Settings, base: str) -> ArtifactList:
+    """A job's or a comparison's files, their URLs under ``base``."""
     folder = run_dir(settings, job.id, job.lease_gen)
     items = []
     for name in job.artifacts if job.status == "succeeded" else ():
         p = folder / name
         if p.is_file():
             items.append(ArtifactOut(name=name, size=p.stat().st_size, media_type=media_type(name),
-                                     url=f"/v1/jobs/{job.id}/artifacts/{name}"))
+                                     url=f"{base}/{name}"))
     return ArtifactList(items=items)
 
 
@@ -73,6 +80,11 @@ class _RangedFile(FileResponse):
 def artifact(job: TheJob, name: ArtifactName, settings: Cfg, request: Request):
     """One artifact: ETag and If-None-Match (weak comparison, ``*``: 304), Range (206; an
     invalid range is ignored, an unsatisfiable one is 416), cacheable (immutable)."""
+    return artifact_response(job, name, settings, request)
+
+
+def artifact_response(job: Job, name: str, settings: Settings, request: Request):
+    """One file of a job or a comparison, as :func:`artifact` answers."""
     if job.status != "succeeded" or name not in job.artifacts:
         raise Problem(404, "not_found", f"job {job.id} has no artifact {name[:80]!r}" +
                       ("" if job.status == "succeeded" else f" (the job is {job.status})"))

@@ -25,12 +25,13 @@ from tqdm import tqdm
 
 from analysis import __version__
 from analysis import synthetic as sy
-from analysis.compare import cloud_distances, compare_reports
+from analysis.compare import SIGNIFICANCE, cloud_to_cloud, compare
 from analysis.errors import HBIMError
 from analysis.params import AnalysisParams
 from analysis.pipeline import Timings, analyze
 from analysis.readers import read_cloud
 from analysis.results import Report
+from service.comparisons import C2C_MAX_POINTS, C2C_SEED
 from service.params import PARAMETER, add_cli_options, cli_values, job_params, options_from
 from service.settings import Settings
 
@@ -187,18 +188,26 @@ def _download(client: httpx.Client, job: dict, out: Path) -> None:
 
 
 def cmd_compare(args) -> int:
+    """B - A with sigmas and 2-sigma flags; with --clouds the cloud-to-cloud distances; with
+    --out DIR the comparison job's files (comparison.json, .csv, .html, figures, c2c.csv)."""
     a = Report.from_dict(json.loads(Path(args.report_a).read_text()))
     b = Report.from_dict(json.loads(Path(args.report_b).read_text()))
-    out = compare_reports(a, b)
+    cmp = compare(a, b)
+    c2c = None
     if args.clouds:
         pa, pb = (read_cloud(p).points for p in args.clouds)
-        out["cloud_to_cloud"] = cloud_distances(pa, a, pb, b, threshold_m=args.threshold)
-    text = json.dumps(out, indent=2) + "\n"
-    if args.out:
-        Path(args.out).write_text(text)
-        print(f"comparison: {args.out}")
-    else:
-        sys.stdout.write(text)
+        c2c = cloud_to_cloud(pa, a, pb, b, threshold_m=args.threshold, seed=C2C_SEED, max_points=C2C_MAX_POINTS)
+        cmp = replace(cmp, cloud_to_cloud=c2c.stats)
+    if not args.out:
+        sys.stdout.write(json.dumps(cmp.to_dict(), indent=2) + "\n")
+        return EXIT_OK
+    from service.export.comparison import write_comparison  # matplotlib: only when writing the files
+
+    sparse = None if c2c is None else (a if c2c.source == "a" else b)
+    paths = write_comparison(cmp, Path(args.out), labels=(args.report_a, args.report_b), c2c=c2c, sparse_report=sparse)
+    for name, path in paths.items():
+        print(f"{name:>24}: {path}")
+    print(f"{len(cmp.flagged())} difference(s) beyond {SIGNIFICANCE:g} sigma")
     return EXIT_OK
 
 
@@ -290,7 +299,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("report_b")
     c.add_argument("--clouds", nargs=2, metavar=("CLOUD_A", "CLOUD_B"), help="also cloud-to-cloud distances")
     c.add_argument("--threshold", type=float, default=0.05, help="distance truncation (m)")
-    c.add_argument("--out", default=None, help="write JSON here (default stdout)")
+    c.add_argument("--out", default=None, help="write comparison.json, comparison.csv, comparison.html (with its "
+                   "figures) and, with --clouds, c2c.csv into this directory (default: the JSON on stdout)")
     c.set_defaults(func=cmd_compare)
     t = sub.add_parser("templates", help="write the property-set templates (IFC) and the IDS for a set name")
     add_cli_options(t, only=("pset_name",))

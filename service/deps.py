@@ -54,15 +54,28 @@ JobPath = Annotated[str, Path(description="the job's id: 32 hexadecimal digits")
 
 
 def the_job(job_id: JobPath, who: Owner, st: St) -> Job:
-    """The caller's job the path names; 404 for an id that is not one, or not theirs."""
+    """The caller's analysis job the path names; 404 for an id that is not one, or not theirs."""
     jid = JobId.parse(job_id)
-    job = st.get(jid, who) if jid is not None else None
+    job = st.get(jid, who, kind="analysis") if jid is not None else None
     if job is None:
         raise Problem(404, "not_found", f"no job {job_id[:40]!r}")
     return job
 
 
 TheJob = Annotated[Job, Depends(the_job)]
+ComparisonPath = Annotated[str, Path(description="the comparison's id: 32 hexadecimal digits")]
+
+
+def the_comparison(comparison_id: ComparisonPath, who: Owner, st: St) -> Job:
+    """The caller's comparison the path names; 404 for an id that is not one, or not theirs."""
+    cid = JobId.parse(comparison_id)
+    job = st.get(cid, who, kind="comparison") if cid is not None else None
+    if job is None:
+        raise Problem(404, "not_found", f"no comparison {comparison_id[:40]!r}")
+    return job
+
+
+TheComparison = Annotated[Job, Depends(the_comparison)]
 
 
 def guard_docs(request: Request, cred: Credentials = None) -> None:

@@ -22,7 +22,7 @@ from service.deps import Cfg, Owner, St, TheJob
 from service.edge import JSONLimitError, load_json
 from service.jobs import artifacts_dir, upload_dir
 from service.params import JobParams
-from service.problems import ERRORS, SUBMIT_ERRORS, Problem
+from service.problems import ERRORS, SUBMIT_ERRORS, Problem, errors
 from service.schemas import JobList, JobOut, Status, job_out
 from service.settings import Settings
 from service.store import FINAL, Job, JobId, Store
@@ -118,23 +118,35 @@ async def events(job: TheJob, who: Owner, st: St, settings: Cfg, request: Reques
                       "streams open (HBIM_MAX_EVENT_STREAMS_PER_KEY); close one or poll the job",
                       headers={"Retry-After": str(UPLOAD_RETRY_S)})
     # the slot goes back when the response ends, by completion or by the client leaving
-    return StreamingResponse(_events(st, job.id, who, request), media_type="text/event-stream",
+    return StreamingResponse(status_events(st, job.id, who, request, "analysis", job_out), media_type="text/event-stream",
                              headers={"Cache-Control": "no-cache"},
                              background=BackgroundTask(request.app.state.streams.give, who))
 
 
-@router.delete("/{job_id}", status_code=204, responses=ERRORS, operation_id="deleteJob")
+@router.delete("/{job_id}", status_code=204, responses={**ERRORS, **errors(409)}, operation_id="deleteJob")
 def delete_job(job: TheJob, who: Owner, st: St, settings: Cfg, request: Request) -> Response:
-    """Cancel the job (stopping its worker) and delete it with its files."""
+    """Cancel the job (stopping its worker) and delete it with its files. 409 while a
+    comparison refers to it: delete the comparison first."""
+    if st.users_of(job.id):
+        raise _in_use(st, job.id)
     if job.status in ("queued", "running"):
         st.cancel(job.id, who)
         pool = getattr(request.app.state, "pool", None)
         if pool is not None and job.status == "running":
             pool.kill_worker_of(job.worker)
+    if not st.delete(job.id, who) and st.users_of(job.id):  # a comparison of it came in meanwhile
+        raise _in_use(st, job.id)
     shutil.rmtree(artifacts_dir(settings, job.id), ignore_errors=True)
     shutil.rmtree(upload_dir(settings, job.id), ignore_errors=True)
-    st.delete(job.id, who)
     return Response(status_code=204)
+
+
+def _in_use(st: Store, job_id: str) -> Problem:
+    users = st.users_of(job_id)
+    first = users[0] if users else "?"
+    return Problem(409, "in_use", f"job {job_id} is compared by comparison {first}"
+                   + (f" and {len(users) - 1} more" if len(users) > 1 else "")
+                   + f": delete the comparison first (DELETE /v1/comparisons/{first})")
 
 
 def _too_many_jobs(settings: Settings) -> Problem:
@@ -183,14 +195,15 @@ def _sniff(head: bytes, filename: str, whole: bool) -> str:
         raise Problem(415, exc.code, exc.message) from exc
 
 
-async def _events(st: Store, job_id: JobId, who: str, request: Request):
+async def status_events(st: Store, job_id: JobId, who: str, request: Request, kind: str, out):
+    """Server-sent events of a job's (or a comparison's) status, ``out(job)`` each, until it ends."""
     last = None
     while True:
-        job = await asyncio.to_thread(st.get, job_id, who)
+        job = await asyncio.to_thread(st.get, job_id, who, kind)
         if job is None:
             yield "event: deleted\ndata: {}\n\n"
             return
-        body = job_out(job).model_dump_json()
+        body = out(job).model_dump_json()
         if body != last:
             yield f"event: status\ndata: {body}\n\n"
             last = body

@@ -92,7 +92,7 @@ def analyse(settings: Settings, job: Job, folder: Path, send) -> None:
         send({"stage": "export", "progress": PROGRESS_EXPORT})
         paths = export_all(report, folder, opts, points=cloud.points)
         result = {"status": "succeeded", "artifacts": sorted(p.name for p in paths.values()),
-                  "warnings": [asdict(w) for w in report.warnings]}
+                  "warnings": [asdict(w) for w in report.warnings], "tower_id": report.tower_id}
     except HBIMError as exc:
         result = {"status": "failed", "code": exc.code, "message": exc.message}
     except MemoryError:
@@ -119,7 +119,7 @@ def execute(settings: Settings, store: Store, job: Job, worker: WorkerId) -> Non
     shutil.rmtree(folder, ignore_errors=True)
     folder.parent.mkdir(parents=True, exist_ok=True)
     try:
-        child = Child(lambda send: analyse(settings, job, folder, send))
+        child = Child(_work(settings, store, job, folder))
     except OSError as exc:  # no process to be had (EAGAIN, ENOMEM): another run may do better
         logger.error("job %s: cannot start the analysis process (%s); the lease is given up", job.id, exc)
         store.release(lease)
@@ -131,6 +131,17 @@ def execute(settings: Settings, store: Store, job: Job, worker: WorkerId) -> Non
         shutil.rmtree(folder, ignore_errors=True)
         raise
     _record(settings, store, lease, outcome, folder)
+
+
+def _work(settings: Settings, store: Store, job: Job, folder: Path):
+    """What the child runs: the analysis, or a comparison (its inputs' paths found here, in
+    the lease holder: the child never touches the store)."""
+    if job.kind == "comparison":
+        from service.comparisons import run_comparison, sides
+
+        pair = sides(settings, store, job)
+        return lambda send: run_comparison(settings, job, pair, folder, send)
+    return lambda send: analyse(settings, job, folder, send)
 
 
 def _hold(settings: Settings, store: Store, lease: Lease, child: Child) -> Outcome:
@@ -183,7 +194,7 @@ def _record(settings: Settings, store: Store, lease: Lease, outcome: Outcome, fo
         ok = r["status"] == "succeeded"
         written = store.finish(lease, r["status"], error_code=r.get("code"), error_message=r.get("message"),
                                artifacts=r.get("artifacts") if ok else None, peak_rss_mb=outcome.peak_rss_mb,
-                               warnings=r.get("warnings"))
+                               warnings=r.get("warnings"), tower_id=r.get("tower_id") if ok else None)
         kept = ok and written
         if not written:
             logger.warning("job %s: result fenced: lease generation %d is no longer live; the %s result was not "

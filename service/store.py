@@ -6,6 +6,12 @@ atomically and holds a lease it renews while it works (heartbeat); a job whose l
 then fails with a reason. Nothing is lost: the row is written, with its upload on disk,
 before the API answers 202.
 
+Two kinds of job share the table and its lease protocol: an ``analysis`` (a cloud in,
+report and exports out) and a ``comparison`` of two finished analyses of the same owner
+(``ref_a``, ``ref_b``; issue 11). An analysis that a comparison refers to cannot be deleted
+until the comparison is (:meth:`Store.delete` refuses, :meth:`Store.users_of` says which).
+A succeeded analysis records its report's ``tower_id``, the key of a tower's history.
+
 Fencing: every claim gives the run a new lease generation (``lease_gen``), and every write a
 worker makes (heartbeat, progress, result) names the generation it holds. A worker that was
 frozen (SIGSTOP, a suspended VM) while its lease expired and another worker took the job
@@ -63,10 +69,14 @@ CREATE TABLE IF NOT EXISTS jobs (
 """
 _INDEX = "CREATE INDEX IF NOT EXISTS jobs_status_created ON jobs (status, created_at)"
 _INDEX2 = "CREATE INDEX IF NOT EXISTS jobs_owner_created ON jobs (owner, created_at)"
+# made after the migration (an older store gets tower_id there): a tower's history
+_INDEX3 = "CREATE INDEX IF NOT EXISTS jobs_owner_tower ON jobs (owner, tower_id)"
+KINDS = ("analysis", "comparison")
 # Columns added after the first release: (name, definition) for ALTER TABLE on an old store.
 # (A store from before worker_host/pid/tag keeps its unused ``worker`` text column.)
 _ADDED = (("lease_gen", "INTEGER NOT NULL DEFAULT 0"), ("peak_rss_mb", "DOUBLE PRECISION"), ("worker_host", "TEXT"),
-          ("worker_pid", "INTEGER"), ("worker_tag", "TEXT"), ("warnings", "TEXT NOT NULL DEFAULT '[]'"))
+          ("worker_pid", "INTEGER"), ("worker_tag", "TEXT"), ("warnings", "TEXT NOT NULL DEFAULT '[]'"),
+          ("kind", "TEXT NOT NULL DEFAULT 'analysis'"), ("ref_a", "TEXT"), ("ref_b", "TEXT"), ("tower_id", "TEXT"))
 # SQLite: a writer waits this long for the lock (claims and heartbeats of every worker share it;
 # a transaction holds it for milliseconds, so 30 s means the disk is stuck)
 SQLITE_BUSY_S = 30
@@ -137,6 +147,10 @@ class Job:
     error_message: str | None = None
     artifacts: list = field(default_factory=list)
     warnings: list = field(default_factory=list)  # the report's warnings ({code, message, segment, wall})
+    kind: str = "analysis"  # or "comparison" (of ref_a and ref_b)
+    ref_a: str | None = None
+    ref_b: str | None = None
+    tower_id: str | None = None  # the report's, once an analysis succeeded
     created_at: float = 0.0
     started_at: float | None = None
     finished_at: float | None = None
@@ -180,6 +194,8 @@ class Store:
             cur.execute(_INDEX)
             cur.execute(_INDEX2)
         self._migrate()
+        with self._tx() as cur:
+            cur.execute(_INDEX3)
 
     def _columns(self) -> set[str]:
         with self._tx() as cur:
@@ -281,17 +297,21 @@ class Store:
         cur.execute("SELECT COUNT(*) AS n FROM jobs WHERE owner = ? AND status IN ('queued', 'running')", (owner,))
         return int(cur.fetchone()["n"])
 
-    def get(self, job_id: str, owner: str | None = None) -> Job | None:
+    def get(self, job_id: str, owner: str | None = None, kind: str | None = None) -> Job | None:
+        """The job (of ``owner`` and of ``kind``, when given), or None."""
+        where, args = "id = ?", [job_id]
+        for col, val in (("owner", owner), ("kind", kind)):
+            if val is not None:
+                where += f" AND {col} = ?"
+                args.append(val)
         with self._tx() as cur:
-            if owner is None:
-                cur.execute("SELECT * FROM jobs WHERE id = ?", (job_id,))
-            else:
-                cur.execute("SELECT * FROM jobs WHERE id = ? AND owner = ?", (job_id, owner))
+            cur.execute(f"SELECT * FROM jobs WHERE {where}", tuple(args))
             row = cur.fetchone()
         return Job.from_row(row) if row else None
 
-    def list(self, owner: str, limit: int, offset: int, status: str | None = None) -> tuple[list[Job], int]:
-        where, args = "owner = ?", [owner]
+    def list(self, owner: str, limit: int, offset: int, status: str | None = None,
+             kind: str = "analysis") -> tuple[list[Job], int]:
+        where, args = "owner = ? AND kind = ?", [owner, kind]
         if status:
             where += " AND status = ?"
             args.append(status)
@@ -349,7 +369,8 @@ class Store:
         return row["status"]
 
     def finish(self, lease: Lease, status: str, *, error_code: str | None = None, error_message: str | None = None,
-               artifacts: list | None = None, peak_rss_mb: float | None = None, warnings: list | None = None) -> bool:
+               artifacts: list | None = None, peak_rss_mb: float | None = None, warnings: list | None = None,
+               tower_id: str | None = None) -> bool:
         """Record the end of a run; only the holder of the live lease generation can."""
         assert status in FINAL
         now = time.time()
@@ -357,10 +378,10 @@ class Store:
             cur.execute(
                 "UPDATE jobs SET status = ?, error_code = ?, error_message = ?, artifacts = ?, warnings = ?, "
                 "finished_at = ?, updated_at = ?, lease_until = NULL, "
-                "progress = CASE WHEN ? = 'succeeded' THEN 1 ELSE progress END, stage = ?, peak_rss_mb = ? "
-                "WHERE id = ? AND lease_gen = ? AND status = 'running'",
+                "progress = CASE WHEN ? = 'succeeded' THEN 1 ELSE progress END, stage = ?, peak_rss_mb = ?, "
+                "tower_id = COALESCE(?, tower_id) WHERE id = ? AND lease_gen = ? AND status = 'running'",
                 (status, error_code, error_message, json.dumps(artifacts or []), json.dumps(warnings or []), now, now,
-                 status, status, peak_rss_mb, lease.job_id, lease.gen),
+                 status, status, peak_rss_mb, tower_id, lease.job_id, lease.gen),
             )
             return cur.rowcount == 1
 
@@ -382,10 +403,25 @@ class Store:
         return self.get(job_id, owner)
 
     def delete(self, job_id: str, owner: str) -> bool:
+        """Delete a finished job, unless a comparison refers to it (then nothing changes)."""
         with self._tx() as cur:
-            cur.execute("DELETE FROM jobs WHERE id = ? AND owner = ? AND status IN ('succeeded', 'failed', 'cancelled')",
-                        (job_id, owner))
+            cur.execute("DELETE FROM jobs WHERE id = ? AND owner = ? AND status IN ('succeeded', 'failed', 'cancelled') "
+                        "AND NOT EXISTS (SELECT 1 FROM jobs c WHERE c.ref_a = ? OR c.ref_b = ?)",
+                        (job_id, owner, job_id, job_id))
             return cur.rowcount == 1
+
+    def users_of(self, job_id: str) -> list[str]:
+        """The ids of the comparisons that refer to the job, oldest first."""
+        with self._tx() as cur:
+            cur.execute("SELECT id FROM jobs WHERE ref_a = ? OR ref_b = ? ORDER BY created_at, id", (job_id, job_id))
+            return [r["id"] for r in cur.fetchall()]
+
+    def history(self, owner: str, tower_id: str) -> list[Job]:
+        """The owner's succeeded analyses of one tower, oldest first."""
+        with self._tx() as cur:
+            cur.execute("SELECT * FROM jobs WHERE owner = ? AND tower_id = ? AND kind = 'analysis' "
+                        "AND status = 'succeeded' ORDER BY created_at, id", (owner, tower_id))
+            return [Job.from_row(r) for r in cur.fetchall()]
 
     def reap(self, max_attempts: int) -> tuple[list[str], list[str]]:
         """Jobs whose lease expired: requeued (attempts left) or failed. Returns both id lists."""

@@ -16,10 +16,11 @@ def test_a_report_against_itself_is_zero(analysed):
     _, _, rep = analysed("gediminas", "tls")
     cmp = compare_reports(Report.from_dict(rep), Report.from_dict(rep))
     assert cmp["cardinal_angle_deg"] == 0
+    diffs = lambda d: [v for k, v in d.items() if k not in ("eta", "label") and not k.endswith(("_sigma", "_significant"))]  # noqa: E731
     for s in cmp["segments"]:
-        assert all(v in (0.0, None) for v in s["axis"].values())
+        assert all(v in (0.0, None) for v in diffs(s["axis"]))
         for w in s["walls"]:
-            assert all(v in (0.0, None) for k, v in w.items() if k not in ("eta", "label"))
+            assert all(v in (0.0, None) for v in diffs(w))
         assert all(st["mean_abs"] in (0.0, None) for st in s["walls_summary"].values())
 
 

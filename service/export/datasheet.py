@@ -10,7 +10,6 @@ from the quantity table (:mod:`analysis.quantities`), so every scalar estimate i
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import numpy as np
@@ -28,8 +27,6 @@ WALL_TABLES = (("panel", ("rms_m", "rms_pcse_m", "dn_deg", "ds_deg")),
                                                "dm_top_m", "delta_bot_deg", "delta_top_deg")),
                ("edge depths", ("dz_bot_left_m", "dz_bot_right_m", "dz_top_left_m", "dz_top_right_m")))
 FIGURES = ("pcse", "axis", "plan", "edges")
-# matplotlib's own element ids (axes_1, text_12, ...) are made unique per figure on the page
-_AUTO_ID = re.compile(r'id="([A-Za-z][\w.]*_\d+)"')
 
 
 def unit_of(q) -> tuple[str, float]:
@@ -43,11 +40,6 @@ def header(q) -> str:
 
 def cell(obj, q) -> str:
     return value_sigma(getattr(obj, q.key), getattr(obj, q.sigma_key, None), unit_of(q)[1])
-
-
-def inline(svg: str, fig_id: str) -> str:
-    """An SVG of :mod:`figures` made fit to sit beside others in one page."""
-    return _AUTO_ID.sub(lambda m: f'id="{fig_id}-{m.group(1)}"', svg)
 
 
 def _status(w) -> str:
@@ -167,9 +159,9 @@ def datasheet_html(report: Report, svgs: dict[str, str], raster) -> str:
     body = [f"<h1>{esc(title)}</h1>",
             f'<p class="note">Every value with its standard uncertainty (one sigma, spec 19); lengths in mm unless '
             f'stated; the definitions are the spec\'s (sections 3-14).</p>',
-            summary(report), pcse_group(inline(svgs.get("pcse", ""), "fig-pcse"), raster),
-            axial(report, inline(svgs["axis"], "fig-axis")), panels(report, inline(svgs["plan"], "fig-plan")),
-            edges(report, inline(svgs["edges"], "fig-edges"))]
+            summary(report), pcse_group(figures.inline(svgs.get("pcse", ""), "fig-pcse"), raster),
+            axial(report, figures.inline(svgs["axis"], "fig-axis")), panels(report, figures.inline(svgs["plan"], "fig-plan")),
+            edges(report, figures.inline(svgs["edges"], "fig-edges"))]
     return page(title, body)
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import io
 import math
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,6 +48,8 @@ EXAGGERATED_SHARE = 0.15
 TOP_WIDTH = 0.8
 WALL_PITCH = 2.0  # walls' centres apart, in wall widths: room for the corner labels
 SEED = 0  # the PCSE sample
+# matplotlib's own element ids (axes_1, text_12, ...), unique within one figure only
+_AUTO_ID = re.compile(r'id="([A-Za-z][\w.]*_\d+)"')
 
 
 def svg_text(fig: Figure, salt: str = "") -> str:
@@ -57,6 +60,12 @@ def svg_text(fig: Figure, salt: str = "") -> str:
         FigureCanvasSVG(fig).print_svg(buf, metadata={"Date": None, "Creator": None})
     text = buf.getvalue()
     return text[text.index("<svg"):]
+
+
+def inline(svg: str, fig_id: str) -> str:
+    """An SVG of :func:`svg_text` made fit to sit beside others in one page: matplotlib's own
+    element ids (axes_1, text_12, ...) prefixed by ``fig_id``."""
+    return _AUTO_ID.sub(lambda m: f'id="{fig_id}-{m.group(1)}"', svg)
 
 
 def new_figure(width_in: float, height_in: float) -> Figure:

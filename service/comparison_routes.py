@@ -1,0 +1,138 @@
+"""``/v1/comparisons``: compare two finished analyses of the caller's (TLS vs ALS, two
+epochs; spec 15, issue 11) as a job of its own: submit, list, get, follow, its files, delete.
+
+Routes are thin: check the pair (both the caller's, both succeeded, the same N and number of
+segments: 404, 409 or 422 with the reason), store the comparison, queue it, answer 202. A
+worker runs it like an analysis (:mod:`service.comparisons`). An analysis that a comparison
+uses cannot be deleted (409) until the comparison is.
+"""
+
+import asyncio
+import json
+import shutil
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Request, Response
+from fastapi.responses import StreamingResponse
+from starlette.background import BackgroundTask
+
+from analysis.compare import check_pair
+from analysis.errors import InputError
+from analysis.results import Report
+from service.artifact_routes import ArtifactName, artifact_list, artifact_response
+from service.deps import Cfg, Owner, St, TheComparison
+from service.job_routes import MAX_PAGE, PAGE, UPLOAD_RETRY_S, _too_many_jobs, status_events
+from service.jobs import artifacts_dir, run_dir
+from service.problems import ERRORS, Problem, errors
+from service.schemas import ArtifactList, ComparisonIn, ComparisonList, ComparisonOut, Status, comparison_out
+from service.settings import Settings
+from service.store import Job, JobId, Store
+
+router = APIRouter(prefix="/v1/comparisons", tags=["comparisons"])
+SUBMIT_COMPARISON_ERRORS = {**ERRORS, **errors(409)}
+
+
+def _analysis(st: Store, settings: Settings, who: str, ref: str, side: str) -> tuple[Job, Report]:
+    """The caller's succeeded analysis ``ref`` and its report; a Problem naming the side."""
+    job = st.get(JobId(ref), who, kind="analysis")
+    if job is None:
+        raise Problem(404, "not_found", f"{side}: no job {ref!r}")
+    if job.status != "succeeded":
+        raise Problem(409, "not_finished", f"{side}: job {ref} is {job.status}; compare analyses that succeeded")
+    path = run_dir(settings, job.id, job.lease_gen) / "report.json"
+    try:
+        return job, Report.from_dict(json.loads(path.read_text()))
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise Problem(409, "not_finished", f"{side}: job {ref} has no readable report.json") from exc
+
+
+def _check(st: Store, settings: Settings, who: str, body: ComparisonIn) -> tuple[Job, Job]:
+    if body.a == body.b:
+        raise Problem(422, "bad_pair", "a and b are the same analysis: compare two analyses of one tower")
+    ja, ra = _analysis(st, settings, who, body.a, "a")
+    jb, rb = _analysis(st, settings, who, body.b, "b")
+    try:
+        check_pair(ra, rb)
+    except InputError as exc:
+        raise Problem(422, "bad_pair", exc.message) from exc
+    return ja, jb
+
+
+@router.post("", status_code=202, response_model=ComparisonOut, responses=SUBMIT_COMPARISON_ERRORS,
+             operation_id="submitComparison")
+async def submit(body: ComparisonIn, who: Owner, st: St, settings: Cfg, response: Response) -> ComparisonOut:
+    """Queue the comparison of two of the caller's succeeded analyses with the same N and
+    number of segments (B - A, with sigmas and 2-sigma flags; cloud-to-cloud distances).
+    404: no such job; 409: not succeeded; 422: a bad pair (the reason says why); 429: the
+    key's active jobs are at the limit."""
+    ja, jb = await asyncio.to_thread(_check, st, settings, who, body)
+    job = Job(id=JobId.new(), owner=who, status="queued", kind="comparison", ref_a=ja.id, ref_b=jb.id,
+              params={"a": ja.id, "b": jb.id, "threshold_m": body.threshold_m},
+              filename=f"{ja.filename} vs {jb.filename}"[:400], input_path="", input_size=0, input_sha256="",
+              input_format="comparison")
+    created = await asyncio.to_thread(st.create, job, settings.MAX_ACTIVE_JOBS_PER_KEY)
+    if created is None:
+        raise _too_many_jobs(settings)
+    if settings.QUEUE == "celery":
+        from service.celery_app import enqueue  # Celery mode only: configures the broker client
+
+        enqueue(job.id)
+    response.headers["Location"] = f"/v1/comparisons/{job.id}"
+    return comparison_out(created)
+
+
+@router.get("", response_model=ComparisonList, responses=ERRORS, operation_id="listComparisons")
+def list_comparisons(who: Owner, st: St, limit: Annotated[int, Query(ge=1, le=MAX_PAGE)] = PAGE,
+                     offset: Annotated[int, Query(ge=0, le=10**9)] = 0, status: Status | None = None) -> ComparisonList:
+    """The caller's comparisons, newest first."""
+    items, total = st.list(who, limit, offset, status, kind="comparison")
+    return ComparisonList(items=[comparison_out(j) for j in items], total=total, limit=limit, offset=offset)
+
+
+@router.get("/{comparison_id}", response_model=ComparisonOut, responses=ERRORS, operation_id="getComparison")
+def get_comparison(job: TheComparison) -> ComparisonOut:
+    """The comparison's status, progress, timestamps, error and files."""
+    return comparison_out(job)
+
+
+@router.get("/{comparison_id}/events", responses={**ERRORS, 200: {"content": {"text/event-stream": {}}}},
+            operation_id="getComparisonEvents")
+async def events(job: TheComparison, who: Owner, st: St, settings: Cfg, request: Request):
+    """The comparison's status as server-sent events (event: status), until it ends."""
+    if not request.app.state.streams.take(who):
+        raise Problem(429, "too_many_streams", f"this key already has {settings.MAX_EVENT_STREAMS_PER_KEY} event "
+                      "streams open (HBIM_MAX_EVENT_STREAMS_PER_KEY); close one or poll",
+                      headers={"Retry-After": str(UPLOAD_RETRY_S)})
+    return StreamingResponse(status_events(st, job.id, who, request, "comparison", comparison_out),
+                             media_type="text/event-stream", headers={"Cache-Control": "no-cache"},
+                             background=BackgroundTask(request.app.state.streams.give, who))
+
+
+@router.delete("/{comparison_id}", status_code=204, responses=ERRORS, operation_id="deleteComparison")
+def delete_comparison(job: TheComparison, who: Owner, st: St, settings: Cfg, request: Request) -> Response:
+    """Cancel the comparison (stopping its worker) and delete it with its files; its two
+    analyses can be deleted then."""
+    if job.status in ("queued", "running"):
+        st.cancel(job.id, who)
+        pool = getattr(request.app.state, "pool", None)
+        if pool is not None and job.status == "running":
+            pool.kill_worker_of(job.worker)
+    st.delete(job.id, who)
+    shutil.rmtree(artifacts_dir(settings, job.id), ignore_errors=True)
+    return Response(status_code=204)
+
+
+@router.get("/{comparison_id}/artifacts", response_model=ArtifactList, responses=ERRORS,
+            operation_id="listComparisonArtifacts", tags=["artifacts"])
+def comparison_artifacts(job: TheComparison, settings: Cfg) -> ArtifactList:
+    """The comparison's files (none until it succeeded): comparison.json, comparison.csv,
+    comparison.html, its figures as SVG, c2c.csv."""
+    return artifact_list(job, settings, f"/v1/comparisons/{job.id}/artifacts")
+
+
+@router.get("/{comparison_id}/artifacts/{name}", operation_id="getComparisonArtifact", tags=["artifacts"],
+            responses={**ERRORS, **errors(416), 200: {"content": {"application/octet-stream": {}}},
+                       206: {"description": "Partial Content"}, 304: {"description": "Not Modified"}})
+def comparison_artifact(job: TheComparison, name: ArtifactName, settings: Cfg, request: Request):
+    """One file of the comparison, as getArtifact serves a job's."""
+    return artifact_response(job, name, settings, request)

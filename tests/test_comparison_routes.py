@@ -1,0 +1,169 @@
+"""Comparisons and a tower's history through a real server (uvicorn over loopback, local
+workers, two API keys; issue 11): a comparison is a job (202, status, events, files), another
+key sees nothing (404), bad pairs are refused with the reason (422), an analysis that a
+comparison uses cannot be deleted (409) until the comparison is, and the history lists the
+epochs of one tower with their trend, flagged where a change passes 2 sigma."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from service_helpers import Server, submit, wait
+
+from analysis import synthetic as sy
+
+TOWER = "route-tower"
+SEG = [120.0, 126.0, 131.0]
+PARAMS = {"n_sides": 6, "segment_bounds": SEG, "tower_id": TOWER, "datasheet_pdf": "off"}
+COMPARISON_FILES = {"comparison.json", "comparison.csv", "comparison.html", "c2c.csv", "comparison-fig15.svg",
+                    "comparison-fig16.svg", "comparison-fig17.svg"}
+
+
+def _cloud(tmp, name: str, seed: int, spec=None):
+    spec = spec or sy.preset("hexagon")[0]
+    syn = sy.generate(spec, sy.Sampling.als(density=250.0, seed=seed))
+    return sy.write_cloud(syn.points, tmp / f"{name}.laz")
+
+
+@pytest.fixture(scope="module")
+def srv(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("cmp-routes")
+    server = Server(tmp / "data").start()
+    clouds = {"e1": _cloud(tmp, "e1", 7), "e2": _cloud(tmp, "e2", 8)}
+    spec8 = sy.preset("gediminas")[0]
+    clouds["octagon"] = _cloud(tmp, "octagon", 7, spec8)
+    jobs = {}
+    with server.client("alice") as c:
+        for name, params in (("e1", PARAMS), ("e2", PARAMS), ("one_segment", {**PARAMS, "segment_bounds": [120.0, 131.0]}),
+                             ("octagon", {"n_sides": 8, "segment_bounds": [float(z) for z in spec8.bounds],
+                                          "datasheet_pdf": "off"})):
+            r = submit(c, clouds.get(name, clouds["e1"]), params)
+            assert r.status_code == 202, r.text
+            jobs[name] = r.json()["id"]
+        for name, jid in jobs.items():
+            assert wait(c, jid)["status"] == "succeeded", name
+    server.jobs = jobs
+    yield server
+    server.stop()
+
+
+def _compare(c, a, b, **kw):
+    return c.post("/v1/comparisons", json={"a": a, "b": b, **kw})
+
+
+def test_comparison_is_a_job_with_files(srv):
+    j = srv.jobs
+    with srv.client("alice") as c:
+        r = _compare(c, j["e1"], j["e2"], threshold_m=0.05)
+        assert r.status_code == 202, r.text
+        cmp = r.json()
+        assert cmp["status"] == "queued" and r.headers["location"] == f"/v1/comparisons/{cmp['id']}"
+        assert (cmp["a"], cmp["b"], cmp["threshold_m"]) == (j["e1"], j["e2"], 0.05)
+        with c.stream("GET", f"/v1/comparisons/{cmp['id']}/events") as ev:
+            assert ev.headers["content-type"].startswith("text/event-stream")
+            last = None
+            for line in ev.iter_lines():
+                if line.startswith("data: "):
+                    last = json.loads(line[6:])
+        assert last["status"] == "succeeded", last
+        done = c.get(f"/v1/comparisons/{cmp['id']}").json()
+        assert set(done["artifacts"]) == COMPARISON_FILES and done["progress"] == 1.0
+        items = {a["name"]: a for a in c.get(f"/v1/comparisons/{cmp['id']}/artifacts").json()["items"]}
+        assert items["comparison.csv"]["media_type"].startswith("text/csv")
+        assert items["comparison-fig15.svg"]["media_type"] == "image/svg+xml"
+        data = c.get(items["comparison.json"]["url"]).json()
+        assert data["n_sides"] == 6 and len(data["segments"]) == 2 and data["inputs"] == {"a": j["e1"], "b": j["e2"]}
+        assert data["cloud_to_cloud"]["threshold_m"] == 0.05 and 0 < data["cloud_to_cloud"]["fraction_within"] <= 1
+        page = c.get(items["comparison.html"]["url"])
+        assert page.headers["content-type"].startswith("text/html") and 'id="fig-17"' in page.text
+        listed = c.get("/v1/comparisons").json()
+        assert cmp["id"] in [x["id"] for x in listed["items"]]
+        assert cmp["id"] not in [x["id"] for x in c.get("/v1/jobs").json()["items"]]
+        assert c.get(f"/v1/jobs/{cmp['id']}").status_code == 404  # a comparison is not an analysis job
+        job = c.get(f"/v1/jobs/{j['e1']}").json()
+        assert {"datasheet.html", "datasheet-pcse.svg"} <= set(job["artifacts"])  # the job's datasheet
+        assert "datasheet.pdf" not in job["artifacts"]  # datasheet_pdf off
+    with srv.client("bob") as other:
+        assert other.get(f"/v1/comparisons/{cmp['id']}").status_code == 404
+        assert other.get(f"/v1/comparisons/{cmp['id']}/artifacts/comparison.json").status_code == 404
+        assert other.delete(f"/v1/comparisons/{cmp['id']}").status_code == 404
+        assert cmp["id"] not in [x["id"] for x in other.get("/v1/comparisons").json()["items"]]
+        r = _compare(other, j["e1"], j["e2"])  # alice's jobs are not bob's to compare
+        assert r.status_code == 404 and "a: no job" in r.json()["detail"]
+
+
+@pytest.mark.parametrize("pair, status, words", [
+    (("e1", "octagon"), 422, "N = 6 and N = 8"),
+    (("e1", "one_segment"), 422, "2 and 1 segments"),
+    (("e1", "e1"), 422, "the same analysis"),
+])
+def test_bad_pairs_are_refused_with_the_reason(srv, pair, status, words):
+    with srv.client("alice") as c:
+        r = _compare(c, srv.jobs[pair[0]], srv.jobs[pair[1]])
+        assert r.status_code == status, r.text
+        body = r.json()
+        assert r.headers["content-type"].startswith("application/problem+json")
+        assert body["code"] == "bad_pair" and words in body["detail"], body
+
+
+def test_malformed_comparisons(srv):
+    with srv.client("alice") as c:
+        assert _compare(c, "0" * 32, srv.jobs["e1"]).status_code == 404
+        assert _compare(c, "nothex", srv.jobs["e1"]).status_code == 422
+        assert _compare(c, srv.jobs["e1"], srv.jobs["e2"], threshold_m=0).status_code == 422
+        assert _compare(c, srv.jobs["e1"], srv.jobs["e2"], extra=1).status_code == 422
+    with srv.client(None) as anon:
+        assert _compare(anon, srv.jobs["e1"], srv.jobs["e2"]).status_code == 401
+
+
+def test_a_compared_analysis_is_kept_until_the_comparison_goes(srv, tmp_path):
+    with srv.client("alice") as c:
+        r = submit(c, _cloud(tmp_path, "e3", 9), PARAMS)
+        e3 = wait(c, r.json()["id"])["id"]
+        cmp = _compare(c, srv.jobs["e1"], e3).json()
+        refused = c.delete(f"/v1/jobs/{e3}")
+        assert refused.status_code == 409 and cmp["id"] in refused.json()["detail"]
+        assert c.get(f"/v1/jobs/{e3}/artifacts/report.json").status_code == 200  # nothing was removed
+        assert wait_comparison(c, cmp["id"])["status"] == "succeeded"
+        assert c.delete(f"/v1/comparisons/{cmp['id']}").status_code == 204
+        assert c.get(f"/v1/comparisons/{cmp['id']}").status_code == 404
+        assert c.delete(f"/v1/jobs/{e3}").status_code == 204
+
+
+def wait_comparison(c, cid: str, timeout: float = 180.0) -> dict:
+    import time
+
+    end = time.time() + timeout
+    while time.time() < end:
+        got = c.get(f"/v1/comparisons/{cid}").json()
+        if got["status"] in ("succeeded", "failed", "cancelled"):
+            return got
+        time.sleep(0.3)
+    raise TimeoutError(cid)
+
+
+def test_tower_history(srv):
+    j = srv.jobs
+    with srv.client("alice") as c:
+        h = c.get(f"/v1/towers/{TOWER}/history")
+        assert h.status_code == 200, h.text
+        body = h.json()
+        jobs = [e["job"] for e in body["epochs"]]
+        assert jobs[:3] == [j["e1"], j["e2"], j["one_segment"]]  # by date; octagon has its own tower_id
+        assert [e["comparable"] for e in body["epochs"][:3]] == [True, True, False]
+        assert "segments" in body["epochs"][2]["reason"]
+        dv = [s for s in body["series"] if s["quantity"] == "dv_deg" and s["segment"] == 1][0]
+        assert [p["job"] for p in dv["points"]][:2] == [j["e1"], j["e2"]]
+        first, second = dv["points"][:2]
+        assert first["change"] is None and second["change"] == pytest.approx(second["value"] - first["value"])
+        assert second["significant"] == (abs(second["change"]) > 2 * second["change_sigma"])
+        keys = {s["quantity"] for s in body["series"]}
+        assert {"dv_deg", "hz_deg", "dz_top_left_m", "t_mm[0]"} <= keys
+        page = c.get(f"/v1/towers/{TOWER}/history.html")
+        assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")
+        assert 'id="fig-trend"' in page.text and "<script" not in page.text
+        assert c.get("/v1/towers/no-such-tower/history").status_code == 404
+    with srv.client("bob") as other:
+        assert other.get(f"/v1/towers/{TOWER}/history").status_code == 404
+        assert other.get(f"/v1/towers/{TOWER}/history.html").status_code == 404

@@ -1,5 +1,5 @@
-"""Comparisons and a tower's history through a real server (uvicorn over loopback, local
-workers, two API keys; issue 11): a comparison is a job (202, status, events, files), another
+"""Comparisons and a tower's history through a real server (uvicorn over loopback, two API
+keys; local workers and SQLite, then Celery workers and PostgreSQL; issue 11): a comparison is a job (202, status, events, files), another
 key sees nothing (404), bad pairs are refused with the reason (422), an analysis that a
 comparison uses cannot be deleted (409) until the comparison is, and the history lists the
 epochs of one tower with their trend, flagged where a change passes 2 sigma."""
@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from service_helpers import Server, submit, wait
+from service_helpers import CeleryWorker, Server, celery_env, postgres_database, submit, wait
 
 from analysis import synthetic as sy
 
@@ -26,10 +26,18 @@ def _cloud(tmp, name: str, seed: int, spec=None):
     return sy.write_cloud(syn.points, tmp / f"{name}.laz")
 
 
-@pytest.fixture(scope="module")
-def srv(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("cmp-routes")
-    server = Server(tmp / "data").start()
+@pytest.fixture(scope="module", params=["local", "celery"])
+def srv(request, tmp_path_factory):
+    """A real server with local workers, and the same with Celery workers and PostgreSQL."""
+    tmp = tmp_path_factory.mktemp(f"cmp-routes-{request.param}")
+    data, env, drop, worker = tmp / "data", {}, None, None
+    if request.param == "celery":
+        url, drop = postgres_database()
+        env = {"HBIM_QUEUE": "celery", "HBIM_DATABASE_URL": url, **celery_env(), "HBIM_DATA_DIR": str(data)}
+    server = Server(data, env).start()
+    if request.param == "celery":
+        data.mkdir(parents=True, exist_ok=True)
+        worker = CeleryWorker({**server.env, "HBIM_DATA_DIR": str(data)}, data / "celery.log").start()
     clouds = {"e1": _cloud(tmp, "e1", 7), "e2": _cloud(tmp, "e2", 8)}
     spec8 = sy.preset("gediminas")[0]
     clouds["octagon"] = _cloud(tmp, "octagon", 7, spec8)
@@ -45,7 +53,11 @@ def srv(tmp_path_factory):
             assert wait(c, jid)["status"] == "succeeded", name
     server.jobs = jobs
     yield server
+    if worker:
+        worker.stop()
     server.stop()
+    if drop:
+        drop()
 
 
 def _compare(c, a, b, **kw):
@@ -119,8 +131,13 @@ def test_malformed_comparisons(srv):
 
 def test_a_compared_analysis_is_kept_until_the_comparison_goes(srv, tmp_path):
     with srv.client("alice") as c:
-        r = submit(c, _cloud(tmp_path, "e3", 9), PARAMS)
-        e3 = wait(c, r.json()["id"])["id"]
+        r = submit(c, _cloud(tmp_path, "e3", 9), {**PARAMS, "datasheet_pdf": "on"})
+        done = wait(c, r.json()["id"])
+        e3 = done["id"]
+        # the worker's analysis child prints the datasheet too (Chromium above its memory cap)
+        assert "datasheet.pdf" in done["artifacts"], done["artifacts"]
+        pdf = c.get(f"/v1/jobs/{e3}/artifacts/datasheet.pdf")
+        assert pdf.headers["content-type"] == "application/pdf" and pdf.content.startswith(b"%PDF")
         cmp = _compare(c, srv.jobs["e1"], e3).json()
         refused = c.delete(f"/v1/jobs/{e3}")
         assert refused.status_code == 409 and cmp["id"] in refused.json()["detail"]

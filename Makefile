@@ -18,6 +18,7 @@ $(STAMP): requirements.txt requirements-dev.txt requirements-client.txt pyprojec
 	$(BIN)/python -m pip install -q --disable-pip-version-check --no-deps -e .
 	cd tests/webifc && npm ci --no-audit --no-fund --loglevel=error
 	cd viewer && npm ci --no-audit --no-fund --loglevel=error
+	$(BIN)/python -m analysis.warm
 	touch $@
 
 run: setup

@@ -40,7 +40,8 @@ class Prepared:
 
 
 CHUNK = 1 << 16
-READ_CHUNK = 1 << 21  # points per decoded block: 2^21 x 24 B = 48 MB of float64, ~40 LAZ chunks decoded in parallel
+READ_CHUNK = 1 << 20  # points per decoded block: a LAS record buffer of 2^20 x 34 B = 36 MB, ~20 LAZ chunks decoded
+# in parallel (2^21 decoded no faster on 2 cores and held 36 MB more)
 
 
 def _columns(points: np.ndarray):

@@ -30,18 +30,26 @@ from analysis.errors import SceneError
 KEY_BITS = 21
 HALF = 1 << (KEY_BITS - 1)
 _MASK = (1 << KEY_BITS) - 1
-TABLE_START_BITS = 16  # 65,536 slots (256 KB) to start with
-TABLE_GROWTH_BITS = 2  # x4 when full: a rehash moves every cell, so few of them (total <= 1/3 extra)
+TABLE_START_BITS = 16  # 65,536 slots (256 KB) to start with, whatever the point count: cells are fewer
+TABLE_GROWTH_BITS = 1  # x2 when half full: every slot is touched, so the table is at most 4 slots (16 B) per
+# cell; the rehashes move each cell about twice in all (10M-point LAZ: x4 growth left 2^24 slots per
+# thread for 3.4M cells, 128 MB; x2 stops at 2^23, 64 MB)
 MAX_LOAD = 0.5  # linear probing stays short below half full
 RESERVE_MAX = 1 << 27  # cells reserved up front from the announced count (untouched pages cost nothing)
 GROWTH = 1.5  # the cell arrays grow by this factor beyond the reservation
 _EMPTY = -1
+BLOCK_MASK = ~np.int64((3 << (2 * KEY_BITS)) | (3 << KEY_BITS) | 3)  # a key less its 2 low bits per axis
 
 
 @_jit.jit
 def _slot(key, bits):
-    h = np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)
-    return np.int64(h >> np.uint64(64 - bits))
+    """Slot of a cell: the hash of its 4x4x4 block picks a run of 64 slots, the cell's place in
+    the block its slot in the run, so neighbouring cells (a scan's consecutive points) share
+    cache lines of the table."""
+    block = key & BLOCK_MASK
+    h = np.int64((np.uint64(block) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(64 - bits))
+    local = (key & 3) | ((key >> (KEY_BITS - 2)) & 12) | ((key >> (2 * KEY_BITS - 4)) & 48)
+    return (h & ~np.int64(63)) | local
 
 
 @_jit.jit
@@ -144,7 +152,7 @@ class _Part:
     """One thread's table and cells."""
 
     def __init__(self, reserve: int):
-        self.bits = max(TABLE_START_BITS, min(int(math.log2(max(reserve, 1) / MAX_LOAD)) + 1, 24))
+        self.bits = TABLE_START_BITS
         self.table = np.full(1 << self.bits, _EMPTY, dtype=np.int32)
         self.cap = max(reserve, int(MAX_LOAD * len(self.table)))
         self.keys = np.empty(self.cap, dtype=np.int64)

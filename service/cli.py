@@ -28,7 +28,7 @@ from analysis import synthetic as sy
 from analysis.compare import cloud_distances, compare_reports
 from analysis.errors import HBIMError
 from analysis.params import AnalysisParams
-from analysis.pipeline import Timings, analyze
+from analysis.pipeline import Timings, analyze_file
 from analysis.readers import read_cloud
 from analysis.results import Report
 from service.params import PARAMETER, add_cli_options, cli_values, job_params, options_from
@@ -67,18 +67,16 @@ class _Progress:
 def run_analysis(cloud_path: Path, out: Path, params, *, progress=None, export=None) -> dict:
     """Read, analyse and write ``out/report.json`` and, unless ``export`` is False, the IFC,
     IDS and USD files beside it (``export``: ExportOptions or None for the defaults)."""
-    from service.export import export_all  # heavy (ifcopenshell, pxr): only when exporting
+    from service.export import export_all, export_points  # heavy (ifcopenshell, pxr): only when exporting
 
     timings = Timings()
-    cloud = read_cloud(cloud_path)
-    timings.mark("read")
-    report = analyze(cloud, params, progress=progress, timings=timings)
+    report, prep = analyze_file(cloud_path, params, progress=progress, timings=timings)
     out.mkdir(parents=True, exist_ok=True)
     if export is False:
         paths = {"report.json": out / "report.json"}
         paths["report.json"].write_text(report.to_json())
     else:
-        paths = export_all(report, out, export, points=cloud.points)
+        paths = export_all(report, out, export, points=export_points(prep))
     timings.mark("export")
     return {"paths": paths, "report": paths["report.json"], "timings": timings.stages, "result": report}
 
@@ -92,6 +90,8 @@ def cmd_analyze(args) -> int:
     finally:
         bar.close()
     rep = res["result"]
+    if args.timings:
+        Path(args.timings).write_text(json.dumps(res["timings"], indent=1) + "\n")
     for w in rep.warnings:  # what was left out or imputed: on stderr, even with -q
         print(f"hbim-symmetry: warning: {w.code}: {w.message}", file=sys.stderr)
     if not args.quiet:
@@ -270,6 +270,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
     add_cli_options(a)
     a.add_argument("--report-only", action="store_true", help="write report.json only (no IFC/USD)")
+    a.add_argument("--timings", metavar="FILE", help="write the seconds of every stage (read .. export) to FILE as JSON")
     a.set_defaults(func=cmd_analyze)
     v = sub.add_parser("serve", help="run the HTTP service (embedded job store and workers)")
     v.add_argument("--host", default="127.0.0.1")

@@ -21,7 +21,6 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from analysis.errors import HBIMError
-from analysis.readers import read_cloud
 from service.params import options_from
 from service.proc import Child, cap_address_space, status_kb
 from service.settings import Settings
@@ -72,8 +71,8 @@ def analyse(settings: Settings, job: Job, folder: Path, send) -> None:
     Runs in the forked child, under the job's address space cap."""
     # heavy (scipy, ifcopenshell, pxr): the API process imports this module without them;
     # a worker has them loaded (warm_up) before it forks this child
-    from analysis.pipeline import analyze
-    from service.export import export_all
+    from analysis.pipeline import analyze_file
+    from service.export import export_all, export_points
 
     cap_address_space(settings.JOB_MEMORY_MB)
     last = [0.0]
@@ -87,10 +86,9 @@ def analyse(settings: Settings, job: Job, folder: Path, send) -> None:
     try:
         params, opts = options_from(job.params)
         send({"stage": "read", "progress": PROGRESS_READ})
-        cloud = read_cloud(job.input_path, max_points=settings.MAX_POINTS)
-        report = analyze(cloud, params, progress=progress)
+        report, prep = analyze_file(job.input_path, params, max_points=settings.MAX_POINTS, progress=progress)
         send({"stage": "export", "progress": PROGRESS_EXPORT})
-        paths = export_all(report, folder, opts, points=cloud.points)
+        paths = export_all(report, folder, opts, points=export_points(prep))
         result = {"status": "succeeded", "artifacts": sorted(p.name for p in paths.values()),
                   "warnings": [asdict(w) for w in report.warnings]}
     except HBIMError as exc:

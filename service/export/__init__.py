@@ -17,6 +17,17 @@ from pathlib import Path
 
 import numpy as np
 
+# the exports draw their points (the USD cloud, the datasheet's figures) from at most this many
+# of the analysed cloud's, a seeded subsample: 1e6 x 24 B = 24 MB, and the figures cannot show more
+EXPORT_POINTS = 1_000_000
+EXPORT_SEED = 0
+
+
+def export_points(prep) -> np.ndarray:
+    """The points the exporters get from an :class:`analysis.preprocess.Prepared`: at most
+    :data:`EXPORT_POINTS` of its (voxelized) points, in F0."""
+    return prep.sample_f0(EXPORT_POINTS, EXPORT_SEED)
+
 
 def export_all(report, out_dir: str | Path, opts=None, *, points: np.ndarray | None = None) -> dict[str, Path]:
     """Write report.json, model.ifc, NAME.ids, scene.usda, scene.usdz and viewer.html (the

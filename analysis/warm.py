@@ -1,0 +1,40 @@
+"""Compile the analysis's kernels once: ``python -m analysis.warm`` (``make setup`` runs it).
+
+numba caches compiled code next to the sources; without this the first analysis on a
+machine (or the first job after an install) spends several seconds compiling. One small
+synthetic tower is analysed from an array (float64 points) and from a LAZ file (scaled
+integers), with given and with automatic bounds: every kernel and each of its signatures.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from analysis import synthetic as sy
+from analysis.params import AnalysisParams
+from analysis.pipeline import analyze, analyze_file
+
+# a sparse tower (~15k points): enough for every step, a second or two once compiled
+WARM_DENSITY = 40.0
+
+
+def main() -> int:
+    t = time.perf_counter()
+    spec, sampling = sy.preset("hexagon")
+    syn = sy.generate(spec, replace(sampling, density=WARM_DENSITY))
+    given = AnalysisParams(n_sides=spec.n_sides, segment_bounds=tuple(spec.bounds))
+    analyze(syn.points, given)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = sy.write_cloud(syn.points, Path(tmp) / "warm.laz")
+        analyze_file(path, AnalysisParams(n_sides=spec.n_sides))
+        analyze_file(path, replace(given, voxel_size=0.0))
+    print(f"analysis kernels compiled and cached ({time.perf_counter() - t:.1f} s)", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

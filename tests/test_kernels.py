@@ -1,0 +1,172 @@
+"""The compiled passes (issue 8) against the numpy rules they replace.
+
+The voxel grid against a group-by of the same cells, whatever the blocks, the integer or
+float input, the region of interest; streaming a file against reading it whole, for every
+real file of every format; the wall-plane labelling kernel against ``wedges``,
+``surface_agrees`` and ``away_from_ends``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_readers import REAL
+
+from analysis import synthetic as sy
+from analysis.errors import SceneError
+from analysis.moments import MOMENT_KEYS
+from analysis.params import Roi
+from analysis.preprocess import prepare, prepare_file
+from analysis.readers import read_cloud, stream_cloud
+from analysis.voxel import VoxelGrid
+from analysis.wall_planes import END_SLACK_M, _label, away_from_ends, surface_agrees, wedges
+
+F32_REL = 2e-7  # a float32 centroid holds ~7 digits of its distance from the origin
+
+
+def _reference_voxels(points: np.ndarray, origin: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
+    """Centroids (centred) and counts of the cells floor((p - origin) / size), sorted."""
+    rel = points - origin
+    keys = np.floor(rel / size).astype(np.int64)
+    uniq, inv, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    sums = np.zeros((len(uniq), 3))
+    np.add.at(sums, inv.ravel(), rel)
+    return _sorted(sums / counts[:, None]), np.sort(counts)
+
+
+def _sorted(c: np.ndarray) -> np.ndarray:
+    return c[np.lexsort((c[:, 2], c[:, 1], c[:, 0]))]
+
+
+def _same_set(got: np.ndarray, ref: np.ndarray, atol: float) -> bool:
+    """Every reference point has a point of ``got`` within ``atol`` and the sizes agree (a
+    sort would reorder near-equal float32 coordinates)."""
+    from scipy.spatial import cKDTree
+
+    dist, idx = cKDTree(got.astype(float)).query(ref)
+    return len(got) == len(ref) and float(dist.max()) <= atol and len(np.unique(idx)) == len(ref)
+
+
+@pytest.fixture(scope="module")
+def cloud():
+    """200k points of a georeferenced box with many points per 2 cm cell."""
+    rng = np.random.default_rng(3)
+    return np.array([582000.0, 6061000.0, 120.0]) + rng.uniform(-4, 4, (200_000, 3)) * [1, 1, 0.5]
+
+
+@pytest.mark.parametrize("block", [1, 777, 1 << 20])
+def test_grid_equals_a_group_by_of_its_cells(cloud, block):
+    origin = np.floor(cloud.mean(axis=0))
+    grid = VoxelGrid(0.02, origin=origin)
+    grid.begin(len(cloud) if block > 1 else None)  # also without a count: the tables grow
+    for s in range(0, len(cloud), block * 50 if block == 1 else block):
+        grid.add_xyz(cloud[s : s + (block * 50 if block == 1 else block)])
+    got = grid.points()
+    ref, _ = _reference_voxels(cloud, origin, 0.02)
+    assert got.dtype == np.float32 and got.shape == ref.shape
+    assert _same_set(got, ref, 10 * F32_REL)
+    assert grid.points_in == len(cloud) and grid.nonfinite == 0
+
+
+def test_scaled_integers_equal_floats(cloud):
+    scale, offset = np.array([0.001, 0.001, 0.001]), np.array([581000.0, 6060000.0, 100.0])
+    ints = np.round((cloud - offset) / scale).astype(np.int32)
+    exact = ints * scale + offset
+    a, b = VoxelGrid(0.01), VoxelGrid(0.01)
+    a.add_scaled(ints[:, 0], ints[:, 1], ints[:, 2], scale, offset)
+    b.add_xyz(exact)
+    assert np.array_equal(a.origin, b.origin)
+    assert _same_set(a.points(), b.points().astype(float), 1e-6)
+
+
+def test_roi_nonfinite_and_far_points(cloud):
+    pts = cloud.copy()
+    pts[::1000] = np.nan
+    c = np.floor(cloud.mean(axis=0))
+    roi = Roi(center=(c[0], c[1]), radius=2.5, z_min=c[2] - 1.0, z_max=c[2] + 1.5)
+    grid = VoxelGrid(0.05, origin=c, roi=roi)
+    grid.add_xyz(pts)
+    ok = np.isfinite(pts).all(axis=1)
+    inside = ok.copy()
+    inside[ok] = roi.mask(pts[ok])
+    assert grid.nonfinite == int((~ok).sum()) and grid.points_in == int(inside.sum())
+    ref, _ = _reference_voxels(pts[inside], c, 0.05)
+    assert _same_set(grid.points(), ref, 10 * F32_REL)
+    far = VoxelGrid(0.01, origin=c)
+    far.add_xyz(np.vstack([cloud[:10], cloud[:1] + [50_000.0, 0, 0]]))
+    with pytest.raises(SceneError, match="km from the cloud's local origin"):
+        far.points()
+
+
+def test_size_zero_keeps_every_point_in_order(cloud):
+    grid = VoxelGrid(0.0)
+    grid.add_xyz(cloud[:1000])
+    grid.add_xyz(cloud[1000:3000])
+    got = grid.points().astype(float) + grid.origin
+    assert np.allclose(got, cloud[:3000], rtol=0, atol=8 * F32_REL)  # within 8 m of the origin
+
+
+def test_prepare_of_an_array_equals_the_reference(cloud):
+    prep = prepare(cloud, 0.02)
+    ref, _ = _reference_voxels(cloud, prep.origin, 0.02)
+    assert prep.after_voxel == len(ref) and prep.input_count == len(cloud)
+    assert prep.outliers_removed == 0  # a uniform box has no isolated cell
+    assert _same_set(prep.points, ref, 10 * F32_REL)
+
+
+@pytest.mark.parametrize("name", sorted(REAL))
+def test_streaming_equals_reading_whole(real_clouds, name):
+    """Every real file of every format: the points streamed (voxel 0) are the points read,
+    in order, with the same counts; the voxelized stream is the group-by of those points."""
+    whole = read_cloud(real_clouds / name)
+    grid = VoxelGrid(0.0)
+    meta = stream_cloud(real_clouds / name, grid, chunk_points=997)
+    assert meta == whole.metadata
+    kept = grid.points()
+    assert grid.points_in == len(whole.points) == len(kept)
+    tol = F32_REL * (1.0 + np.abs(whole.points - grid.origin).max())
+    assert np.allclose(kept.astype(float) + grid.origin, whole.points, rtol=0, atol=tol)
+    vox = prepare_file(real_clouds / name, 0.05, chunk_points=997)
+    ref, _ = _reference_voxels(whole.points, vox.origin, 0.05)
+    assert vox.after_voxel == len(ref)
+
+
+@pytest.fixture(scope="module")
+def segment():
+    """One segment of the hexagon: its points (local), exact planes, and noisy patch normals."""
+    spec, sampling = sy.preset("hexagon")
+    syn = sy.generate(spec, sampling)
+    geo = syn.geometry
+    local = syn.points - np.array(spec.origin)
+    z0, z1 = geo.bounds[0], geo.bounds[1]
+    pts = local[(local[:, 2] > z0 - 0.3) & (local[:, 2] < z1 + 0.3)]
+    rng = np.random.default_rng(5)
+    pn = rng.normal(size=(len(pts), 3)).astype(np.float32)
+    pn /= np.linalg.norm(pn, axis=1, keepdims=True)
+    pn[::3] = np.nan  # too sparse to tell
+    ends = (np.array([0.0, 0.0, 1.0]), -z0), (np.array([0.0, 0.0, 1.0]), -z1)
+    return pts, pn, geo.normals[0], geo.d[0], ends, (z0 + z1) / 2
+
+
+@pytest.mark.parametrize("with_patches", [True, False])
+def test_wall_labels_equal_the_numpy_rules(segment, with_patches):
+    pts, pn, normals, d, ends, z_mid = segment
+    pn = pn if with_patches else None
+    fitted = np.ones(len(d), dtype=bool)
+    fitted[2] = False
+    thr = 0.012
+    shift = pts.mean(axis=0)
+    labels, reach, dist, mom = _label(pts, pn, normals, d, fitted, thr, ends, z_mid, shift)
+    lab = wedges(pts, normals, d, z_mid)
+    ref_dist = np.abs(np.einsum("ij,ij->i", pts, normals[lab]) + d[lab])
+    assert np.allclose(dist, ref_dist, rtol=0, atol=1e-12)
+    ref_reach = np.where((ref_dist < thr) & fitted[lab], lab, -1)
+    assert np.array_equal(reach, ref_reach)
+    ok = (ref_reach >= 0) & surface_agrees(pn, normals, lab) & away_from_ends(pts, *ends, thr)
+    assert np.array_equal(labels, np.where(ok, lab, -1))
+    assert 0 < ok.sum() < (ref_reach >= 0).sum() or not with_patches
+    for j in range(len(d)):
+        q = pts[labels == j] - shift
+        ref = [len(q), *q.sum(axis=0), *(q[:, a] @ q[:, b] for a, b in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)))]
+        assert np.allclose(mom[j], ref, rtol=1e-9, atol=1e-9), j
+    assert len(MOMENT_KEYS) == mom.shape[1] and END_SLACK_M >= 0

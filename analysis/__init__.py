@@ -14,7 +14,7 @@ from analysis.results import Report  # noqa: E402
 
 def analyze(*args, **kwargs):
     """See :func:`analysis.pipeline.analyze`."""
-    from analysis.pipeline import analyze as _analyze
+    from analysis.pipeline import analyze as _analyze  # the pipeline (scipy, numba) only when called
 
     return _analyze(*args, **kwargs)
 

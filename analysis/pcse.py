@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from analysis._geometry import line_at_z
+
 
 def reference_prism(radius: float, n_sides: int) -> tuple[float, float]:
     """(side a, apothem h) of the regular reference prism of circumradius ``radius`` (m)."""
@@ -14,8 +16,6 @@ def auto_reference_radius(edge_points: np.ndarray, edge_dirs: np.ndarray, z_min:
     """Spec section 1: the largest distance from P'_min to a vertex of the segment-1 polygon
     (Eq. 4) at the height of P'_min, rounded up to the next 0.5 m. edge_points, edge_dirs
     (N, 3) are segment 1's edges; p_min (3,) is P'_min."""
-    from analysis._geometry import line_at_z
-
     verts = line_at_z(edge_points, edge_dirs, np.full(len(edge_points), z_min))
     return float(np.ceil(np.max(np.linalg.norm(verts - p_min, axis=1)) / 0.5 - 1e-9) * 0.5)
 

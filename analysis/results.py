@@ -14,6 +14,8 @@ import math
 from dataclasses import asdict, dataclass, field, fields, make_dataclass
 from typing import Any
 
+import numpy as np
+
 from analysis.quantities import at
 
 _TYPES = {"float": float, "int": int, "str": str}
@@ -138,8 +140,6 @@ Report.from_dict = classmethod(_from_dict)
 
 def _clean(obj):
     """numpy scalars/arrays to plain Python; non-finite floats to None (JSON null)."""
-    import numpy as np
-
     if isinstance(obj, dict):
         return {k: _clean(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):

@@ -23,6 +23,7 @@ import numpy as np
 from analysis._geometry import fit_plane, line_at_z, rotation_to_z
 from analysis._polygon import fit_polygon, implied_plane
 from analysis.axis import planes_axis, section_heights
+from analysis.edges import edges
 from analysis.factors import RefLine, axial_factor, edge_factors, edge_values, panel_angles
 from analysis.orient import cardinal_angle, cardinal_rotation, wall_labels
 from analysis.pcse import auto_reference_radius, reference_prism
@@ -149,8 +150,6 @@ def geometry(spec: TowerSpec) -> Geometry:
 
 
 def _edges(nrm: np.ndarray, d: np.ndarray, z: float):
-    from analysis.edges import edges
-
     return edges(nrm, d, z)
 
 
@@ -394,7 +393,7 @@ def write_cloud(points: np.ndarray, path: str | Path) -> Path:
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix in (".las", ".laz"):
-        import laspy
+        import laspy  # optional heavy dependency, loaded for a LAS/LAZ file only
 
         header = laspy.LasHeader(point_format=3, version="1.2")
         header.scales = np.array([0.001, 0.001, 0.001])

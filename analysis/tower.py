@@ -24,7 +24,7 @@ scene rather than a tower: the error asks for a region of interest (``roi``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -597,8 +597,6 @@ def _check_directions(cells: Cells, cell_dir: np.ndarray, theta0: float, n_sides
 
 
 def _with_share(tower: Tower, sub: np.ndarray) -> Tower:
-    from dataclasses import replace
-
     return replace(tower, share_points=float(tower.inside(sub).mean()))
 
 

@@ -718,13 +718,15 @@ paths:
       tags:
       - comparisons
       summary: Submit
-      description: 'Queue the comparison of two of the caller''s succeeded analyses with the same N and
+      description: 'Queue the comparison of two of the caller''s analyses with the same N and number of
 
-        number of segments (B - A, with sigmas and 2-sigma flags; cloud-to-cloud distances).
+        segments (B - A, with sigmas and 2-sigma flags; cloud-to-cloud distances). The analyses
 
-        404: no such job; 409: not succeeded; 422: a bad pair (the reason says why); 429: the
+        may still be queued or running (two fresh uploads): it runs once both have ended. 404: no
 
-        key''s active jobs are at the limit.'
+        such job; 409: one failed or was cancelled; 422: a bad pair (the reason says why); 429:
+
+        the key''s active jobs are at the limit.'
       operationId: submitComparison
       security:
       - HTTPBearer: []

@@ -136,16 +136,20 @@ def _handlers(app: FastAPI) -> None:
 
 
 async def _celery_reaper(app: FastAPI) -> None:
-    """Celery mode: requeue (and re-send) jobs whose worker died; fail those out of attempts."""
+    """Celery mode: requeue (and re-send) jobs whose worker died; fail those out of attempts
+    (and re-send the comparisons that waited for them)."""
     from service.celery_app import enqueue  # Celery mode only: configures the broker client
 
     settings: Settings = app.state.settings
     st = Store(settings.database_url)
     while True:
         try:
-            requeued, _ = await asyncio.to_thread(st.reap, settings.MAX_ATTEMPTS)
+            requeued, failed = await asyncio.to_thread(st.reap, settings.MAX_ATTEMPTS)
             for job_id in requeued:
                 enqueue(job_id)
+            for job_id in failed:  # a comparison waiting for a failed analysis can run (and fail) now
+                for cid in await asyncio.to_thread(st.waiting_on, job_id):
+                    enqueue(cid)
         except Exception:  # a transient store or broker error: the next period retries
             logger.exception("reaper failed")
         await asyncio.sleep(REAPER_S)

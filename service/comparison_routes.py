@@ -1,10 +1,13 @@
 """``/v1/comparisons``: compare two finished analyses of the caller's (TLS vs ALS, two
 epochs; spec 15, issue 11) as a job of its own: submit, list, get, follow, its files, delete.
 
-Routes are thin: check the pair (both the caller's, both succeeded, the same N and number of
+Routes are thin: check the pair (both the caller's, neither failed, the same N and number of
 segments: 404, 409 or 422 with the reason), store the comparison, queue it, answer 202. A
-worker runs it like an analysis (:mod:`service.comparisons`). An analysis that a comparison
-uses cannot be deleted (409) until the comparison is.
+worker runs it like an analysis (:mod:`service.comparisons`) once both analyses have ended:
+so two uploads (``POST /v1/jobs`` twice) can be compared at once, without waiting; the pair is
+then checked from their parameters (N, manual segment bounds) now, from their reports when the
+comparison runs. An analysis that a comparison uses cannot be deleted (409) until the
+comparison is.
 """
 
 import asyncio
@@ -32,11 +35,14 @@ router = APIRouter(prefix="/v1/comparisons", tags=["comparisons"])
 SUBMIT_COMPARISON_ERRORS = {**ERRORS, **errors(409)}
 
 
-def _analysis(st: Store, settings: Settings, who: str, ref: str, side: str) -> tuple[Job, Report]:
-    """The caller's succeeded analysis ``ref`` and its report; a Problem naming the side."""
+def _analysis(st: Store, settings: Settings, who: str, ref: str, side: str) -> tuple[Job, Report | None]:
+    """The caller's analysis ``ref`` (succeeded, queued or running) and its report (None until
+    it succeeded); a Problem naming the side."""
     job = st.get(JobId(ref), who, kind="analysis")
     if job is None:
         raise Problem(404, "not_found", f"{side}: no job {ref!r}")
+    if job.status in ("queued", "running"):
+        return job, None
     if job.status != "succeeded":
         raise Problem(409, "not_finished", f"{side}: job {ref} is {job.status}; compare analyses that succeeded")
     path = run_dir(settings, job.id, job.lease_gen) / "report.json"
@@ -52,19 +58,34 @@ def _check(st: Store, settings: Settings, who: str, body: ComparisonIn) -> tuple
     ja, ra = _analysis(st, settings, who, body.a, "a")
     jb, rb = _analysis(st, settings, who, body.b, "b")
     try:
-        check_pair(ra, rb)
+        if ra is not None and rb is not None:
+            check_pair(ra, rb)
+        else:
+            _check_params(ja.params, jb.params)
     except InputError as exc:
         raise Problem(422, "bad_pair", exc.message) from exc
     return ja, jb
 
 
+def _check_params(pa: dict, pb: dict) -> None:
+    """What can be told of a pair before its analyses end: N, and the number of segments
+    when both have manual bounds (InputError with the reason, the words of check_pair)."""
+    if pa["n_sides"] != pb["n_sides"]:
+        raise InputError(f"the analyses have N = {pa['n_sides']} and N = {pb['n_sides']}: compare the same polygon.")
+    ba, bb = pa["segment_bounds"], pb["segment_bounds"]
+    if isinstance(ba, list) and isinstance(bb, list) and len(ba) != len(bb):
+        raise InputError(f"the analyses have {len(ba) - 1} and {len(bb) - 1} segments: analyse both with the same "
+                         "segment_bounds.")
+
+
 @router.post("", status_code=202, response_model=ComparisonOut, responses=SUBMIT_COMPARISON_ERRORS,
              operation_id="submitComparison")
 async def submit(body: ComparisonIn, who: Owner, st: St, settings: Cfg, response: Response) -> ComparisonOut:
-    """Queue the comparison of two of the caller's succeeded analyses with the same N and
-    number of segments (B - A, with sigmas and 2-sigma flags; cloud-to-cloud distances).
-    404: no such job; 409: not succeeded; 422: a bad pair (the reason says why); 429: the
-    key's active jobs are at the limit."""
+    """Queue the comparison of two of the caller's analyses with the same N and number of
+    segments (B - A, with sigmas and 2-sigma flags; cloud-to-cloud distances). The analyses
+    may still be queued or running (two fresh uploads): it runs once both have ended. 404: no
+    such job; 409: one failed or was cancelled; 422: a bad pair (the reason says why); 429:
+    the key's active jobs are at the limit."""
     ja, jb = await asyncio.to_thread(_check, st, settings, who, body)
     job = Job(id=JobId.new(), owner=who, status="queued", kind="comparison", ref_a=ja.id, ref_b=jb.id,
               params={"a": ja.id, "b": jb.id, "threshold_m": body.threshold_m},

@@ -49,8 +49,10 @@ def sides(settings: Settings, store: Store, job: Job) -> tuple[Side, Side] | str
     out = []
     for ref in (job.ref_a, job.ref_b):
         j = store.get(ref, job.owner, kind="analysis") if ref else None
-        if j is None or j.status != "succeeded":
-            return f"the analysis {ref} is gone or did not succeed"
+        if j is None:
+            return f"the analysis {ref} is gone"
+        if j.status != "succeeded":
+            return f"the analysis {ref} {j.status}" + (f" ({j.error_code}: {j.error_message})" if j.error_code else "")
         out.append(Side(j.id, j.filename, run_dir(settings, j.id, j.lease_gen) / "report.json", Path(j.input_path)))
     return out[0], out[1]
 

@@ -205,12 +205,24 @@ def _record(settings: Settings, store: Store, lease: Lease, outcome: Outcome, fo
         logger.warning("job %s: the analysis process died (%s); the lease is given up for a retry",
                        lease.job_id, outcome.signal or "no report")
         store.release(lease, outcome.peak_rss_mb)
+    _wake_comparisons(settings, store, lease.job_id)
     if not kept:
         shutil.rmtree(folder, ignore_errors=True)
         return
     for other in folder.parent.iterdir():  # earlier runs' folders (killed or fenced runs): dead now
         if other.is_dir() and other.name != folder.name:
             shutil.rmtree(other, ignore_errors=True)
+
+
+def _wake_comparisons(settings: Settings, store: Store, job_id: str) -> None:
+    """Celery mode: a comparison waiting for this job was queued as a task that found it not
+    ready; queue it again now (the local pool's workers find it by polling)."""
+    if settings.QUEUE != "celery":
+        return
+    from service.celery_app import enqueue  # Celery mode only: configures the broker client
+
+    for cid in store.waiting_on(job_id):
+        enqueue(cid)
 
 
 def warm_up() -> None:

@@ -324,14 +324,16 @@ class Store:
         return [Job.from_row(r) for r in rows], int(total)
 
     def claim(self, worker: WorkerId, lease_s: float, job_id: str | None = None) -> Job | None:
-        """Atomically take the oldest queued job (or ``job_id`` if queued) for ``worker``."""
+        """Atomically take the oldest queued job (or ``job_id`` if queued) for ``worker``; a
+        comparison only once both its analyses have ended."""
         now = time.time()
         with self._tx() as cur:
             lock = " FOR UPDATE SKIP LOCKED" if self.pg else ""
             if job_id is None:
-                cur.execute(f"SELECT id FROM jobs WHERE status = 'queued' ORDER BY created_at, id LIMIT 1{lock}")
+                cur.execute(f"SELECT id FROM jobs j WHERE status = 'queued' AND {_READY} ORDER BY created_at, id "
+                            f"LIMIT 1{lock}")
             else:
-                cur.execute(f"SELECT id FROM jobs WHERE status = 'queued' AND id = ?{lock}", (job_id,))
+                cur.execute(f"SELECT id FROM jobs j WHERE status = 'queued' AND id = ? AND {_READY}{lock}", (job_id,))
             row = cur.fetchone()
             if row is None:
                 return None
@@ -416,6 +418,12 @@ class Store:
             cur.execute("SELECT id FROM jobs WHERE ref_a = ? OR ref_b = ? ORDER BY created_at, id", (job_id, job_id))
             return [r["id"] for r in cur.fetchall()]
 
+    def waiting_on(self, job_id: str) -> list[str]:
+        """The queued comparisons of the job (to queue again when it ends, in Celery mode)."""
+        with self._tx() as cur:
+            cur.execute("SELECT id FROM jobs WHERE (ref_a = ? OR ref_b = ?) AND status = 'queued'", (job_id, job_id))
+            return [r["id"] for r in cur.fetchall()]
+
     def history(self, owner: str, tower_id: str) -> list[Job]:
         """The owner's succeeded analyses of one tower, oldest first."""
         with self._tx() as cur:
@@ -476,6 +484,11 @@ class Store:
         with self._tx() as cur:
             cur.execute("SELECT finished_at - started_at AS d FROM jobs WHERE status = 'succeeded' AND started_at IS NOT NULL")
             return [float(r["d"]) for r in cur.fetchall()]
+
+
+# a queued job that may run: an analysis, or a comparison whose analyses have both ended
+_READY = ("(j.kind = 'analysis' OR NOT EXISTS (SELECT 1 FROM jobs r WHERE (r.id = j.ref_a OR r.id = j.ref_b) "
+          "AND r.status IN ('queued', 'running')))")
 
 
 class _Full(Exception):

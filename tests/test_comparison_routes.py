@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from service_helpers import CeleryWorker, Server, celery_env, postgres_database, submit, wait
 
@@ -184,3 +185,38 @@ def test_tower_history(srv):
     with srv.client("bob") as other:
         assert other.get(f"/v1/towers/{TOWER}/history").status_code == 404
         assert other.get(f"/v1/towers/{TOWER}/history.html").status_code == 404
+
+
+def test_two_fresh_uploads_compared_at_once(srv, tmp_path):
+    """The 'two uploads' way: submit both clouds and the comparison at once; it waits for the
+    analyses, then runs. A pair told bad by its parameters is refused at once."""
+    with srv.client("alice") as c:
+        ids = [submit(c, _cloud(tmp_path, name, seed), PARAMS).json()["id"] for name, seed in (("f1", 11), ("f2", 12))]
+        r = _compare(c, *ids)
+        assert r.status_code == 202, r.text
+        octagon_params = submit(c, _cloud(tmp_path, "f3", 13), {**PARAMS, "n_sides": 8}).json()["id"]
+        bad = _compare(c, ids[0], octagon_params)
+        assert bad.status_code == 422 and "N = 6 and N = 8" in bad.json()["detail"]
+        done = wait_comparison(c, r.json()["id"])
+        assert done["status"] == "succeeded", done
+        assert all(c.get(f"/v1/jobs/{i}").json()["finished_at"] <= done["started_at"] for i in ids)
+        assert c.delete(f"/v1/comparisons/{done['id']}").status_code == 204
+        for i in (*ids, octagon_params):
+            wait(c, i)
+            assert c.delete(f"/v1/jobs/{i}").status_code == 204
+
+
+def test_comparison_of_a_failing_analysis_fails_with_its_reason(srv, tmp_path):
+    rng = np.random.default_rng(3)
+    flat = np.column_stack([rng.uniform(0, 20, 50_000), rng.uniform(0, 20, 50_000), rng.normal(0, 0.01, 50_000)])
+    with srv.client("alice") as c:
+        bad = submit(c, sy.write_cloud(flat + [582000.0, 6061000.0, 120.0], tmp_path / "flat.laz"),
+                     {"n_sides": 6, "datasheet_pdf": "off"}).json()["id"]
+        r = _compare(c, srv.jobs["e1"], bad)
+        assert r.status_code == 202, r.text
+        done = wait_comparison(c, r.json()["id"])
+        assert wait(c, bad)["status"] == "failed"
+        assert done["status"] == "failed" and bad in done["error"]["message"], done
+        assert _compare(c, srv.jobs["e1"], bad).status_code == 409  # failed: refused at once now
+        assert c.delete(f"/v1/comparisons/{done['id']}").status_code == 204
+        assert c.delete(f"/v1/jobs/{bad}").status_code == 204

@@ -157,8 +157,8 @@ def figure_svgs(report: Report, points: np.ndarray | None) -> tuple[dict[str, st
 def datasheet_html(report: Report, svgs: dict[str, str], raster) -> str:
     title = f"HBIM Symmetry datasheet: {report.tower_id}"
     body = [f"<h1>{esc(title)}</h1>",
-            f'<p class="note">Every value with its standard uncertainty (one sigma, spec 19); lengths in mm unless '
-            f'stated; the definitions are the spec\'s (sections 3-14).</p>',
+            '<p class="note">Every value with its standard uncertainty (one sigma, spec 19); lengths in mm unless '
+            'stated; the definitions are the spec\'s (sections 3-14).</p>',
             summary(report), pcse_group(figures.inline(svgs.get("pcse", ""), "fig-pcse"), raster),
             axial(report, figures.inline(svgs["axis"], "fig-axis")), panels(report, figures.inline(svgs["plan"], "fig-plan")),
             edges(report, figures.inline(svgs["edges"], "fig-edges"))]

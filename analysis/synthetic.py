@@ -157,116 +157,165 @@ def _inside(p: np.ndarray, nrm: np.ndarray, d: np.ndarray, margin: float = 0.0) 
     return (p @ nrm.T + d < -margin).all(axis=1)
 
 
+# The simple generator's scan model (the realistic one is analysis.scansim):
+STATION_RANGE = 3.0  # four TLS stations at this many times the widest apothem from the axis
+STATION_HEIGHT_M = 1.6  # a tripod's height
+FACING_COS = 0.15  # a station sees a wall point when its direction is at least ~9 deg off the wall
+# density falls with range as (RANGE_REF / range)^2, RANGE_REF = this many bottom apothems (>= 1 m)
+RANGE_REF_APOTHEMS = 2.0
+# a window in every third panel of a segment taller than WINDOW_MIN_H_M: 1.2 m high, 0.3 m deep,
+# 0.7 m wide but at most 40 % of the panel
+WINDOW_MIN_H_M, WINDOW_HALF_H_M, WINDOW_DEPTH_M, WINDOW_HALF_W_M, WINDOW_MAX_HALF_SHARE = 2.5, 0.6, 0.3, 0.35, 0.2
+GROUND_RING_M = 4.0  # the ground is sampled this far out from the tower's foot
+GROUND_SLOPE = 0.03  # m/m: terrain falling gently away from the tower
+ROOF_RISE = 0.6  # the pyramid roof's height over the top segment's apothem
+ROOF_DENSITY_SHARE = 0.5  # a roof is seen at half the walls' density
+OUTLIER_PAD_M = 2.0  # uniform outliers fill the points' box grown by this
+
+
+def _stations(spec: TowerSpec, sampling: Sampling) -> np.ndarray | None:
+    """The four TLS stations (local), or None without occlusion."""
+    if not sampling.occlusion:
+        return None
+    r_st = STATION_RANGE * max(s.apothem_m for s in spec.segments)
+    ang = np.radians(45.0 + 90.0 * np.arange(4) + spec.rotation_deg)
+    return np.stack([r_st * np.cos(ang), r_st * np.sin(ang), np.full(4, STATION_HEIGHT_M)], axis=1)
+
+
+def _seen(pts, u, z, normal, stations, spec: TowerSpec, i: int, j: int, z0: float, z1: float, rng) -> np.ndarray:
+    """(K,) the panel points some station sees, thinned with range; on the top segment a patch
+    of every third wall hidden behind an obstacle."""
+    to_st = stations[None, :, :] - pts[:, None, :]
+    dist = np.linalg.norm(to_st, axis=2)
+    facing = np.einsum("kij,j->ki", to_st, normal) > FACING_COS * dist
+    dmin = np.where(facing, dist, np.inf).min(axis=1)
+    keep = np.isfinite(dmin)
+    ref = RANGE_REF_APOTHEMS * max(spec.segments[0].apothem_m, 1.0)
+    keep &= rng.uniform(0, 1, len(pts)) < np.minimum(1.0, (ref / np.maximum(dmin, 1e-9)) ** 2)
+    if i == len(spec.segments) - 1 and j % 3 == 1:
+        keep &= ~((u[:, 0] > 0.55) & (z > z0 + 0.5 * (z1 - z0)))
+    return keep
+
+
+def _window(pts, u1, z, edges_lr, normal, z0: float, z1: float, density: float, rng, parts: list) -> np.ndarray:
+    """The window of a panel: its reveals and its recessed pane into ``parts``; returns the
+    panel points (K,) that fall in it."""
+    (lp, lv), (rp, rv) = edges_lr
+    zc = z0 + 0.5 * (z1 - z0)
+    width_here = np.linalg.norm(line_at_z(rp, rv, zc) - line_at_z(lp, lv, zc))
+    hw, hh, depth = min(WINDOW_HALF_W_M, WINDOW_MAX_HALF_SHARE * width_here), WINDOW_HALF_H_M, WINDOW_DEPTH_M
+    uc, uh = 0.5, hw / max(width_here, 1e-6)
+    win = (np.abs(u1 - uc) < uh) & (np.abs(z - zc) < hh)
+    reveal_k = rng.poisson(density * 2 * 2 * hh * depth)
+    rz_ = rng.uniform(zc - hh, zc + hh, reveal_k)
+    side = rng.choice([-1.0, 1.0], reveal_k)
+    l2, r2 = line_at_z(lp, lv, rz_), line_at_z(rp, rv, rz_)
+    edge_pt = l2 + (uc + side * uh)[:, None] * (r2 - l2)
+    parts.append(edge_pt - rng.uniform(0, depth, reveal_k)[:, None] * normal)
+    parts.append(pts[win] - depth * normal)
+    return win
+
+
+def _panel(spec, sampling, geo, i: int, j: int, stations, rng, parts: list) -> np.ndarray:
+    """Wall panel (i, j)'s points on the exact plane, windows cut out (their reveals and
+    panes go to ``parts``)."""
+    nrm, d = geo.normals[i], geo.d[i]
+    z0, z1 = geo.bounds[i], geo.bounds[i + 1]
+    p, v = _edges(nrm, d, z0)
+    lp, lv = p[j - 1], v[j - 1]  # left edge (j-1, j)
+    rp, rv = p[j], v[j]  # right edge (j, j+1)
+    wb = np.linalg.norm(line_at_z(rp, rv, z0) - line_at_z(lp, lv, z0))
+    wt = np.linalg.norm(line_at_z(rp, rv, z1) - line_at_z(lp, lv, z1))
+    area = 0.5 * (wb + wt) * (z1 - z0) / max(np.hypot(nrm[j, 0], nrm[j, 1]), 1e-6)
+    k = rng.poisson(sampling.density * area)
+    z = rng.uniform(z0, z1, k)
+    u = rng.uniform(0, 1, k)[:, None]
+    left, right = line_at_z(lp, lv, z), line_at_z(rp, rv, z)
+    pts = left + u * (right - left)
+    if stations is not None:
+        keep = _seen(pts, u, z, nrm[j], stations, spec, i, j, z0, z1, rng)
+        pts, u, z = pts[keep], u[keep], z[keep]
+    u1 = u[:, 0]
+    if sampling.windows and (j + i) % 3 == 0 and (z1 - z0) > WINDOW_MIN_H_M:
+        win = _window(pts, u1, z, ((lp, lv), (rp, rv)), nrm[j], z0, z1, sampling.density, rng, parts)
+        return pts[~win]
+    return pts
+
+
+def _ledge(geo, i: int, density: float, rng) -> np.ndarray:
+    """The horizontal ledge between segment i's top and segment i+1's set-back bottom."""
+    nrm, d, z1 = geo.normals[i], geo.d[i], geo.bounds[i + 1]
+    pt, _ = _edges(nrm, d, z1)
+    r_out = np.linalg.norm(pt[:, :2] - pt[:, :2].mean(axis=0), axis=1).max()
+    c = pt[:, :2].mean(axis=0)
+    kk = rng.poisson(density * 4 * r_out**2)
+    xy = c + rng.uniform(-r_out, r_out, (kk, 2))
+    cand = np.column_stack([xy, np.full(kk, z1)])
+    return cand[_inside(cand, nrm, d) & ~_inside(cand, geo.normals[i + 1], geo.d[i + 1])]
+
+
+def _ground(geo, density: float, rng) -> np.ndarray:
+    """A ring of terrain around the foot, falling gently away, none under the tower."""
+    p0, _ = _edges(geo.normals[0], geo.d[0], 0.0)
+    c = p0[:, :2].mean(axis=0)
+    r_in = np.linalg.norm(p0[:, :2] - c, axis=1).max()
+    r_out = r_in + GROUND_RING_M
+    kk = rng.poisson(density * 0.5 * np.pi * (r_out**2 - r_in**2))
+    rr = np.sqrt(rng.uniform(0, 1, kk) * (r_out**2))
+    aa = rng.uniform(0, 2 * np.pi, kk)
+    xy = c + np.column_stack([rr * np.cos(aa), rr * np.sin(aa)])
+    g = np.column_stack([xy, -GROUND_SLOPE * np.maximum(rr - r_in, 0)])
+    return g[~_inside(g + [0, 0, 0.01], geo.normals[0], geo.d[0])]
+
+
+def _roof(spec: TowerSpec, geo, density: float, rng) -> list[np.ndarray]:
+    """The pyramid roof's triangles on the top segment, one array per wall."""
+    total_h = geo.bounds[-1]
+    pt, _ = _edges(geo.normals[-1], geo.d[-1], total_h)
+    apex = np.r_[pt[:, :2].mean(axis=0), total_h + ROOF_RISE * spec.segments[-1].apothem_m]
+    out = []
+    for j in range(spec.n_sides):
+        a_, b_ = pt[j - 1], pt[j]
+        area = 0.5 * np.linalg.norm(np.cross(b_ - a_, apex - a_))
+        kk = rng.poisson(ROOF_DENSITY_SHARE * density * area)
+        r1, r2 = rng.uniform(0, 1, kk), rng.uniform(0, 1, kk)
+        flip = r1 + r2 > 1
+        r1[flip], r2[flip] = 1 - r1[flip], 1 - r2[flip]
+        out.append(a_ + r1[:, None] * (b_ - a_) + r2[:, None] * (apex - a_))
+    return out
+
+
+def _noisy(parts: list, sampling: Sampling, rng) -> np.ndarray:
+    """Every part with the sensor's noise, the outliers added, in random order (local)."""
+    pts = np.concatenate(parts)
+    pts = pts + rng.normal(0, sampling.noise_m, pts.shape)
+    if sampling.outlier_fraction > 0:
+        lo, hi = pts.min(axis=0) - OUTLIER_PAD_M, pts.max(axis=0) + OUTLIER_PAD_M
+        k = int(sampling.outlier_fraction * len(pts))
+        pts = np.concatenate([pts, rng.uniform(lo, hi, (k, 3))])
+    return pts[rng.permutation(len(pts))]
+
+
 def generate(spec: TowerSpec | None = None, sampling: Sampling | None = None) -> Synthetic:
     """Sample a synthetic tower. Deterministic for given specs (seeds inside them)."""
     spec = spec or TowerSpec()
     sampling = sampling or Sampling()
     rng = np.random.default_rng(sampling.seed)
     geo = geometry(spec)
-    n = spec.n_sides
+    stations = _stations(spec, sampling)
     parts, clean_all, idx_all = [], [], []
-    total_h = geo.bounds[-1]
-    stations = None
-    if sampling.occlusion:
-        r_st = 3.0 * max(s.apothem_m for s in spec.segments)
-        ang = np.radians(45.0 + 90.0 * np.arange(4) + spec.rotation_deg)
-        stations = np.stack([r_st * np.cos(ang), r_st * np.sin(ang), np.full(4, 1.6)], axis=1)
     for i in range(len(spec.segments)):
-        nrm, d = geo.normals[i], geo.d[i]
-        z0, z1 = geo.bounds[i], geo.bounds[i + 1]
-        p, v = _edges(nrm, d, z0)
-        seg_pts, seg_idx = [], []
-        for j in range(n):
-            lp, lv = p[j - 1], v[j - 1]  # left edge (j-1, j)
-            rp, rv = p[j], v[j]  # right edge (j, j+1)
-            wb = np.linalg.norm(line_at_z(rp, rv, z0) - line_at_z(lp, lv, z0))
-            wt = np.linalg.norm(line_at_z(rp, rv, z1) - line_at_z(lp, lv, z1))
-            area = 0.5 * (wb + wt) * (z1 - z0) / max(np.hypot(nrm[j, 0], nrm[j, 1]), 1e-6)
-            k = rng.poisson(sampling.density * area)
-            z = rng.uniform(z0, z1, k)
-            u = rng.uniform(0, 1, k)[:, None]
-            left = line_at_z(lp, lv, z)
-            right = line_at_z(rp, rv, z)
-            pts = left + u * (right - left)
-            keep = np.ones(k, dtype=bool)
-            if stations is not None:
-                to_st = stations[None, :, :] - pts[:, None, :]
-                dist = np.linalg.norm(to_st, axis=2)
-                facing = np.einsum("kij,j->ki", to_st, nrm[j]) > 0.15 * dist
-                dmin = np.where(facing, dist, np.inf).min(axis=1)
-                keep &= np.isfinite(dmin)
-                # density falls with range; far (upper) parts thin out
-                keep &= rng.uniform(0, 1, k) < np.minimum(1.0, (2.0 * max(spec.segments[0].apothem_m, 1.0) / np.maximum(dmin, 1e-9)) ** 2)
-                if i == len(spec.segments) - 1 and j % 3 == 1:
-                    # a patch of the top segment hidden behind an obstacle
-                    keep &= ~((u[:, 0] > 0.55) & (z > z0 + 0.5 * (z1 - z0)))
-            pts, u1, z = pts[keep], u[keep, 0], z[keep]
-            win = np.zeros(len(pts), dtype=bool)
-            if sampling.windows and (j + i) % 3 == 0 and (z1 - z0) > 2.5:
-                width_here = np.linalg.norm(line_at_z(rp, rv, z0 + 0.5 * (z1 - z0)) - line_at_z(lp, lv, z0 + 0.5 * (z1 - z0)))
-                # window in the middle of the panel: 0.7 m wide (at most 40 % of the panel), 1.2 m high, 0.3 m deep
-                zc, hw, hh, depth = z0 + 0.5 * (z1 - z0), min(0.35, 0.2 * width_here), 0.6, 0.3
-                uc, uh = 0.5, hw / max(width_here, 1e-6)
-                win = (np.abs(u1 - uc) < uh) & (np.abs(z - zc) < hh)
-                reveal_k = rng.poisson(sampling.density * 2 * 2 * hh * depth)
-                rz_ = rng.uniform(zc - hh, zc + hh, reveal_k)
-                side = rng.choice([-1.0, 1.0], reveal_k)
-                l2, r2 = line_at_z(lp, lv, rz_), line_at_z(rp, rv, rz_)
-                edge_pt = l2 + (uc + side * uh)[:, None] * (r2 - l2)
-                reveal = edge_pt - rng.uniform(0, depth, reveal_k)[:, None] * nrm[j]
-                parts.append(reveal)
-                recess = pts[win] - depth * nrm[j]
-                parts.append(recess)
-            wall_pts = pts[~win]
-            seg_pts.append(wall_pts)
-            seg_idx.append(np.full(len(wall_pts), j))
-        clean = np.concatenate(seg_pts)
-        clean_all.append(clean)
-        idx_all.append(np.concatenate(seg_idx))
-        parts.append(clean)
+        walls = [_panel(spec, sampling, geo, i, j, stations, rng, parts) for j in range(spec.n_sides)]
+        clean_all.append(np.concatenate(walls))
+        idx_all.append(np.concatenate([np.full(len(w), j) for j, w in enumerate(walls)]))
+        parts.append(clean_all[-1])
         if sampling.ledges and i + 1 < len(spec.segments):
-            # the horizontal ledge between this segment's top and the next one's bottom
-            pt, vt = _edges(nrm, d, z1)
-            r_out = np.linalg.norm(pt[:, :2] - pt[:, :2].mean(axis=0), axis=1).max()
-            c = pt[:, :2].mean(axis=0)
-            kk = rng.poisson(sampling.density * 4 * r_out**2)
-            xy = c + rng.uniform(-r_out, r_out, (kk, 2))
-            cand = np.column_stack([xy, np.full(kk, z1)])
-            inside_low = _inside(cand, nrm, d)
-            outside_up = ~_inside(cand, geo.normals[i + 1], geo.d[i + 1])
-            parts.append(cand[inside_low & outside_up])
-    top_n, top_d = geo.normals[-1], geo.d[-1]
+            parts.append(_ledge(geo, i, sampling.density, rng))
     if sampling.ground:
-        p0, _ = _edges(geo.normals[0], geo.d[0], 0.0)
-        c = p0[:, :2].mean(axis=0)
-        r_in = np.linalg.norm(p0[:, :2] - c, axis=1).max()
-        r_out = r_in + 4.0
-        kk = rng.poisson(sampling.density * 0.5 * np.pi * (r_out**2 - r_in**2))
-        rr = np.sqrt(rng.uniform(0, 1, kk) * (r_out**2) )
-        aa = rng.uniform(0, 2 * np.pi, kk)
-        xy = c + np.column_stack([rr * np.cos(aa), rr * np.sin(aa)])
-        gz = -0.03 * np.maximum(rr - r_in, 0)  # terrain falling gently away from the tower
-        g = np.column_stack([xy, gz])
-        parts.append(g[~_inside(g + [0, 0, 0.01], geo.normals[0], geo.d[0])])
+        parts.append(_ground(geo, sampling.density, rng))
     if sampling.roof:
-        pt, _ = _edges(top_n, top_d, total_h)
-        apex = np.r_[pt[:, :2].mean(axis=0), total_h + 0.6 * spec.segments[-1].apothem_m]
-        for j in range(n):
-            a_, b_ = pt[j - 1], pt[j]
-            area = 0.5 * np.linalg.norm(np.cross(b_ - a_, apex - a_))
-            kk = rng.poisson(0.5 * sampling.density * area)
-            r1, r2 = rng.uniform(0, 1, kk), rng.uniform(0, 1, kk)
-            flip = r1 + r2 > 1
-            r1[flip], r2[flip] = 1 - r1[flip], 1 - r2[flip]
-            parts.append(a_ + r1[:, None] * (b_ - a_) + r2[:, None] * (apex - a_))
-    pts = np.concatenate(parts)
-    pts = pts + rng.normal(0, sampling.noise_m, pts.shape)
-    if sampling.outlier_fraction > 0:
-        lo, hi = pts.min(axis=0) - 2, pts.max(axis=0) + 2
-        k = int(sampling.outlier_fraction * len(pts))
-        pts = np.concatenate([pts, rng.uniform(lo, hi, (k, 3))])
-    pts = pts[rng.permutation(len(pts))]
-    pts = pts + np.asarray(spec.origin)
+        parts.extend(_roof(spec, geo, sampling.density, rng))
+    pts = _noisy(parts, sampling, rng) + np.asarray(spec.origin)
     return Synthetic(points=pts, spec=spec, sampling=sampling, geometry=geo, wall_clean=clean_all, wall_index=idx_all)
 
 

@@ -158,13 +158,14 @@ def _line(r: dict) -> str:
 
 def table(rows: list[dict]) -> str:
     head = ("| cloud | points (M) | laspy.read (s) | CLI total (s) | ratio | auto (s) | auto ratio | peak RSS (B/pt) |"
-            " auto RSS (B/pt) | export (s) | s per M points |\n|---|---|---|---|---|---|---|---|---|---|---|")
+            " auto RSS (B/pt) | export (s) | datasheet (s) | s per M points |\n|---|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in rows:
         m, a, d, n = r["manual"], r["auto"], r["decode_s"], r["points"]
         lines.append(f"| {r['family']} | {n / 1e6:.1f} | {d:.2f} | {m['total_s']:.2f} | {m['total_s'] / d:.2f} | "
                      f"{a['total_s']:.2f} | {a['total_s'] / d:.2f} | {m['rss'] / n:.0f} | {a['rss'] / n:.0f} | "
-                     f"{m['stages'].get('export', 0.0):.2f} | {m['total_s'] / (n / 1e6):.2f} |")
+                     f"{m['stages'].get('export', 0.0):.2f} | {m['stages'].get('datasheet', 0.0):.2f} | "
+                     f"{m['total_s'] / (n / 1e6):.2f} |")
     return "\n".join(lines)
 
 

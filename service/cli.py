@@ -76,9 +76,9 @@ def run_analysis(cloud_path: Path, out: Path, params, *, progress=None, export=N
     if export is False:
         paths = {"report.json": out / "report.json"}
         paths["report.json"].write_text(report.to_json())
+        timings.mark("export")
     else:
-        paths = export_all(report, out, export, points=export_points(prep))
-    timings.mark("export")
+        paths = export_all(report, out, export, points=export_points(prep), timings=timings)
     return {"paths": paths, "report": paths["report.json"], "timings": timings.stages, "result": report}
 
 

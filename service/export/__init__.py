@@ -31,14 +31,17 @@ def export_points(prep) -> np.ndarray:
     return prep.sample_f0(EXPORT_POINTS, EXPORT_SEED)
 
 
-def export_all(report, out_dir: str | Path, opts=None, *, points: np.ndarray | None = None) -> dict[str, Path]:
+def export_all(report, out_dir: str | Path, opts=None, *, points: np.ndarray | None = None,
+               timings=None) -> dict[str, Path]:
     """Write report.json, model.ifc, NAME.ids, scene.usda, scene.usdz, viewer.html (the
     offline viewer page of model.ifc), datasheet.html with its figures (datasheet-*.svg) and
     datasheet.pdf (with ``datasheet_pdf`` on and a Chromium on the machine) into ``out_dir``.
 
     ``report`` is an :class:`analysis.results.Report`; ``opts`` a
     :class:`service.params.ExportOptions` (None: the defaults); ``points`` (M, 3) F0 feeds the
-    USD cloud subsample and the datasheet's PCSE image (each caps its own sample)."""
+    USD cloud subsample and the datasheet's PCSE image (each caps its own sample);
+    ``timings`` (:class:`analysis.pipeline.Timings`), when given, gets the stages ``export``
+    (the model files) and ``datasheet`` (its page, figures and PDF)."""
     from service.export.datasheet import write_datasheet
     from service.export.ifc import write_ifc
     from service.export.usd import write_usd
@@ -59,5 +62,9 @@ def export_all(report, out_dir: str | Path, opts=None, *, points: np.ndarray | N
                            color_parameter=opts.colour_parameter)
     paths["scene.usda"], paths["scene.usdz"] = usda, usdz
     paths["viewer.html"] = write_viewer(paths["model.ifc"], out / "viewer.html", opts.pset_name, opts.colour_parameter)
+    if timings is not None:
+        timings.mark("export")
     paths.update(write_datasheet(report, out, points, pdf=opts.datasheet_pdf == "on"))
+    if timings is not None:
+        timings.mark("datasheet")
     return paths

@@ -16,6 +16,10 @@ COPY analysis ./analysis
 COPY service ./service
 COPY ifc_templates ./ifc_templates
 RUN pip install --no-cache-dir --no-deps .
+# numba's compiled kernels, cached at build time where the service's user may read and update
+# them (site-packages is not writable by that user, and without a writable cache numba refuses)
+ENV NUMBA_CACHE_DIR=/app/.numba-cache
+RUN python -m analysis.warm && chown -R 1000:1000 /app/.numba-cache
 
 ENV HBIM_DATA_DIR=/data
 RUN mkdir -p /data && chown 1000:1000 /data

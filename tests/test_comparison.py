@@ -240,3 +240,73 @@ def test_cli_compare_writes_the_files(analysed, tmp_path):
         assert (tmp_path / "cmp" / name).is_file(), name
     data = json.loads((tmp_path / "cmp" / "comparison.json").read_text())
     assert data == json.loads(json.dumps(compare(Report.from_dict(tls), Report.from_dict(als)).to_dict()))
+
+
+def test_fig17_draws_the_distances(tls_als):
+    """Fig. 17: each cell of the map holds the mean truncated distance of the sparser cloud's
+    points that unroll into it, and the image's pixel there has that distance's colour."""
+    import base64
+    import xml.etree.ElementTree as ET
+
+    from PIL import Image
+
+    from analysis.unroll import unroll
+    from service.export import figures
+    from service.export.comparison import C2C_CELL_M, DISTANCE_CMAP, c2c_figure, c2c_raster
+
+    syn_t, tls, syn_a, als, _ = tls_als
+    c2c = cloud_to_cloud(syn_t.points, tls, syn_a.points, als, max_points=30_000)
+    thr = c2c.stats["threshold_m"]
+    grid, _ = c2c_raster(c2c, als, thr)
+    u = unroll(c2c.points, als)
+    d = np.minimum(c2c.distances[u.source], thr)
+    cells = {}
+    for x, y, dist in zip(u.xyz[:, 0], u.xyz[:, 1], d):
+        cells.setdefault((int(y // C2C_CELL_M), int(x // C2C_CELL_M)), []).append(dist)
+    root = ET.fromstring(figures.svg_text(c2c_figure(c2c, als)))
+    image = next(e for e in root.iter() if e.get("id") == "c2c-image")
+    data = image.get("{http://www.w3.org/1999/xlink}href").split("base64,", 1)[1]
+    img = np.asarray(Image.open(io.BytesIO(base64.b64decode(data))).convert("RGB")).astype(float)
+    assert img.shape[:2] == grid.shape  # one PNG pixel per cell, row 0 at the bottom (flipped by the SVG)
+    checked = 0
+    for (iy, ix), ds in list(cells.items())[::25]:
+        if not (0 <= iy < grid.shape[0] and 0 <= ix < grid.shape[1]):
+            continue
+        assert grid[iy, ix] == pytest.approx(np.mean(ds))
+        want = np.array(DISTANCE_CMAP(np.mean(ds) / thr)[:3]) * 255
+        assert np.abs(img[iy, ix] - want).max() <= 2.0, (iy, ix)
+        checked += 1
+    assert checked > 100
+
+
+# --- a tower's history (analysis.history, history.html) --------------------------------------
+def test_history_follows_the_epochs(epochs, analysed):
+    """Epoch 1, epoch 2 (the planted changes) and a hexagon analysis under the same name: the
+    hexagon is listed as not comparable, the changes are the comparison's differences and flags,
+    the trend plot draws each series' values."""
+    from analysis.history import trend
+    from service.export.history import history_html, trend_figure
+
+    _, a, b, _ = epochs
+    _, _, hexa = analysed("hexagon", "als")
+    tr = trend([("e2", 2000.0, b), ("hex", 3000.0, Report.from_dict(hexa)), ("e1", 1000.0, a)])
+    assert [e.name for e in tr.epochs] == ["e1", "e2", "hex"]
+    assert [e.comparable for e in tr.epochs] == [True, True, False] and "N = 8 and N = 6" in tr.epochs[2].reason
+    diffs = {(r.level, r.key, r.segment, r.wall): r for r in compare(a, b).rows}
+    for s in tr.series:
+        first, second = s.points
+        assert first.change is None and first.significant is None
+        d = diffs[(s.level, s.key, s.segment, s.wall)]
+        assert (second.change, second.change_sigma, second.significant) == (d.diff, d.sigma, d.significant)
+    flagged = {(s.level, s.key, s.segment) for s, _ in tr.flagged()}
+    assert ("axis", "dv_deg", TILT_SEGMENT) in flagged and ("axis", "dv_deg", 1) not in flagged
+    fig = trend_figure(tr)
+    lines = {ln.get_gid(): ln for ax in fig.axes for ln in ax.lines if ln.get_gid()}
+    for s in tr.series:
+        if s.key == "dl_mm_per_m":  # dv in other units: in the JSON, not plotted
+            continue
+        gid = f"trend-{s.level}-{s.key}-s{s.segment}" + ("" if s.wall is None else f"-w{s.wall}")
+        scale = 1000.0 if s.unit == "m" else 1.0
+        assert list(lines[gid].get_ydata()) == pytest.approx([p.value * scale for p in s.points])
+    page = history_html("8-gon", tr)
+    assert 'id="fig-trend"' in page and "<script" not in page and "N = 8 and N = 6" in page

@@ -1716,7 +1716,7 @@ components:
           type: string
           format: date-time
           title: Date
-          description: when the analysis was submitted (UTC)
+          description: the analysis's survey_date, else when it was submitted (UTC)
           examples:
           - '2026-12-12T03:48:54.046Z'
         filename:
@@ -2152,6 +2152,16 @@ components:
             the USD and the viewer page. Accepts one of 'dz_mean_m', 'rms_m', 'rms_pcse_m', 'dl_bot_m',
             'dl_top_m', 'dm_bot_m', 'dm_top_m', 'dz_bot_left_m', 'dz_bot_right_m', 'dz_top_left_m', 'dz_top_right_m'.
           default: dz_mean_m
+        survey_date:
+          anyOf:
+          - type: string
+            minLength: 1
+            pattern: ^[0-9]{4}-[0-9]{2}-[0-9]{2}([T ][0-9]{2}:[0-9]{2}(:[0-9]{2}(\.[0-9]{1,6})?)?(Z|[+-][0-9]{2}:[0-9]{2})?)?$
+          - type: 'null'
+          title: Survey Date
+          description: 'when the cloud was scanned: the epoch''s date in the tower''s history and on the
+            datasheet. Accepts an ISO 8601 date (2026-05-14) or date and time (2026-05-14T10:30Z; no zone:
+            UTC), or null (the submission time).'
         datasheet_pdf:
           type: string
           enum:

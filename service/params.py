@@ -23,6 +23,7 @@ import argparse
 import functools
 import sys
 from dataclasses import field, fields, make_dataclass
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Literal, Mapping, Optional, Union
 
@@ -38,6 +39,9 @@ DEFAULT_PSET_NAME = "Pset_HBIMSymmetry"
 # a label, a file name and a Revit parameter prefix: see the module's docstring
 PSET_NAME_PATTERN = r"[A-Za-z0-9_-]{1,64}"
 SENSOR_MAX = 64  # an IFC label on the building; longer is a mistake
+# ISO 8601 as datetime.fromisoformat reads it: a date, optionally a time and a zone
+SURVEY_DATE_PATTERN = (r"[0-9]{4}-[0-9]{2}-[0-9]{2}([T ][0-9]{2}:[0-9]{2}(:[0-9]{2}(\.[0-9]{1,6})?)?"
+                       r"(Z|[+-][0-9]{2}:[0-9]{2})?)?")
 # where the README's generated table sits
 # CRS checks remembered (PROJ's lookup takes milliseconds; a server sees few distinct codes)
 CRS_CACHE = 256
@@ -65,6 +69,20 @@ def _printable(text: str, _earlier) -> str:
     return text
 
 
+def survey_epoch_s(text: str) -> float:
+    """Epoch seconds of an ISO 8601 date or date and time (no zone: UTC); ValueError otherwise."""
+    when = datetime.fromisoformat(text.replace("Z", "+00:00"))
+    return (when if when.tzinfo else when.replace(tzinfo=timezone.utc)).timestamp()
+
+
+def _survey_date(text: str, _earlier) -> str:
+    try:
+        survey_epoch_s(text)
+    except ValueError:
+        raise ValueError("is not a calendar date (or date and time)") from None
+    return text
+
+
 EXPORT_PARAMETERS: tuple[Param, ...] = (
     Param("crs", "text", None, "CRS of the cloud's coordinates for the IFC's georeferencing (IfcMapConversion); "
           "default: the one the input file names", pattern=r"(EPSG:|epsg:)?[0-9]{1,6}", nullable=True,
@@ -80,6 +98,10 @@ EXPORT_PARAMETERS: tuple[Param, ...] = (
           none_means="none", more=_printable, group="export"),
     Param("colour_parameter", "choice", colours.DEFAULT_PARAMETER, "wall quantity (a length) the walls' colours "
           "show in the IFC (with its legend), the USD and the viewer page", choices=colours.LENGTH_PARAMETERS,
+          group="export"),
+    Param("survey_date", "text", None, "when the cloud was scanned: the epoch's date in the tower's history and on "
+          "the datasheet", pattern=SURVEY_DATE_PATTERN, rule="an ISO 8601 date (2026-05-14) or date and time "
+          "(2026-05-14T10:30Z; no zone: UTC)", nullable=True, none_means="the submission time", more=_survey_date,
           group="export"),
     Param("datasheet_pdf", "choice", "on", "print datasheet.html to datasheet.pdf with the machine's headless "
           "Chromium (skipped when there is none)", choices=("on", "off"), group="export"),

@@ -152,7 +152,7 @@ def comparison_out(job: Job) -> ComparisonOut:
 # --- a tower's history (issue 11) ------------------------------------------------------------
 class HistoryEpochOut(BaseModel):
     job: str
-    date: Timestamp = Field(description="when the analysis was submitted (UTC)")
+    date: Timestamp = Field(description="the analysis's survey_date, else when it was submitted (UTC)")
     filename: str
     comparable: bool = Field(description="the same N and number of segments as the first epoch")
     reason: str | None = None

@@ -2,7 +2,8 @@
 ``tower_id``) by date, the trend of dv, hz, T and the edge depth deviations, changes beyond 2
 sigma flagged (:mod:`analysis.history`); as JSON, and as the page ``history.html``.
 
-An epoch's date is when its analysis was submitted. Only the caller's own analyses count.
+An epoch's date is its ``survey_date`` parameter, else when its analysis was submitted. Only the
+caller's own analyses count.
 """
 
 import json
@@ -16,6 +17,7 @@ from analysis.results import Report
 from service.deps import Cfg, Owner, St
 from service.export.page import CSP
 from service.jobs import run_dir
+from service.params import survey_epoch_s
 from service.problems import ERRORS, Problem
 from service.schemas import HistoryOut, history_out
 from service.settings import Settings
@@ -27,6 +29,12 @@ TowerPath = Annotated[str, Path(min_length=1, max_length=64, description="the to
                                                                           "URL-encoded")]
 
 
+def epoch_date(job: Job) -> float:
+    """An epoch's date (epoch seconds): its survey_date, else when it was submitted."""
+    given = job.params.get("survey_date")
+    return survey_epoch_s(given) if given else job.created_at
+
+
 def _trend(st: Store, settings: Settings, who: str, tower_id: str) -> tuple[Trend, dict[str, Job]]:
     """The trend of the caller's analyses of the tower; 404 when there is none."""
     jobs = {j.id: j for j in st.history(who, tower_id)}
@@ -34,7 +42,7 @@ def _trend(st: Store, settings: Settings, who: str, tower_id: str) -> tuple[Tren
     for j in jobs.values():
         path = run_dir(settings, j.id, j.lease_gen) / "report.json"
         try:
-            epochs.append((j.id, j.created_at, Report.from_dict(json.loads(path.read_text()))))
+            epochs.append((j.id, epoch_date(j), Report.from_dict(json.loads(path.read_text()))))
         except (OSError, ValueError, KeyError, TypeError):
             continue  # a report deleted under us: that epoch is not there any more
     if not epochs:

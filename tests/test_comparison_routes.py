@@ -132,7 +132,8 @@ def test_malformed_comparisons(srv):
 
 def test_a_compared_analysis_is_kept_until_the_comparison_goes(srv, tmp_path):
     with srv.client("alice") as c:
-        r = submit(c, _cloud(tmp_path, "e3", 9), {**PARAMS, "datasheet_pdf": "on"})
+        # an older survey, uploaded last: the history puts it first
+        r = submit(c, _cloud(tmp_path, "e3", 9), {**PARAMS, "datasheet_pdf": "on", "survey_date": "2019-06-01"})
         done = wait(c, r.json()["id"])
         e3 = done["id"]
         # the worker's analysis child prints the datasheet too (Chromium above its memory cap)
@@ -143,6 +144,9 @@ def test_a_compared_analysis_is_kept_until_the_comparison_goes(srv, tmp_path):
         refused = c.delete(f"/v1/jobs/{e3}")
         assert refused.status_code == 409 and cmp["id"] in refused.json()["detail"]
         assert c.get(f"/v1/jobs/{e3}/artifacts/report.json").status_code == 200  # nothing was removed
+        epochs = c.get(f"/v1/towers/{TOWER}/history").json()["epochs"]
+        assert epochs[0]["job"] == e3 and epochs[0]["date"] == "2019-06-01T00:00:00.000Z"
+        assert "2019-06-01" in c.get(f"/v1/jobs/{e3}/artifacts/datasheet.html").text
         assert wait_comparison(c, cmp["id"])["status"] == "succeeded"
         assert c.delete(f"/v1/comparisons/{cmp['id']}").status_code == 204
         assert c.get(f"/v1/comparisons/{cmp['id']}").status_code == 404

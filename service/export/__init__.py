@@ -64,7 +64,7 @@ def export_all(report, out_dir: str | Path, opts=None, *, points: np.ndarray | N
     paths["viewer.html"] = write_viewer(paths["model.ifc"], out / "viewer.html", opts.pset_name, opts.colour_parameter)
     if timings is not None:
         timings.mark("export")
-    paths.update(write_datasheet(report, out, points, pdf=opts.datasheet_pdf == "on"))
+    paths.update(write_datasheet(report, out, points, pdf=opts.datasheet_pdf == "on", survey_date=opts.survey_date))
     if timings is not None:
         timings.mark("datasheet")
     return paths

@@ -47,11 +47,12 @@ def _status(w) -> str:
 
 
 # --- the page's groups ---------------------------------------------------------------------
-def summary(report: Report) -> str:
+def summary(report: Report, survey_date: str | None = None) -> str:
     """Tab. 1: input, N, S, heights, the reference prism, orientation, counts, coverage, warnings."""
     pre, inp = report.preprocessing, report.input
     rows = [("input", ", ".join(f"{esc(k)} {esc(v)}" for k, v in inp.items() if not isinstance(v, (dict, list)))),
-            ("tower_id", esc(report.tower_id)), ("N (sides)", str(report.n_sides)),
+            ("tower_id", esc(report.tower_id)), ("survey date", esc(survey_date or "not given")),
+            ("N (sides)", str(report.n_sides)),
             ("S (segments)", str(len(report.segments))),
             ("segment heights z (m, input frame)", ", ".join(f"{s.z_bottom_m:.3f}-{s.z_top_m:.3f}"
                                                              for s in report.segments)),
@@ -154,19 +155,19 @@ def figure_svgs(report: Report, points: np.ndarray | None) -> tuple[dict[str, st
     return {k: figures.svg_text(f, salt=k) for k, f in made.items()}, raster
 
 
-def datasheet_html(report: Report, svgs: dict[str, str], raster) -> str:
+def datasheet_html(report: Report, svgs: dict[str, str], raster, survey_date: str | None = None) -> str:
     title = f"HBIM Symmetry datasheet: {report.tower_id}"
     body = [f"<h1>{esc(title)}</h1>",
             '<p class="note">Every value with its standard uncertainty (one sigma, spec 19); lengths in mm unless '
             'stated; the definitions are the spec\'s (sections 3-14).</p>',
-            summary(report), pcse_group(figures.inline(svgs.get("pcse", ""), "fig-pcse"), raster),
+            summary(report, survey_date), pcse_group(figures.inline(svgs.get("pcse", ""), "fig-pcse"), raster),
             axial(report, figures.inline(svgs["axis"], "fig-axis")), panels(report, figures.inline(svgs["plan"], "fig-plan")),
             edges(report, figures.inline(svgs["edges"], "fig-edges"))]
     return page(title, body)
 
 
 def write_datasheet(report: Report, out_dir: str | Path, points: np.ndarray | None = None, *,
-                    pdf: bool = True) -> dict[str, Path]:
+                    pdf: bool = True, survey_date: str | None = None) -> dict[str, Path]:
     """Write ``datasheet.html``, ``datasheet-<figure>.svg`` for each figure and, with ``pdf``
     and a Chromium on the machine, ``datasheet.pdf``; returns {name: path}. ``points`` (M, 3)
     F0 is the cloud (or a sample of it) for the PCSE image, capped at
@@ -181,7 +182,7 @@ def write_datasheet(report: Report, out_dir: str | Path, points: np.ndarray | No
             p.write_text('<?xml version="1.0" encoding="utf-8"?>\n' + svgs[name], encoding="utf-8")
             paths[p.name] = p
     html_path = out / "datasheet.html"
-    html_path.write_text(datasheet_html(report, svgs, raster), encoding="utf-8")
+    html_path.write_text(datasheet_html(report, svgs, raster, survey_date), encoding="utf-8")
     paths[html_path.name] = html_path
     if pdf:
         printed = print_pdf(html_path, out / "datasheet.pdf")

@@ -159,7 +159,9 @@ def datasheet_html(report: Report, svgs: dict[str, str], raster, survey_date: st
     title = f"HBIM Symmetry datasheet: {report.tower_id}"
     body = [f"<h1>{esc(title)}</h1>",
             '<p class="note">Every value with its standard uncertainty (one sigma, spec 19); lengths in mm unless '
-            'stated; the definitions are the spec\'s (sections 3-14).</p>',
+            'stated; the definitions are the spec\'s (sections 3-14). The wall planes and the axes\' unit '
+            'directions, with their sigmas, are in report.json (the planes\' offsets are in the input\'s '
+            'large coordinates).</p>',
             summary(report, survey_date), pcse_group(figures.inline(svgs.get("pcse", ""), "fig-pcse"), raster),
             axial(report, figures.inline(svgs["axis"], "fig-axis")), panels(report, figures.inline(svgs["plan"], "fig-plan")),
             edges(report, figures.inline(svgs["edges"], "fig-edges"))]

@@ -290,7 +290,7 @@ def edges_figure(report: Report) -> Figure:
         for w in s.walls:
             _wall_glyph(ax, s.index, w, float(w.eta) * WALL_PITCH, norm)
         ax.set_xlim(-1.0, WALL_PITCH * (report.n_sides - 1) + 1.0)
-        ax.set_ylim(-0.45, 1.45)
+        ax.set_ylim(-0.5, 1.5)
         ax.set_axis_off()
         ax.set_title(f"segment {s.index}", loc="left")
     bar = fig.colorbar(ScalarMappable(norm=norm, cmap=CMAP), ax=list(axes), orientation="horizontal", shrink=0.5, aspect=40)
@@ -333,5 +333,6 @@ def _wall_glyph(ax, seg: int, w, cx: float, norm) -> None:
             x = cx + sx * half
             up = 1 if pos == "top" else -1
             _arrow(ax, x, y, x + sx * 0.18, y + up * 0.12, getattr(w, key), norm, gid + key)
-            ax.text(x + sx * 0.2, y + up * 0.14, mm(getattr(w, key)), fontsize=5.5, ha="left" if sx > 0 else "right",
+            # centred beyond the arrow's tip: clear of the neighbouring wall's label (WALL_PITCH apart)
+            ax.text(x + sx * 0.25, y + up * 0.14, mm(getattr(w, key)), fontsize=5.5, ha="center",
                     va="bottom" if up > 0 else "top", gid=gid + key)

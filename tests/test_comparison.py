@@ -111,9 +111,10 @@ def test_tls_against_als_within_the_als_tolerances(tls_als):
     assert max(worst.values()) <= 1.0, worst
 
 
-@pytest.mark.xfail(strict=True, reason="the analyses' sigmas are 1.3-1.7x smaller than the TLS-ALS differences "
-                   "(z RMS per family), so 16 % of the geometric differences pass 2 sigma, not < 5 %: the "
-                   "uncertainty step (issue 5) under-covers what differs between sensors")
+@pytest.mark.xfail(strict=True, reason="16 % of the geometric TLS-ALS differences pass 2 sigma, not < 5 %: the "
+                   "ALS analysis's sigmas under-cover its own errors (z RMS against the truth: ds 1.69, dm and delta "
+                   "1.44, dn 1.35, dz 1.18; TLS 0.94-1.05), and dz is relative to a reference line fitted to the "
+                   "parts each sensor sees (spec 14): the uncertainty step (issue 5), not the comparison, decides this")
 def test_tls_against_als_few_flagged(tls_als):
     _, tls, _, als, _ = tls_als
     cmp = compare(tls, als)

@@ -3,9 +3,11 @@
 #   docker build -f docker/Dockerfile -t hbim-symmetry .
 FROM python:3.11-slim
 
-# libraries the wheels load at run time: open3d (libusb, GL/EGL, gomp, X11, udev), usd-core
+# libraries the wheels load at run time: open3d (libusb, GL/EGL, gomp, X11, udev), usd-core;
+# chromium and a font print datasheet.pdf (without them the datasheet is HTML and SVG only)
 RUN apt-get update \
  && apt-get install -y --no-install-recommends libusb-1.0-0 libgl1 libegl1 libgomp1 libx11-6 libudev1 \
+    chromium fonts-dejavu-core \
  && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /app

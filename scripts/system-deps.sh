@@ -13,7 +13,8 @@ have libudev.so.1 || need+=(libudev1)
 # node and npm run web-ifc, the second IFC reader of the tests
 command -v node >/dev/null || need+=(nodejs)
 command -v npm >/dev/null || need+=(npm)
-# Debian's chromium: the viewer page's tests drive it headless with Playwright (no browser download)
+# Debian's chromium: it prints datasheet.pdf, and the viewer page's and the datasheet's tests drive it
+# headless with Playwright (no browser download)
 [[ -x /usr/bin/chromium ]] || need+=(chromium)
 # docker compose (or the standalone docker-compose) checks docker/compose.yaml in the tests
 docker compose version >/dev/null 2>&1 || command -v docker-compose >/dev/null || need+=(docker-compose)

@@ -255,17 +255,19 @@ def cloud_to_cloud(points_a: np.ndarray, report_a: Report, points_b: np.ndarray,
                    threshold_m: float = 0.05, seed: int = 0, max_points: int | None = None) -> CloudDistances:
     """Nearest-neighbour distances from the sparser cloud to the denser one (the denser
     subsampled to the sparser's count), both in their cardinal frames. ``max_points`` caps
-    the sparser cloud by a seeded sample first (None: every point)."""
+    the points the distances are measured from (a seeded sample of the sparser cloud; None:
+    every point); the denser cloud is still sampled to the sparser's whole count, so the cap
+    changes only how many distances estimate the statistics, and a cloud against itself is 0."""
     from scipy.spatial import cKDTree
 
     rng = np.random.default_rng(seed)
     a_sparse = len(points_a) <= len(points_b)
     (sp, sp_rep), (de, de_rep) = ((points_a, report_a), (points_b, report_b)) if a_sparse else \
         ((points_b, report_b), (points_a, report_a))
-    if max_points is not None and len(sp) > max_points:
-        sp = sp[_sample(len(sp), max_points, rng)]
     if len(de) > len(sp):
         de = de[_sample(len(de), len(sp), rng)]
+    if max_points is not None and len(sp) > max_points:
+        sp = sp[_sample(len(sp), max_points, rng)]
     (rs, ts), (rd, td) = cardinal_transform(sp_rep), cardinal_transform(de_rep)
     d, _ = cKDTree((de - td) @ rd.T).query((sp - ts) @ rs.T, k=1, workers=-1)
     within = d <= threshold_m

@@ -24,9 +24,10 @@ from service.settings import Settings
 from service.store import Job, Store
 
 logger = logging.getLogger(__name__)
-# the cloud-to-cloud distances use at most this many points of the sparser cloud (a seeded
-# sample; the denser one is sampled to the same count, spec 15): ~1 s of k-d tree work, and
-# a PCSE map of 0.1 m cells on a 40 m x 20 m tower gets ~2 points per cell
+# the cloud-to-cloud distances are measured from at most this many points of the sparser
+# cloud (a seeded sample; the denser one is sampled to the sparser's whole count, spec 15):
+# the queries take ~1 s, the statistics move by < 1 % against all points, and a PCSE map of
+# 0.1 m cells on a 40 m x 20 m tower gets ~2 points per cell
 C2C_MAX_POINTS = 200_000
 C2C_SEED = 0
 PROGRESS = {"reports": 0.05, "clouds": 0.2, "distances": 0.6, "export": 0.85}

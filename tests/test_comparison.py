@@ -311,3 +311,16 @@ def test_history_follows_the_epochs(epochs, analysed):
         assert list(lines[gid].get_ydata()) == pytest.approx([p.value * scale for p in s.points])
     page = history_html("8-gon", tr)
     assert 'id="fig-trend"' in page and "<script" not in page and "N = 8 and N = 6" in page
+
+
+def test_a_cloud_against_itself_is_zero_whatever_the_cap(tls_als):
+    """The cap samples the points distances are measured from, not the cloud they are measured
+    to: the same cloud twice gives zero distance (and the statistics of the cap estimate the
+    whole's)."""
+    syn_t, tls, syn_a, als, _ = tls_als
+    same = cloud_to_cloud(syn_t.points, tls, syn_t.points, tls, max_points=20_000)
+    assert same.stats["points"] == 20_000 and same.distances.max() == 0.0
+    whole = cloud_to_cloud(syn_t.points, tls, syn_a.points, als)
+    capped = cloud_to_cloud(syn_t.points, tls, syn_a.points, als, max_points=50_000)
+    assert capped.stats["fraction_within"] == pytest.approx(whole.stats["fraction_within"], abs=0.01)
+    assert capped.stats["median_m"] == pytest.approx(whole.stats["median_m"], abs=0.001)

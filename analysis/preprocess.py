@@ -61,13 +61,6 @@ def bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
-def local_origin(points: np.ndarray, box: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
-    """Whole-metre centre of the bounding box: exact in float64, so adding it back is lossless,
-    and a shift of the cloud by whole metres shifts the origin by the same amount."""
-    lo, hi = box if box is not None else bounds(points)
-    return np.floor((lo + hi) / 2.0)
-
-
 def _cell_keys(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, size: float) -> tuple[np.ndarray, int]:
     """One int64 cell key per point and the number of possible keys, computed in row chunks
     (no full-size temporaries)."""
@@ -150,6 +143,9 @@ def remove_gross_outliers(points: np.ndarray, cell: float = 0.25, min_fraction: 
     return per_point >= limit
 
 
+# A file streamed into the voxel grid costs memory by its cells, not its points: the points it
+# may hold are bounded only by a cell's int32 count (a 2e9-point LAZ decodes in ~6 min here).
+STREAM_MAX_POINTS = 2**31 - 1
 ARRAY_CHUNK = 1 << 20  # an array is merged into the grid in blocks of this many rows (bounded temporaries)
 
 
@@ -168,20 +164,24 @@ def _finish(grid: VoxelGrid, roi, metadata) -> Prepared:
 
 def prepare(points: np.ndarray, voxel_size: float, roi=None, metadata: CloudMetadata | None = None) -> Prepared:
     """Spec 2 on an array: ``points`` (N, 3) F0, finite; ``roi`` (analysis.params.Roi) keeps
-    the points inside it. The origin is the whole-metre centre of the kept points' box."""
-    inside = points if roi is None else points[roi.mask(points)]
-    grid = VoxelGrid(voxel_size, origin=local_origin(inside) if len(inside) else None, roi=roi)
-    grid.begin(len(inside))
+    the points inside it. The origin is the grid's rule (:func:`analysis.voxel.block_origin`)
+    on the first block, as for a file read in blocks of the same size."""
+    grid = VoxelGrid(voxel_size, roi=roi)
+    grid.begin(len(points))
     for s in range(0, len(points), ARRAY_CHUNK):
         grid.add_xyz(points[s : s + ARRAY_CHUNK])
     return _finish(grid, roi, metadata)
 
 
-def prepare_file(path, voxel_size: float, roi=None, *, max_points: int = DEFAULT_MAX_POINTS,
+def prepare_file(path, voxel_size: float, roi=None, *, max_points: int | None = None,
                  chunk_points: int = READ_CHUNK) -> Prepared:
     """Spec 2 while reading ``path``: each decoded block is cropped to ``roi`` and merged into
     the voxel grid at once (:mod:`analysis.voxel`), so the memory is the grid's, not the
-    file's. The origin is the whole-metre centre of the first block's box."""
+    file's. The origin: :func:`analysis.voxel.block_origin` of the first block. ``max_points``
+    (None: :data:`STREAM_MAX_POINTS` with a voxel grid, else the readers' default, since every
+    point is then kept) refuses a larger file before it is read."""
+    if max_points is None:
+        max_points = STREAM_MAX_POINTS if voxel_size > 0 else DEFAULT_MAX_POINTS
     grid = VoxelGrid(voxel_size, roi=roi)
     meta = stream_cloud(path, grid, chunk_points=chunk_points, max_points=max_points)
     return _finish(grid, roi, meta)

@@ -12,8 +12,13 @@ about the local origin, +-10 km at 1 cm), one table per thread: thread t keeps t
 whose (i + j + k) mod T is t, so the threads share nothing and the cells' order (thread by
 thread, each in the order its cells were first met) does not depend on timing. Per cell, the
 point count and the sums of the points' offsets from the cell's corner (float32: an offset is
-below the cell's edge, so a sum keeps ~1e-7 of it). The centroids come out centred on the
-local origin, float32 (4 um at 50 m from it).
+below the cell's edge; summed in order, the mean keeps ~1e-7 of the edge up to ~10^5 points in
+a cell, 0.6 um of a 1 cm cell at 10^6). The centroids come out centred on the local origin,
+float32 (4 um at 50 m from it, 1 mm at the grid's 10 km reach at 1 cm).
+
+The origin is whole metres: the roi's centre (and the middle of its heights) when it has one,
+else the median of the first block's finite points, so that a stray return kilometres away
+in the first block does not move it; a block with no finite point waits for the next.
 
 With ``size = 0`` the same path keeps every point (float32, centred), 12 bytes per point.
 """
@@ -35,7 +40,9 @@ TABLE_GROWTH_BITS = 1  # x2 when half full: every slot is touched, so the table 
 # cell; the rehashes move each cell about twice in all (10M-point LAZ: x4 growth left 2^24 slots per
 # thread for 3.4M cells, 128 MB; x2 stops at 2^23, 64 MB)
 MAX_LOAD = 0.5  # linear probing stays short below half full
-RESERVE_MAX = 1 << 27  # cells reserved up front from the announced count (untouched pages cost nothing)
+RESERVE_MAX = 1 << 23  # cells reserved up front at most (8M, 192 MB of address space, which a job's memory cap
+# counts though untouched pages cost no RSS): a file's announced count is an upper bound of its cells, or a lie
+KEEP_REACH_M = 10_000.0  # voxel_size 0: points farther from the origin lose float32 precision (1 mm at 10 km)
 GROWTH = 1.5  # the cell arrays grow by this factor beyond the reservation
 _EMPTY = -1
 BLOCK_MASK = ~np.int64((3 << (2 * KEY_BITS)) | (3 << KEY_BITS) | 3)  # a key less its 2 low bits per axis
@@ -230,7 +237,10 @@ class VoxelGrid:
         if not len(xs):
             return
         if self.origin is None:
-            self.origin = block_origin(xs, ys, zs, scale, offset)
+            self.origin = block_origin(xs, ys, zs, scale, offset, self.roi)
+            if self.origin is None:  # no finite point yet
+                self.tally[1] += len(xs)
+                return
         if self.size <= 0:
             self._keep(xs, ys, zs, scale, offset)
             return
@@ -259,13 +269,16 @@ class VoxelGrid:
             inside = self.roi.mask(block)
             self.tally[2] += int((ok & ~inside).sum())
             ok &= inside
+        far = ok & (np.abs(block - self.origin) > KEEP_REACH_M).any(axis=1)
+        self.tally[3] += int(far.sum())
+        ok &= ~far
         self.tally[0] += int(ok.sum())
         self._kept.append((block[ok] - self.origin).astype(np.float32))
 
     def points(self) -> np.ndarray:
         """The centroids (M, 3) float32, centred on ``origin``; the grid is spent after this."""
         if self.tally[3]:
-            reach = HALF * self.size / 1000
+            reach = (HALF * self.size if self.size > 0 else KEEP_REACH_M) / 1000
             raise SceneError(
                 f"{int(self.tally[3]):,} points lie more than {reach:,.1f} km from the cloud's local origin: at "
                 f"voxel_size {self.size} m the grid reaches that far. Give roi (the tower's centre and a radius), crop "
@@ -290,12 +303,19 @@ def _roi_table(roi) -> np.ndarray:
                      -np.inf if roi.z_min is None else roi.z_min, np.inf if roi.z_max is None else roi.z_max])
 
 
-def block_origin(xs, ys, zs, scale=_NO_SCALE, offset=_NO_OFFSET) -> np.ndarray:
-    """Whole-metre centre of the box of a block's finite points: exact in float64, so adding
-    it back is lossless, and a shift of the cloud by whole metres shifts it by as much."""
-    out = np.zeros(3)
-    for a, v in enumerate((xs, ys, zs)):
-        v = v[np.isfinite(v)] if v.dtype.kind == "f" else v
-        if len(v):
-            out[a] = np.floor((v.min() * scale[a] + offset[a] + v.max() * scale[a] + offset[a]) / 2.0)
+def block_origin(xs, ys, zs, scale=_NO_SCALE, offset=_NO_OFFSET, roi=None) -> np.ndarray | None:
+    """Whole-metre origin of the grid (exact in float64, so adding it back is lossless, and a
+    shift of the cloud by whole metres shifts it by as much): the roi's centre and the middle
+    of its heights where it gives them, else the median of the block's finite points (robust
+    to strays); None when the block has no finite point."""
+    v = np.column_stack([np.asarray(xs, dtype=float) * scale[0] + offset[0], np.asarray(ys, dtype=float) * scale[1] +
+                         offset[1], np.asarray(zs, dtype=float) * scale[2] + offset[2]])
+    v = v[np.isfinite(v).all(axis=1)]
+    if not len(v):
+        return None
+    out = np.floor(np.median(v, axis=0))
+    if roi is not None and roi.center is not None:
+        out[:2] = np.floor(np.asarray(roi.center, dtype=float))
+    if roi is not None and roi.z_min is not None and roi.z_max is not None:
+        out[2] = np.floor(0.5 * (roi.z_min + roi.z_max))
     return out

@@ -98,6 +98,45 @@ def test_roi_nonfinite_and_far_points(cloud):
         far.points()
 
 
+def test_origin_ignores_a_stray_return_and_empty_blocks(cloud):
+    """A return 25 km away in the first block does not move the origin (the median does not
+    follow it; with a roi its centre is the origin); a first block with no finite point waits
+    for the next; voxel_size 0 refuses points beyond float32's reach instead of rounding them."""
+    c = np.floor(np.median(cloud, axis=0))
+    stray = np.vstack([cloud[:1] + [25_000.0, 0, 0], cloud])
+    grid = VoxelGrid(0.02)
+    grid.add_xyz(stray)
+    assert np.array_equal(grid.origin, c)
+    with pytest.raises(SceneError):  # the stray itself is beyond the grid's reach: named, not rounded
+        grid.points()
+    roi = Roi(center=(c[0] + 0.4, c[1] - 0.2), radius=50.0)
+    inside = VoxelGrid(0.02, roi=roi)
+    inside.add_xyz(stray)
+    assert np.array_equal(inside.origin[:2], np.floor([c[0] + 0.4, c[1] - 0.2]))
+    assert inside.points_in == len(cloud) and len(inside.points()) > 0
+    late = VoxelGrid(0.02)
+    late.add_xyz(np.full((500, 3), np.nan))
+    late.add_xyz(cloud)
+    assert late.nonfinite == 500 and np.array_equal(late.origin, c)
+    ref, _ = _reference_voxels(cloud, c, 0.02)
+    assert _same_set(late.points(), ref, 10 * F32_REL)
+    keep = VoxelGrid(0.0)
+    keep.add_xyz(stray)
+    with pytest.raises(SceneError, match="km from the cloud's local origin"):
+        keep.points()
+
+
+def test_reservation_is_bounded_by_cells_not_the_announced_count(cloud):
+    """A header announcing 10^9 points reserves at most RESERVE_MAX cells of address space
+    (a job's memory cap counts it)."""
+    from analysis.voxel import RESERVE_MAX
+
+    grid = VoxelGrid(0.02)
+    grid.begin(10**9)
+    grid.add_xyz(cloud[:1000])
+    assert sum(p.cap for p in grid._parts) <= RESERVE_MAX + len(grid._parts)
+
+
 def test_size_zero_keeps_every_point_in_order(cloud):
     grid = VoxelGrid(0.0)
     grid.add_xyz(cloud[:1000])

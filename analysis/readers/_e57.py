@@ -16,7 +16,7 @@ from xml.etree import ElementTree
 import numpy as np
 
 from analysis.errors import CorruptFileError, EmptyCloudError, HBIMError
-from analysis.readers._common import DEFAULT_MAX_POINTS, CloudMetadata, check_count, human_bytes, short
+from analysis.readers._common import DEFAULT_MAX_POINTS, CloudMetadata, check_count, human_bytes, reraise_fatal, short
 
 # E57 pages: 1020 bytes of data and a 4-byte checksum (ASTM E2807, section 8.2).
 PAGE, PAGE_DATA = 1024, 1020
@@ -166,6 +166,7 @@ def read_e57(path: Path, *, chunk_points: int, max_points: int = DEFAULT_MAX_POI
     except HBIMError:
         raise
     except Exception as exc:
+        reraise_fatal(exc)  # the grid growing under the job's memory cap: out of memory, not a damaged file
         raise CorruptFileError(f"{path.name}: reading the E57 scans failed ({short(exc)}); the file is damaged.") from exc
     finally:
         try:

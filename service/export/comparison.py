@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import math
 from pathlib import Path
@@ -151,7 +152,7 @@ def comparison_html(cmp: Comparison, labels: tuple[str, str], svgs: dict[str, st
     if c2c is not None:
         st = c2c.stats
         summary.append(("", ["cloud to cloud", f"{st['points']} points of {st['from'].upper()}, "
-                             f"{100 * st['fraction_within']:.1f} % within {st['threshold_m'] * 1000:g} mm; mean "
+                             f"{100 * st['fraction_within']:.1f} % within {st['threshold_m'] * 1000:g} mm; "
                              + ", ".join(f"{k.removesuffix('_m')} {st[k] * 1000:.2f} mm" for k in
                                          ("mean_m", "median_m", "rms_m", "std_m") if st[k] is not None)]))
     body = [f"<h1>{esc(title)}</h1>", group("summary", "Summary", [table(["", "value"], summary, left=2)]),
@@ -165,7 +166,7 @@ def comparison_html(cmp: Comparison, labels: tuple[str, str], svgs: dict[str, st
     body.append(group("differences", "Every difference", [table(
         ["where", "quantity", "unit", "A", "B", "B - A \u00b1 sigma", "z", "significant"], _diff_rows(list(cmp.rows)),
         left=2)]))
-    return page(title, body).replace("</style>", "tr.significant td { background: #fde0dd; }</style>", 1)
+    return page(title, body)
 
 
 def write_c2c_csv(c2c: CloudDistances, report: Report, path: Path) -> Path:
@@ -175,11 +176,10 @@ def write_c2c_csv(c2c: CloudDistances, report: Report, path: Path) -> Path:
     xp = np.full(len(c2c.points), np.nan)
     yp = np.full(len(c2c.points), np.nan)
     xp[u.source], yp[u.source] = u.xyz[:, 0], u.xyz[:, 1]
-    table_ = np.column_stack([c2c.points, xp, yp, c2c.distances])
-    with open(path, "w", encoding="utf-8") as fh:
-        fh.write("x,y,z,x_pcse,y_pcse,distance_m\n")
-        np.savetxt(fh, table_, delimiter=",", fmt="%.6f")
-    path.write_text(path.read_text().replace("nan", ""))
+    buf = io.StringIO()
+    np.savetxt(buf, np.column_stack([c2c.points, xp, yp, c2c.distances]), delimiter=",", fmt="%.6f")
+    # numpy writes NaN as "nan"; CSV readers take an empty field for a missing value
+    path.write_text("x,y,z,x_pcse,y_pcse,distance_m\n" + buf.getvalue().replace("nan", ""), encoding="utf-8")
     return path
 
 

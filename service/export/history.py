@@ -62,7 +62,7 @@ def trend_figure(trend: Trend):
 def history_html(tower_id: str, trend: Trend) -> str:
     """The page: the epochs, the trend plots, the flagged changes."""
     title = f"HBIM Symmetry history: {tower_id}"
-    epochs = [("" if e.comparable else "imputed", [esc(date_text(e.date_s)), esc(e.name),
+    epochs = [("" if e.comparable else "excluded", [esc(date_text(e.date_s)), esc(e.name),
                                                    "yes" if e.comparable else esc(e.reason or "no")])
               for e in trend.epochs]
     flagged = [("significant", [esc(p.epoch), esc(s.level), str(s.segment), esc(s.label or ""), esc(s.key),
@@ -78,4 +78,4 @@ def history_html(tower_id: str, trend: Trend) -> str:
     parts.append(group("changes", f"Changes beyond {SIGNIFICANCE:g} sigma", [
         table(["epoch", "level", "segment", "wall", "quantity", "change \u00b1 sigma", "unit"], flagged, left=5)
         if flagged else "<p>None.</p>"]))
-    return page(title, parts).replace("</style>", "tr.significant td { background: #fde0dd; }</style>", 1)
+    return page(title, parts)

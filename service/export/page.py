@@ -42,7 +42,7 @@ table { border-collapse: collapse; margin: 4px 0 10px; font-size: 8.5pt; }
 th, td { border: 1px solid #bbb; padding: 2px 5px; text-align: right; white-space: nowrap; }
 th { background: #eee; } td.l, th.l { text-align: left; }
 tr.partial td { background: #fff4d6; } tr.imputed td, td.imputed { background: repeating-linear-gradient(45deg, #eee, #eee 3px, #fff 3px, #fff 6px); color: #555; }
-td.partial { background: #fff4d6; }
+td.partial { background: #fff4d6; } tr.significant td { background: #fde0dd; } tr.excluded td { color: #777; font-style: italic; }
 figure { margin: 6px 0; } figure svg { max-width: 100%; height: auto; } figcaption { font-size: 8.5pt; color: #333; }
 .note { font-size: 8.5pt; color: #333; } .warn { color: #8a3b00; }
 @page { size: A4; margin: 12mm; }

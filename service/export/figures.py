@@ -15,6 +15,7 @@ from __future__ import annotations
 import io
 import math
 import re
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,6 +49,9 @@ EXAGGERATED_SHARE = 0.15
 TOP_WIDTH = 0.8
 WALL_PITCH = 2.0  # walls' centres apart, in wall widths: room for the corner labels
 SEED = 0  # the PCSE sample
+# rc_context changes matplotlib's global rcParams: one figure at a time is set up and written
+# (the API draws history.html in its request threads)
+_RC_LOCK = threading.RLock()
 # matplotlib's own element ids (axes_1, text_12, ...), unique within one figure only
 _AUTO_ID = re.compile(r'id="([A-Za-z][\w.]*_\d+)"')
 
@@ -56,7 +60,7 @@ def svg_text(fig: Figure, salt: str = "") -> str:
     """The figure as an SVG element (no XML prolog), deterministic; ``salt`` makes its
     clip-path ids differ from another figure's on the same page."""
     buf = io.StringIO()
-    with rc_context({**SVG_RC, "svg.hashsalt": SVG_RC["svg.hashsalt"] + salt}):
+    with _RC_LOCK, rc_context({**SVG_RC, "svg.hashsalt": SVG_RC["svg.hashsalt"] + salt}):
         FigureCanvasSVG(fig).print_svg(buf, metadata={"Date": None, "Creator": None})
     text = buf.getvalue()
     return text[text.index("<svg"):]
@@ -69,7 +73,7 @@ def inline(svg: str, fig_id: str) -> str:
 
 
 def new_figure(width_in: float, height_in: float) -> Figure:
-    with rc_context(SVG_RC):
+    with _RC_LOCK, rc_context(SVG_RC):
         return Figure(figsize=(width_in, height_in), layout="constrained")
 
 

@@ -33,7 +33,7 @@ def measure(millions: float, out: Path, repeat: int) -> dict:
     from analysis.pipeline import analyze
     from analysis.readers import read_cloud
 
-    path, bounds = make_cloud(millions, out)
+    path, bounds = make_cloud("denser", millions, out)  # denser: the same tower, more points per m^2
     cloud = read_cloud(path)
     t = time.perf_counter()
     report = analyze(cloud, AnalysisParams(n_sides=8, segment_bounds=tuple(bounds)))

@@ -49,8 +49,9 @@ class Settings(BaseSettings):
     JOB_MEMORY_MB: int = Field(8192, ge=0, description="address space one analysis may add to its worker "
                                "(RLIMIT_AS); beyond it the job fails as out_of_memory; 0 = no cap")
     MAX_POINTS: int = Field(60_000_000, ge=1, description="points one job may read; a larger cloud fails as "
-                            "too_many_points before it is loaded (the default fits the default JOB_MEMORY_MB: "
-                            "an analysis adds ~122 bytes of address space per point, measured at 9.4M points)")
+                            "too_many_points before it is read. Streamed into the voxel grid a job's memory is "
+                            "the grid's (100M points of a 17 m tower: 0.95 GB resident); the default bounds the "
+                            "reading time and a voxel_size 0 job, which keeps every point (10M: 0.6 GB)")
     MAX_ACTIVE_JOBS_PER_KEY: int = Field(20, ge=1, description="queued + running jobs one key may have (429 beyond)")
     MAX_UPLOADS_PER_KEY: int = Field(8, ge=1, description="uploads one key may stream at once, per API process")
     MAX_EVENT_STREAMS_PER_KEY: int = Field(8, ge=1, description="/events streams one key may hold open, per API "

@@ -158,3 +158,25 @@ def test_job_ids_are_typed():
     assert JobId.parse(JobId.new()) is not None and len(JobId.new()) == 32
     for bad in ("nonexistent", "A" * 32, "0" * 31, "0" * 33, "../" + "0" * 29, None, 5):
         assert JobId.parse(bad) is None, bad
+
+
+def test_a_comparison_waits_for_its_analyses_and_keeps_them(store):
+    """A comparison (issue 11) is claimed only once both its analyses have ended; neither can
+    be deleted while it exists; a succeeded analysis records its tower_id for the history."""
+    from dataclasses import replace
+
+    a, b = store.create(_job()), store.create(_job())
+    cmp = store.create(replace(_job(), kind="comparison", ref_a=a.id, ref_b=b.id, input_format="comparison"))
+    got = store.claim(W("w"), 30)
+    assert got.id == a.id
+    assert store.claim(W("w"), 30).id == b.id and store.claim(W("w"), 30) is None  # b still running
+    assert store.claim(W("w"), 30, job_id=cmp.id) is None and store.waiting_on(b.id) == [cmp.id]
+    assert store.finish(store.get(a.id).lease, "succeeded", artifacts=["report.json"], tower_id="t-1")
+    assert store.finish(store.get(b.id).lease, "failed", error_code="corrupt_file", error_message="x")
+    assert store.claim(W("w"), 30).id == cmp.id  # both ended (one failed: the comparison will say so)
+    assert store.users_of(a.id) == [cmp.id] and not store.delete(a.id, "alice")
+    assert [j.id for j in store.history("alice", "t-1")] == [a.id] and store.history("bob", "t-1") == []
+    assert store.list("alice", 10, 0)[1] == 2 and store.list("alice", 10, 0, kind="comparison")[1] == 1
+    assert store.get(cmp.id, "alice", kind="analysis") is None
+    store.finish(store.get(cmp.id).lease, "succeeded", artifacts=[])
+    assert store.delete(cmp.id, "alice") and store.delete(a.id, "alice")

@@ -23,11 +23,14 @@ def wall_of(x, y, z, divm, dive, wn, wd, s, pos):
     for j in range(n):
         pos[j] = x * divm[s, j, 0] + y * divm[s, j, 1] + z * divm[s, j, 2] + dive[s, j] > 0
     lab, hits = 0, 0
-    for j in range(n):
-        if pos[(j - 1) % n] and not pos[j]:
+    prev = pos[n - 1]
+    for j in range(n):  # wedge j: q_{j-1} positive, q_j not (no modulo: an integer division per wall)
+        here = pos[j]
+        if prev and not here:
             if hits == 0:
                 lab = j
             hits += 1
+        prev = here
     if hits != 1:
         best = np.inf
         for j in range(n):

@@ -108,7 +108,7 @@ def plan(tower: Tower, bounds: np.ndarray, trans_planes: list, segments: list[di
     cells = tower.cells
     return Plan(
         band_z=np.ascontiguousarray(tower.band_z, dtype=float), band_c=np.ascontiguousarray(tower.band_centre, dtype=float),
-        band_a=np.ascontiguousarray(tower.band_apothem, dtype=float), dirs=np.ascontiguousarray(tower.directions()),
+        band_a=np.ascontiguousarray(tower.band_apothem, dtype=float).reshape(-1, 1), dirs=np.ascontiguousarray(tower.directions()),
         z_floor=float(tower.z_lo - BELOW_M), z_lo=float(bounds[0]), z_hi=float(bounds[-1]),
         trans=np.array([_plane4(p) for p in trans_planes], dtype=float).reshape(-1, 4),
         divm=np.stack([s["divm"] for s in segments]).astype(float), dive=np.stack([s["dive"] for s in segments]).astype(float),

@@ -290,13 +290,14 @@ def _fit_band(p: _Patches, theta0: float, n_sides: int, rng) -> tuple[np.ndarray
 
 
 @_jit.jit
-def _interp(x, xp, fp):
-    """np.interp for one value (xp increasing; the ends held)."""
+def _bracket(x, xp):
+    """np.interp's bracket of one value in increasing ``xp``: (lo, hi), lo == hi where an end
+    is held."""
     b = len(xp)
     if x <= xp[0] or b == 1:
-        return fp[0]
+        return 0, 0
     if x >= xp[b - 1]:
-        return fp[b - 1]
+        return b - 1, b - 1
     lo, hi = 0, b - 1
     while hi - lo > 1:
         mid = (lo + hi) // 2
@@ -304,18 +305,31 @@ def _interp(x, xp, fp):
             lo = mid
         else:
             hi = mid
-    return fp[lo] + (fp[hi] - fp[lo]) / (xp[hi] - xp[lo]) * (x - xp[lo])
+    return lo, hi
+
+
+@_jit.jit
+def _lerp(x, xp, fp, col, lo, hi):
+    """np.interp's value of column ``col`` of ``fp`` (B, C) at x in the bracket (lo, hi)."""
+    if lo == hi:
+        return fp[lo, col]
+    return fp[lo, col] + (fp[hi, col] - fp[lo, col]) / (xp[hi] - xp[lo]) * (x - xp[lo])
 
 
 @_jit.jit
 def inside_point(x, y, z, band_z, band_c, band_a, dirs, z_floor):
-    """``Tower.inside`` for one point."""
+    """``Tower.inside`` for one point. ``band_a`` is (B, 1): every table a 2-d array, so that
+    no per-point slice is made (a slice in a compiled loop costs as much as the rest)."""
     if z < z_floor:
         return False
-    a = max(max(_interp(z - BAND_M, band_z, band_a), _interp(z + BAND_M, band_z, band_a)), _interp(z, band_z, band_a))
+    lo, hi = _bracket(z, band_z)
+    lo_m, hi_m = _bracket(z - BAND_M, band_z)
+    lo_p, hi_p = _bracket(z + BAND_M, band_z)
+    a = max(max(_lerp(z - BAND_M, band_z, band_a, 0, lo_m, hi_m), _lerp(z + BAND_M, band_z, band_a, 0, lo_p, hi_p)),
+            _lerp(z, band_z, band_a, 0, lo, hi))
     limit = a + MARGIN_M + MARGIN_REL * a
-    rx = x - _interp(z, band_z, band_c[:, 0])
-    ry = y - _interp(z, band_z, band_c[:, 1])
+    rx = x - _lerp(z, band_z, band_c, 0, lo, hi)
+    ry = y - _lerp(z, band_z, band_c, 1, lo, hi)
     for k in range(dirs.shape[0]):
         if rx * dirs[k, 0] + ry * dirs[k, 1] > limit:
             return False
@@ -379,7 +393,7 @@ class Tower:
         pts = np.ascontiguousarray(points)
         out = np.empty(len(pts), dtype=np.bool_)
         args = (np.ascontiguousarray(self.band_z, dtype=float), np.ascontiguousarray(self.band_centre, dtype=float),
-                np.ascontiguousarray(self.band_apothem, dtype=float), np.ascontiguousarray(self.directions()),
+                np.ascontiguousarray(self.band_apothem, dtype=float).reshape(-1, 1), np.ascontiguousarray(self.directions()),
                 float(self.z_lo - BELOW_M), out)
         _jit.run(lambda a, b: _inside_mask(pts, a, b, *args), _jit.ranges(len(pts)))
         return out

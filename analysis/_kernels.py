@@ -41,18 +41,19 @@ def wall_of(x, y, z, divm, dive, wn, wd, s, pos):
 
 
 @_jit.jit
-def add_moments(a, qx, qy, qz):
-    """One point's MOMENT_KEYS into ``a`` (10,)."""
-    a[0] += 1.0
-    a[1] += qx
-    a[2] += qy
-    a[3] += qz
-    a[4] += qx * qx
-    a[5] += qx * qy
-    a[6] += qx * qz
-    a[7] += qy * qy
-    a[8] += qy * qz
-    a[9] += qz * qz
+def add_moments(a, r, qx, qy, qz):
+    """One point's MOMENT_KEYS into row ``r`` of ``a`` (R, >= 10): indexed in place, since a
+    row view per point costs as much as the sums."""
+    a[r, 0] += 1.0
+    a[r, 1] += qx
+    a[r, 2] += qy
+    a[r, 3] += qz
+    a[r, 4] += qx * qx
+    a[r, 5] += qx * qy
+    a[r, 6] += qx * qz
+    a[r, 7] += qy * qy
+    a[r, 8] += qy * qz
+    a[r, 9] += qz * qz
 
 
 @_jit.jit
@@ -95,4 +96,4 @@ def label_points(pts, start, stop, pn, divm, dive, wn, wd, fitted, thr, bot, top
         if not off_ends(x, y, z, bot, top, 0, end_margin):
             continue
         labels[i] = lab
-        add_moments(mom[lab], x - shift[0], y - shift[1], z - shift[2])
+        add_moments(mom, lab, x - shift[0], y - shift[1], z - shift[2])

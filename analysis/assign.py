@@ -144,16 +144,16 @@ def _cell_normal(x, y, z, lo, size, dims, keys, normal, out):
 
 
 @_jit.jit
-def _add(a, qx, qy, qz, in_slab):
-    """One point's moments (MOMENT_KEYS, then SLAB_KEYS when in its row's slab) into cell ``a``."""
-    add_moments(a, qx, qy, qz)
+def _add(a, r, qx, qy, qz, in_slab):
+    """One point's moments (MOMENT_KEYS, then SLAB_KEYS when in its row's slab) into cell row ``r``."""
+    add_moments(a, r, qx, qy, qz)
     if in_slab:
-        a[10] += 1.0
-        a[11] += qx
-        a[12] += qy
-        a[13] += qx * qx
-        a[14] += qx * qy
-        a[15] += qy * qy
+        a[r, 10] += 1.0
+        a[r, 11] += qx
+        a[r, 12] += qy
+        a[r, 13] += qx * qx
+        a[r, 14] += qx * qy
+        a[r, 15] += qy * qy
 
 
 @_jit.jit
@@ -196,7 +196,7 @@ def _pass(pts, start, stop, band_z, band_c, band_a, dirs, z_floor, z_lo, z_hi, t
         g = goff[s] + (lab * k_s + row) * ncols + col
         if g < g_lo or g >= g_hi:
             continue
-        _add(acc[g - g_lo], qx, qy, qz, abs(z - heights[hoff[s] + row]) <= thick_half)
+        _add(acc, g - g_lo, qx, qy, qz, abs(z - heights[hoff[s] + row]) <= thick_half)
 
 def _block(points: np.ndarray, p: Plan, g_lo: int, g_hi: int, count_parts: bool):
     s_count, n = p.wn.shape[:2]

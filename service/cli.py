@@ -78,7 +78,9 @@ def run_analysis(cloud_path: Path, out: Path, params, *, progress=None, export=N
         paths["report.json"].write_text(report.to_json())
         timings.mark("export")
     else:
-        paths = export_all(report, out, export, points=export_points(prep), timings=timings)
+        points = export_points(prep)
+        del prep  # the voxel cloud (12 B a point) is not needed beyond the exports' sample
+        paths = export_all(report, out, export, points=points, timings=timings)
     return {"paths": paths, "report": paths["report.json"], "timings": timings.stages, "result": report}
 
 

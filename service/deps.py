@@ -53,13 +53,19 @@ Cfg = Annotated[Settings, Depends(get_settings)]
 JobPath = Annotated[str, Path(description="the job's id: 32 hexadecimal digits")]
 
 
+def _owned(raw: str, who: str, st: Store, kind: str, noun: str) -> Job:
+    """The caller's run of ``kind`` that the path's id names; 404 for an id that is not one,
+    or not theirs (the same answer: another key's ids are not disclosed)."""
+    jid = JobId.parse(raw)
+    job = st.get(jid, who, kind=kind) if jid is not None else None
+    if job is None:
+        raise Problem(404, "not_found", f"no {noun} {raw[:40]!r}")
+    return job
+
+
 def the_job(job_id: JobPath, who: Owner, st: St) -> Job:
     """The caller's analysis job the path names; 404 for an id that is not one, or not theirs."""
-    jid = JobId.parse(job_id)
-    job = st.get(jid, who, kind="analysis") if jid is not None else None
-    if job is None:
-        raise Problem(404, "not_found", f"no job {job_id[:40]!r}")
-    return job
+    return _owned(job_id, who, st, "analysis", "job")
 
 
 TheJob = Annotated[Job, Depends(the_job)]
@@ -68,11 +74,7 @@ ComparisonPath = Annotated[str, Path(description="the comparison's id: 32 hexade
 
 def the_comparison(comparison_id: ComparisonPath, who: Owner, st: St) -> Job:
     """The caller's comparison the path names; 404 for an id that is not one, or not theirs."""
-    cid = JobId.parse(comparison_id)
-    job = st.get(cid, who, kind="comparison") if cid is not None else None
-    if job is None:
-        raise Problem(404, "not_found", f"no comparison {comparison_id[:40]!r}")
-    return job
+    return _owned(comparison_id, who, st, "comparison", "comparison")
 
 
 TheComparison = Annotated[Job, Depends(the_comparison)]

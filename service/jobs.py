@@ -88,7 +88,9 @@ def analyse(settings: Settings, job: Job, folder: Path, send) -> None:
         send({"stage": "read", "progress": PROGRESS_READ})
         report, prep = analyze_file(job.input_path, params, max_points=settings.MAX_POINTS, progress=progress)
         send({"stage": "export", "progress": PROGRESS_EXPORT})
-        paths = export_all(report, folder, opts, points=export_points(prep))
+        points = export_points(prep)
+        del prep  # the voxel cloud is not needed beyond the exports' sample
+        paths = export_all(report, folder, opts, points=points)
         result = {"status": "succeeded", "artifacts": sorted(p.name for p in paths.values()),
                   "warnings": [asdict(w) for w in report.warnings], "tower_id": report.tower_id}
     except HBIMError as exc:

@@ -40,7 +40,9 @@ class JobWarning(BaseModel):
     wall: int | None = Field(None, description="wall index eta, or null")
 
 
-class JobOut(BaseModel):
+class _RunOut(BaseModel):
+    """What an analysis job and a comparison share: their run through the queue."""
+
     id: str = Field(description="32 hexadecimal digits")
     status: Status
     progress: float
@@ -49,6 +51,9 @@ class JobOut(BaseModel):
     started_at: Timestamp | None = None
     finished_at: Timestamp | None = None
     attempts: int
+
+
+class JobOut(_RunOut):
     filename: str
     input_size: int
     input_sha256: str
@@ -117,15 +122,7 @@ class ComparisonIn(BaseModel):
                                description="cloud-to-cloud distances are truncated here (m)")
 
 
-class ComparisonOut(BaseModel):
-    id: str = Field(description="32 hexadecimal digits")
-    status: Status
-    progress: float
-    stage: str | None = None
-    created_at: Timestamp
-    started_at: Timestamp | None = None
-    finished_at: Timestamp | None = None
-    attempts: int
+class ComparisonOut(_RunOut):
     a: str = Field(description="the analysis A (the reference)")
     b: str = Field(description="the analysis B (B - A is reported)")
     threshold_m: float

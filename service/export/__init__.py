@@ -42,7 +42,7 @@ def export_all(report, out_dir: str | Path, opts=None, *, points: np.ndarray | N
     USD cloud subsample and the datasheet's PCSE image (each caps its own sample);
     ``timings`` (:class:`analysis.pipeline.Timings`), when given, gets the stages ``export``
     (the model files) and ``datasheet`` (its page, figures and PDF)."""
-    from service.export.datasheet import write_datasheet
+    from service.export.datasheet import start_datasheet
     from service.export.ifc import write_ifc
     from service.export.usd import write_usd
     from service.export.viewer import write_viewer
@@ -54,17 +54,30 @@ def export_all(report, out_dir: str | Path, opts=None, *, points: np.ndarray | N
     out.mkdir(parents=True, exist_ok=True)
     paths = {"report.json": out / "report.json"}
     paths["report.json"].write_text(report.to_json())
-    paths["model.ifc"] = write_ifc(report, out / "model.ifc", opts)
-    ids_path = out / f"{opts.pset_name}.ids"
-    build_ids(opts.pset_name).to_xml(str(ids_path))
-    paths[ids_path.name] = ids_path
-    usda, usdz = write_usd(report, out / "scene.usda", points=points, crs=opts.crs,
-                           color_parameter=opts.colour_parameter)
-    paths["scene.usda"], paths["scene.usdz"] = usda, usdz
-    paths["viewer.html"] = write_viewer(paths["model.ifc"], out / "viewer.html", opts.pset_name, opts.colour_parameter)
-    if timings is not None:
-        timings.mark("export")
-    paths.update(write_datasheet(report, out, points, pdf=opts.datasheet_pdf == "on", survey_date=opts.survey_date))
+    # the datasheet first: Chromium prints its PDF in its own process while the model files are written
+    sheet, printing = start_datasheet(report, out, points, pdf=opts.datasheet_pdf == "on", survey_date=opts.survey_date)
     if timings is not None:
         timings.mark("datasheet")
+    try:
+        paths["model.ifc"] = write_ifc(report, out / "model.ifc", opts)
+        ids_path = out / f"{opts.pset_name}.ids"
+        build_ids(opts.pset_name).to_xml(str(ids_path))
+        paths[ids_path.name] = ids_path
+        usda, usdz = write_usd(report, out / "scene.usda", points=points, crs=opts.crs,
+                               color_parameter=opts.colour_parameter)
+        paths["scene.usda"], paths["scene.usdz"] = usda, usdz
+        paths["viewer.html"] = write_viewer(paths["model.ifc"], out / "viewer.html", opts.pset_name,
+                                            opts.colour_parameter)
+    except BaseException:
+        if printing is not None:
+            printing.cancel()
+        raise
+    if timings is not None:
+        timings.mark("export")
+    paths.update(sheet)
+    printed = printing.result() if printing is not None else None
+    if printed is not None:
+        paths[printed.name] = printed
+    if timings is not None:
+        timings.mark("datasheet")  # the wait for the PDF, if it is still printing
     return paths

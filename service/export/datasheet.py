@@ -17,7 +17,7 @@ import numpy as np
 from analysis.quantities import at, scalar_estimates
 from analysis.results import Report
 from service.export import figures
-from service.export.page import STATUS_MARK, STATUS_NOTE, esc, figure, group, page, print_pdf, table, value_sigma
+from service.export.page import STATUS_MARK, STATUS_NOTE, PdfPrint, esc, figure, group, page, table, value_sigma
 
 # display units of the report's units: lengths in millimetres on paper
 DISPLAY = {"m": ("mm", 1000.0)}
@@ -174,6 +174,17 @@ def write_datasheet(report: Report, out_dir: str | Path, points: np.ndarray | No
     and a Chromium on the machine, ``datasheet.pdf``; returns {name: path}. ``points`` (M, 3)
     F0 is the cloud (or a sample of it) for the PCSE image, capped at
     :data:`figures.PCSE_SAMPLE_CAP`."""
+    paths, printing = start_datasheet(report, out_dir, points, pdf=pdf, survey_date=survey_date)
+    printed = printing.result() if printing is not None else None
+    if printed is not None:
+        paths[printed.name] = printed
+    return paths
+
+
+def start_datasheet(report: Report, out_dir: str | Path, points: np.ndarray | None = None, *,
+                    pdf: bool = True, survey_date: str | None = None) -> tuple[dict[str, Path], PdfPrint | None]:
+    """:func:`write_datasheet` without waiting for the PDF: the page and figures written,
+    and the print started (None without ``pdf``); its ``result()`` is the PDF or None."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     svgs, raster = figure_svgs(report, points)
@@ -186,8 +197,4 @@ def write_datasheet(report: Report, out_dir: str | Path, points: np.ndarray | No
     html_path = out / "datasheet.html"
     html_path.write_text(datasheet_html(report, svgs, raster, survey_date), encoding="utf-8")
     paths[html_path.name] = html_path
-    if pdf:
-        printed = print_pdf(html_path, out / "datasheet.pdf")
-        if printed is not None:
-            paths[printed.name] = printed
-    return paths
+    return paths, PdfPrint(html_path, out / "datasheet.pdf") if pdf else None

@@ -129,19 +129,46 @@ def _uncapped() -> None:
     resource.setrlimit(resource.RLIMIT_AS, (hard, hard))
 
 
-def print_pdf(html_path: Path, pdf_path: Path) -> Path | None:
-    """Print ``html_path`` to ``pdf_path`` (A4, the page's print stylesheet) with a headless
-    Chromium; None when there is no Chromium or it fails (the HTML stays the datasheet)."""
-    exe = chromium()
-    if exe is None:
-        return None
-    with tempfile.TemporaryDirectory(prefix="hbim-chromium-") as profile:
-        cmd = [exe, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", f"--print-to-pdf={pdf_path}",
+class PdfPrint:
+    """A headless Chromium printing ``html_path`` to ``pdf_path`` (A4, the page's print
+    stylesheet) in its own process, started at once: the caller writes its other files on
+    this core while Chromium prints on the other (about 1 s), then takes :meth:`result`."""
+
+    def __init__(self, html_path: Path, pdf_path: Path):
+        self.pdf_path, self.proc = Path(pdf_path), None
+        exe = chromium()
+        if exe is None:
+            return
+        self.profile = tempfile.TemporaryDirectory(prefix="hbim-chromium-")
+        cmd = [exe, *CHROMIUM_FLAGS, f"--user-data-dir={self.profile.name}", f"--print-to-pdf={self.pdf_path}",
                Path(html_path).resolve().as_uri()]
         try:
-            subprocess.run(cmd, check=True, capture_output=True, timeout=PDF_TIMEOUT_S, preexec_fn=_uncapped,
-                           env={**os.environ, "HOME": profile})
-        except (OSError, subprocess.SubprocessError):
-            pdf_path.unlink(missing_ok=True)
+            self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                         preexec_fn=_uncapped, env={**os.environ, "HOME": self.profile.name})
+        except OSError:
+            self.profile.cleanup()
+
+    def cancel(self) -> None:
+        """Stop the print (the caller failed): no Chromium outlives the export."""
+        if self.proc is not None:
+            self.proc.kill()
+            self.proc.wait()
+            self.profile.cleanup()
+            self.proc = None
+        self.pdf_path.unlink(missing_ok=True)
+
+    def result(self) -> Path | None:
+        """The PDF, or None when there is no Chromium or it failed (the HTML stays the datasheet)."""
+        if self.proc is None:
             return None
-    return pdf_path if pdf_path.is_file() and pdf_path.stat().st_size > 0 else None
+        try:
+            ok = self.proc.wait(timeout=PDF_TIMEOUT_S) == 0
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+            ok = False
+        self.profile.cleanup()
+        if ok and self.pdf_path.is_file() and self.pdf_path.stat().st_size > 0:
+            return self.pdf_path
+        self.pdf_path.unlink(missing_ok=True)
+        return None

@@ -16,11 +16,10 @@ import ifcopenshell
 import ifcopenshell.guid
 from ifctester import ids
 
-from service.pset import (AXIS_OBJECT_TYPE, DEFAULT_PSET_NAME, ENTITY, VARIANTS, check_pset_name, props,
-                          sigma_props, uncertainty_name)
+from service.pset import (AXIS_OBJECT_TYPE, DEFAULT_PSET_NAME, ENTITY, TEMPLATE_DIR, VARIANTS, check_pset_name,
+                          props, sigma_props, uncertainty_name)
 from service.revit import write_revit_files
 
-TEMPLATE_DIR = Path(__file__).resolve().parents[1] / "ifc_templates"
 _NS = uuid.UUID("6f1c2f55-9a43-4b0e-9c31-4a6e1f6d8b20")
 # the model view the exports' content is (spec 16): no parametric geometry, tessellated and
 # swept bodies, typed properties and quantities

@@ -11,10 +11,14 @@ set ``<pset_name>Uncertainty`` with the same property names and measure types (s
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable
 
 from analysis.quantities import QUANTITIES, Quantity
 from service.params import DEFAULT_PSET_NAME, check_pset_name  # noqa: F401 - the set's name is a parameter
+
+# the committed templates and IDS of the default set (`hbim-symmetry templates`; test_export checks they are current)
+TEMPLATE_DIR = Path(__file__).resolve().parents[1] / "ifc_templates"
 
 UNCERTAINTY_SUFFIX = "Uncertainty"
 AXIS_OBJECT_TYPE = "HBIMSymmetryAxis"

@@ -43,10 +43,10 @@ def export_all(report, out_dir: str | Path, opts=None, *, points: np.ndarray | N
     ``timings`` (:class:`analysis.pipeline.Timings`), when given, gets the stages ``export``
     (the model files) and ``datasheet`` (its page, figures and PDF)."""
     from service.export.datasheet import start_datasheet
+    from service.export.ids import write_ids
     from service.export.ifc import write_ifc
     from service.export.usd import write_usd
     from service.export.viewer import write_viewer
-    from service.ifc_templates import build_ids
     from service.params import ExportOptions
 
     opts = opts or ExportOptions()
@@ -60,9 +60,7 @@ def export_all(report, out_dir: str | Path, opts=None, *, points: np.ndarray | N
         timings.mark("datasheet")
     try:
         paths["model.ifc"] = write_ifc(report, out / "model.ifc", opts)
-        ids_path = out / f"{opts.pset_name}.ids"
-        build_ids(opts.pset_name).to_xml(str(ids_path))
-        paths[ids_path.name] = ids_path
+        paths[f"{opts.pset_name}.ids"] = write_ids(opts.pset_name, out / f"{opts.pset_name}.ids")
         usda, usdz = write_usd(report, out / "scene.usda", points=points, crs=opts.crs,
                                color_parameter=opts.colour_parameter)
         paths["scene.usda"], paths["scene.usdz"] = usda, usdz

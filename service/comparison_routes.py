@@ -13,18 +13,15 @@ comparison is.
 import asyncio
 import json
 import shutil
-from typing import Annotated
 
-from fastapi import APIRouter, Query, Request, Response
-from fastapi.responses import StreamingResponse
-from starlette.background import BackgroundTask
+from fastapi import APIRouter, Request, Response
 
 from analysis.compare import check_pair
 from analysis.errors import InputError
 from analysis.results import Report
 from service.artifact_routes import ArtifactName, artifact_list, artifact_response
 from service.deps import Cfg, Owner, St, TheComparison
-from service.job_routes import MAX_PAGE, PAGE, UPLOAD_RETRY_S, _too_many_jobs, status_events
+from service.job_routes import PAGE, Limit, Offset, _too_many_jobs, event_stream, page_of
 from service.jobs import artifacts_dir, run_dir
 from service.problems import ERRORS, Problem, errors
 from service.schemas import ArtifactList, ComparisonIn, ComparisonList, ComparisonOut, Status, comparison_out
@@ -103,11 +100,10 @@ async def submit(body: ComparisonIn, who: Owner, st: St, settings: Cfg, response
 
 
 @router.get("", response_model=ComparisonList, responses=ERRORS, operation_id="listComparisons")
-def list_comparisons(who: Owner, st: St, limit: Annotated[int, Query(ge=1, le=MAX_PAGE)] = PAGE,
-                     offset: Annotated[int, Query(ge=0, le=10**9)] = 0, status: Status | None = None) -> ComparisonList:
+def list_comparisons(who: Owner, st: St, limit: Limit = PAGE, offset: Offset = 0,
+                     status: Status | None = None) -> ComparisonList:
     """The caller's comparisons, newest first."""
-    items, total = st.list(who, limit, offset, status, kind="comparison")
-    return ComparisonList(items=[comparison_out(j) for j in items], total=total, limit=limit, offset=offset)
+    return page_of(ComparisonList, comparison_out, st, who, limit, offset, status, "comparison")
 
 
 @router.get("/{comparison_id}", response_model=ComparisonOut, responses=ERRORS, operation_id="getComparison")
@@ -120,13 +116,7 @@ def get_comparison(job: TheComparison) -> ComparisonOut:
             operation_id="getComparisonEvents")
 async def events(job: TheComparison, who: Owner, st: St, settings: Cfg, request: Request):
     """The comparison's status as server-sent events (event: status), until it ends."""
-    if not request.app.state.streams.take(who):
-        raise Problem(429, "too_many_streams", f"this key already has {settings.MAX_EVENT_STREAMS_PER_KEY} event "
-                      "streams open (HBIM_MAX_EVENT_STREAMS_PER_KEY); close one or poll",
-                      headers={"Retry-After": str(UPLOAD_RETRY_S)})
-    return StreamingResponse(status_events(st, job.id, who, request, "comparison", comparison_out),
-                             media_type="text/event-stream", headers={"Cache-Control": "no-cache"},
-                             background=BackgroundTask(request.app.state.streams.give, who))
+    return event_stream(job, who, st, settings, request, "comparison", comparison_out)
 
 
 @router.delete("/{comparison_id}", status_code=204, responses=ERRORS, operation_id="deleteComparison")

@@ -14,12 +14,11 @@ from __future__ import annotations
 import json
 import logging
 import time
-import traceback
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from analysis.errors import HBIMError, InputError
-from service.proc import cap_address_space, status_kb
+from analysis.errors import InputError
+from service.proc import cap_address_space
 from service.settings import Settings
 from service.store import Job, Store
 
@@ -61,23 +60,17 @@ def sides(settings: Settings, store: Store, job: Job) -> tuple[Side, Side] | str
 def run_comparison(settings: Settings, job: Job, pair: tuple[Side, Side] | str, folder: Path, send) -> None:
     """Compare, measure, write into ``folder``; report progress and the result with ``send``.
     Runs in the forked child, under the job's address space cap."""
+    from service.jobs import oom_message, child_result  # the job module imports this one lazily: no cycle
+
     cap_address_space(settings.JOB_MEMORY_MB)
-    try:
+
+    def work() -> dict:
         if isinstance(pair, str):
             raise InputError(pair)
         names = _compare(settings, job, pair, folder, send)
-        result = {"status": "succeeded", "artifacts": sorted(names), "warnings": []}
-    except HBIMError as exc:
-        result = {"status": "failed", "code": exc.code, "message": exc.message}
-    except MemoryError:
-        result = {"status": "failed", "code": "out_of_memory", "message": "the comparison needed more memory than "
-                  f"one job may use (HBIM_JOB_MEMORY_MB = {settings.JOB_MEMORY_MB})"}
-    except Exception as exc:  # a bug: say so, keep the trace in the log
-        logger.error("comparison %s: internal error\n%s", job.id, traceback.format_exc())
-        result = {"status": "failed", "code": "internal_error",
-                  "message": f"internal error ({type(exc).__name__}); the job's log has the details"}
-    result["peak_rss_mb"] = round((status_kb("VmHWM") or 0) / 1024, 1)
-    send({"result": result})
+        return {"status": "succeeded", "artifacts": sorted(names), "warnings": []}
+
+    send({"result": child_result(work, f"comparison {job.id}", oom_message(settings, "comparison"))})
 
 
 def _compare(settings: Settings, job: Job, pair: tuple[Side, Side], folder: Path, send) -> list[str]:

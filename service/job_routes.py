@@ -36,6 +36,8 @@ UPLOAD_RETRY_S = 5
 EVENTS_EVERY_S = 0.5
 # A list page: this many jobs by default, at most MAX_PAGE.
 PAGE, MAX_PAGE = 50, 200
+Limit = Annotated[int, Query(ge=1, le=MAX_PAGE)]  # a list's page size
+Offset = Annotated[int, Query(ge=0, le=10**9)]
 # The stored upload's name: the client's, without folders, cut to this length.
 FILENAME_MAX = 200
 
@@ -95,11 +97,15 @@ async def submit(request: Request, who: Owner, st: St, settings: Cfg, response: 
 
 
 @router.get("", response_model=JobList, responses=ERRORS, operation_id="listJobs")
-def list_jobs(who: Owner, st: St, limit: Annotated[int, Query(ge=1, le=MAX_PAGE)] = PAGE,
-              offset: Annotated[int, Query(ge=0, le=10**9)] = 0, status: Status | None = None) -> JobList:
+def list_jobs(who: Owner, st: St, limit: Limit = PAGE, offset: Offset = 0, status: Status | None = None) -> JobList:
     """The caller's jobs, newest first."""
-    items, total = st.list(who, limit, offset, status)
-    return JobList(items=[job_out(j) for j in items], total=total, limit=limit, offset=offset)
+    return page_of(JobList, job_out, st, who, limit, offset, status, "analysis")
+
+
+def page_of(model, out, st: Store, who: str, limit: int, offset: int, status, kind: str):
+    """One page of the caller's runs of ``kind``, newest first, as ``model`` (items by ``out``)."""
+    items, total = st.list(who, limit, offset, status, kind=kind)
+    return model(items=[out(j) for j in items], total=total, limit=limit, offset=offset)
 
 
 @router.get("/{job_id}", response_model=JobOut, responses=ERRORS, operation_id="getJob")
@@ -113,12 +119,18 @@ def get_job(job: TheJob) -> JobOut:
 async def events(job: TheJob, who: Owner, st: St, settings: Cfg, request: Request):
     """The job's status as server-sent events (event: status), until it ends. 429 when the
     key already holds its streams open."""
+    return event_stream(job, who, st, settings, request, "analysis", job_out)
+
+
+def event_stream(job: Job, who: str, st: Store, settings: Settings, request: Request, kind: str, out):
+    """The run's status events as a response, holding one of the key's stream slots (429 when
+    it holds them all); the slot goes back when the response ends, by completion or by the
+    client leaving."""
     if not request.app.state.streams.take(who):
         raise Problem(429, "too_many_streams", f"this key already has {settings.MAX_EVENT_STREAMS_PER_KEY} event "
-                      "streams open (HBIM_MAX_EVENT_STREAMS_PER_KEY); close one or poll the job",
+                      "streams open (HBIM_MAX_EVENT_STREAMS_PER_KEY); close one or poll",
                       headers={"Retry-After": str(UPLOAD_RETRY_S)})
-    # the slot goes back when the response ends, by completion or by the client leaving
-    return StreamingResponse(status_events(st, job.id, who, request, "analysis", job_out), media_type="text/event-stream",
+    return StreamingResponse(status_events(st, job.id, who, request, kind, out), media_type="text/event-stream",
                              headers={"Cache-Control": "no-cache"},
                              background=BackgroundTask(request.app.state.streams.give, who))
 

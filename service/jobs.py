@@ -82,8 +82,7 @@ def analyse(settings: Settings, job: Job, folder: Path, send) -> None:
             last[0] = time.monotonic()
             send({"stage": stage, "progress": round(ANALYSIS_FROM + ANALYSIS_SHARE * frac, 3)})
 
-    result: dict
-    try:
+    def work() -> dict:
         params, opts = options_from(job.params)
         send({"stage": "read", "progress": PROGRESS_READ})
         report, prep = analyze_file(job.input_path, params, max_points=settings.MAX_POINTS, progress=progress)
@@ -91,22 +90,31 @@ def analyse(settings: Settings, job: Job, folder: Path, send) -> None:
         points = export_points(prep)
         del prep  # the voxel cloud is not needed beyond the exports' sample
         paths = export_all(report, folder, opts, points=points)
-        result = {"status": "succeeded", "artifacts": sorted(p.name for p in paths.values()),
-                  "warnings": [asdict(w) for w in report.warnings], "tower_id": report.tower_id}
+        return {"status": "succeeded", "artifacts": sorted(p.name for p in paths.values()),
+                "warnings": [asdict(w) for w in report.warnings], "tower_id": report.tower_id}
+
+    send({"result": child_result(work, f"job {job.id}", oom_message(settings, "analysis"))})
+
+
+def child_result(work, what: str, oom_message: str) -> dict:
+    """``work()``'s result dict, or the failure as one (an input's error code and message,
+    out_of_memory, or internal_error with the trace in the log), with the child's peak RSS."""
+    try:
+        result = work()
     except HBIMError as exc:
         result = {"status": "failed", "code": exc.code, "message": exc.message}
     except MemoryError:
-        result = {"status": "failed", "code": "out_of_memory", "message": _oom_message(settings)}
+        result = {"status": "failed", "code": "out_of_memory", "message": oom_message}
     except Exception as exc:  # a bug: say so, keep the trace in the log
-        logger.error("job %s: internal error\n%s", job.id, traceback.format_exc())
+        logger.error("%s: internal error\n%s", what, traceback.format_exc())
         result = {"status": "failed", "code": "internal_error",
                   "message": f"internal error ({type(exc).__name__}); the job's log has the details"}
     result["peak_rss_mb"] = round((status_kb("VmHWM") or 0) / 1024, 1)
-    send({"result": result})
+    return result
 
 
-def _oom_message(settings: Settings) -> str:
-    return (f"the analysis needed more memory than one job may use (HBIM_JOB_MEMORY_MB = {settings.JOB_MEMORY_MB}): "
+def oom_message(settings: Settings, what: str) -> str:
+    return (f"the {what} needed more memory than one job may use (HBIM_JOB_MEMORY_MB = {settings.JOB_MEMORY_MB}): "
             "raise voxel_size, split the cloud, or give jobs more memory")
 
 

@@ -94,14 +94,18 @@ class ReadyOut(BaseModel):
     queue: bool
 
 
-def job_out(job: Job) -> JobOut:
+def _run_fields(job: Job) -> dict:
+    """The _RunOut fields of a stored run, with its error and artifacts."""
     err = JobError(code=job.error_code, message=job.error_message or "") if job.error_code else None
-    return JobOut(id=job.id, status=job.status, progress=job.progress, stage=job.stage,
-                  created_at=rfc3339(job.created_at), started_at=rfc3339(job.started_at),
-                  finished_at=rfc3339(job.finished_at), attempts=job.attempts, filename=job.filename,
-                  input_size=job.input_size, input_sha256=job.input_sha256, input_format=job.input_format,
-                  params=params_model(job.params), error=err, warnings=[JobWarning(**w) for w in job.warnings],
-                  artifacts=job.artifacts, peak_rss_mb=job.peak_rss_mb)
+    return dict(id=job.id, status=job.status, progress=job.progress, stage=job.stage,
+                created_at=rfc3339(job.created_at), started_at=rfc3339(job.started_at),
+                finished_at=rfc3339(job.finished_at), attempts=job.attempts, error=err, artifacts=job.artifacts)
+
+
+def job_out(job: Job) -> JobOut:
+    return JobOut(**_run_fields(job), filename=job.filename, input_size=job.input_size,
+                  input_sha256=job.input_sha256, input_format=job.input_format, params=params_model(job.params),
+                  warnings=[JobWarning(**w) for w in job.warnings], peak_rss_mb=job.peak_rss_mb)
 
 
 # --- comparisons (issue 11) ----------------------------------------------------------------
@@ -138,12 +142,8 @@ class ComparisonList(BaseModel):
 
 
 def comparison_out(job: Job) -> ComparisonOut:
-    err = JobError(code=job.error_code, message=job.error_message or "") if job.error_code else None
-    return ComparisonOut(id=job.id, status=job.status, progress=job.progress, stage=job.stage,
-                         created_at=rfc3339(job.created_at), started_at=rfc3339(job.started_at),
-                         finished_at=rfc3339(job.finished_at), attempts=job.attempts, a=job.ref_a or "",
-                         b=job.ref_b or "", threshold_m=job.params.get("threshold_m", THRESHOLD_M), error=err,
-                         artifacts=job.artifacts)
+    return ComparisonOut(**_run_fields(job), a=job.ref_a or "", b=job.ref_b or "",
+                         threshold_m=job.params.get("threshold_m", THRESHOLD_M))
 
 
 # --- a tower's history (issue 11) ------------------------------------------------------------

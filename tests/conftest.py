@@ -16,6 +16,25 @@ from analysis.params import AnalysisParams
 from analysis.pipeline import analyze
 
 
+# Debian's chromium (scripts/system-deps.sh), driven headless by Playwright for every page test
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                  "--disable-component-update", "--no-first-run"]
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """A headless Chromium for a module of page tests (the viewer, the datasheet)."""
+    if not Path(CHROMIUM).exists():
+        pytest.fail(f"{CHROMIUM} is missing: run `make setup` (scripts/system-deps.sh installs Debian's chromium)")
+    from playwright.sync_api import sync_playwright  # optional heavy: a browser driver, for the page tests only
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
+        yield b
+        b.close()
+
+
 @pytest.fixture(scope="session")
 def root() -> Path:
     return ROOT

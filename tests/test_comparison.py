@@ -111,10 +111,12 @@ def test_tls_against_als_within_the_als_tolerances(tls_als):
     assert max(worst.values()) <= 1.0, worst
 
 
-@pytest.mark.xfail(strict=True, reason="16 % of the geometric TLS-ALS differences pass 2 sigma, not < 5 %: the "
-                   "ALS analysis's sigmas under-cover its own errors (z RMS against the truth: ds 1.69, dm and delta "
-                   "1.44, dn 1.35, dz 1.18; TLS 0.94-1.05), and dz is relative to a reference line fitted to the "
-                   "parts each sensor sees (spec 14): the uncertainty step (issue 5), not the comparison, decides this")
+@pytest.mark.xfail(strict=True, reason="16 % (75 of 470) of the TLS-ALS differences pass 2 sigma, not < 5 %. Over 6 "
+                   "ALS seeds the sigmas match the spread (0.7-1.1) but dn, ds, dm and delta carry a systematic bias "
+                   "of 0.6-0.8 sigma (per-wall mean z; noise alone gives ~0.4): 40 of the 75 flags. And 16 of the 26 "
+                   "flagged dz are real: dz is relative to a reference line fitted to the parts each sensor sees "
+                   "(spec 14), and the two scans' own truths differ as much. The analysis, not the comparison, "
+                   "decides this")
 def test_tls_against_als_few_flagged(tls_als):
     _, tls, _, als, _ = tls_als
     cmp = compare(tls, als)

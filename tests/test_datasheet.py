@@ -10,10 +10,10 @@ import dataclasses
 import io
 import re
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import offline_page
 from PIL import Image
 
 from analysis.quantities import at, scalar_estimates
@@ -296,9 +296,6 @@ def test_every_wall_quantity_has_a_column():
 
 
 # --- in a real browser ---------------------------------------------------------------------
-CHROMIUM = "/usr/bin/chromium"
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-         "--disable-component-update", "--no-first-run"]
 # A4 at Chromium's 96 dpi, what the print stylesheet lays out for
 VIEWPORT = {"width": 1100, "height": 1400}
 # a figure is drawn when its screenshot's grey levels spread at least this much (0-255)
@@ -306,17 +303,6 @@ MIN_PIXEL_STD = 20.0
 GROUPS = ("summary", "pcse", "axial", "panels", "edges")
 REALISTIC = "tls-top-unseen"
 
-
-@pytest.fixture(scope="module")
-def browser():
-    if not Path(CHROMIUM).exists():
-        pytest.fail(f"{CHROMIUM} is missing: run `make setup` (scripts/system-deps.sh installs Debian's chromium)")
-    from playwright.sync_api import sync_playwright  # optional heavy: a browser driver, for the page tests only
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
-        yield b
-        b.close()
 
 
 def _pdf_pages(pdf: bytes) -> int:
@@ -328,19 +314,8 @@ def _check_in_browser(browser, paths, shots=None):
     and not blank, no console error, nothing fetched."""
     ctx = browser.new_context(viewport=VIEWPORT)
     blocked, problems = [], []
-
-    def gate(route):
-        u = route.request.url
-        if u == paths["datasheet.html"].as_uri() or u.startswith("data:"):
-            route.continue_()
-        else:
-            blocked.append(u)
-            route.abort()
-
-    ctx.route("**/*", gate)
-    page = ctx.new_page()
-    page.on("console", lambda m: problems.append(m.text) if m.type == "error" else None)
-    page.on("pageerror", lambda e: problems.append(str(e)))
+    page = offline_page(ctx, lambda u: u == paths["datasheet.html"].as_uri() or u.startswith("data:"), blocked,
+                        problems)
     page.goto(paths["datasheet.html"].as_uri())
     page.wait_for_load_state("load")
     for group_id in GROUPS:

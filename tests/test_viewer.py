@@ -11,11 +11,10 @@ import io
 import os
 import shutil
 import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import ROOT
+from helpers import ROOT, offline_page
 from PIL import Image
 from service_helpers import KEYS, Server, submit, wait
 
@@ -26,9 +25,6 @@ from service.export import export_all
 from service.export.ifc import element_guid
 from service.params import ExportOptions
 
-CHROMIUM = "/usr/bin/chromium"
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-         "--disable-component-update", "--no-first-run"]
 VIEWPORT = {"width": 1200, "height": 800}
 SIDE_PX = 400  # the side panel's width: the 3D view is the rest
 BACKGROUND = (0xF4, 0xF4, 0xF4)
@@ -37,17 +33,6 @@ READY_MS = 60_000
 HUE_MARGIN = 40
 SIGMA_DN_DEG = 0.0123  # a planted sigma, to see it in the page
 
-
-@pytest.fixture(scope="module")
-def browser():
-    if not Path(CHROMIUM).exists():
-        pytest.fail(f"{CHROMIUM} is missing: run `make setup` (scripts/system-deps.sh installs Debian's chromium)")
-    from playwright.sync_api import sync_playwright  # optional heavy: a browser driver, for these page tests only
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
-        yield b
-        b.close()
 
 
 def _with_sigmas(report: Report) -> Report:
@@ -70,19 +55,7 @@ def _open(browser, url: str, headers: dict | None = None):
     origin = url.split("/v1/")[0] if url.startswith("http") else "file://"
     ctx = browser.new_context(viewport=VIEWPORT, extra_http_headers=headers or {})
     blocked, problems = [], []
-
-    def gate(route):
-        u = route.request.url
-        if u.startswith(origin) or u.startswith(("data:", "blob:")):
-            route.continue_()
-        else:
-            blocked.append(u)
-            route.abort()
-
-    ctx.route("**/*", gate)
-    page = ctx.new_page()
-    page.on("console", lambda m: problems.append(m.text) if m.type == "error" else None)
-    page.on("pageerror", lambda e: problems.append(str(e)))
+    page = offline_page(ctx, lambda u: u.startswith(origin) or u.startswith(("data:", "blob:")), blocked, problems)
     page.goto(url)
     page.wait_for_selector("body[data-ready='1']", timeout=READY_MS)
     return page, problems, blocked

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import io
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -92,15 +91,7 @@ def c2c_raster(c2c: CloudDistances, report: Report, threshold_m: float) -> tuple
     distances truncated at the threshold; NaN where empty."""
     u = unroll(c2c.points, report)
     d = np.minimum(c2c.distances[u.source], threshold_m)
-    x1, y1 = report.n_sides * report.side_length_m, report.segments[-1].h_top_m
-    cols, rows = max(1, math.ceil(x1 / C2C_CELL_M)), max(1, math.ceil(y1 / C2C_CELL_M))
-    ix, iy = np.floor(u.xyz[:, 0] / C2C_CELL_M).astype(int), np.floor(u.xyz[:, 1] / C2C_CELL_M).astype(int)
-    ok = (ix >= 0) & (ix < cols) & (iy >= 0) & (iy < rows)
-    flat = iy[ok] * cols + ix[ok]
-    total = np.bincount(flat, weights=d[ok], minlength=rows * cols)
-    count = np.bincount(flat, minlength=rows * cols)
-    grid = np.where(count > 0, total / np.maximum(count, 1), np.nan).reshape(rows, cols)
-    return grid, (0.0, cols * C2C_CELL_M, 0.0, rows * C2C_CELL_M)
+    return figures.cell_means(u.xyz, d, report, C2C_CELL_M)
 
 
 def c2c_figure(c2c: CloudDistances, report: Report):

@@ -109,6 +109,21 @@ class Raster:
     range_mm: float
 
 
+def cell_means(u: np.ndarray, values: np.ndarray, report: Report, cell_m: float) -> tuple[np.ndarray, tuple]:
+    """Mean of ``values`` per ``cell_m`` cell of the PCSE plane (``u`` (M, 2+) its x, y m),
+    NaN where empty, row 0 at y = 0; and the grid's extent (x0, x1, y0, y1) m."""
+    x1, y1 = report.n_sides * report.side_length_m, report.segments[-1].h_top_m
+    cols, rows = max(1, math.ceil(x1 / cell_m)), max(1, math.ceil(y1 / cell_m))
+    ix, iy = np.floor(u[:, 0] / cell_m).astype(int), np.floor(u[:, 1] / cell_m).astype(int)
+    ok = (ix >= 0) & (ix < cols) & (iy >= 0) & (iy < rows)
+    flat = iy[ok] * cols + ix[ok]
+    total = np.bincount(flat, weights=values[ok], minlength=rows * cols)
+    count = np.bincount(flat, minlength=rows * cols)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        grid = np.where(count > 0, total / np.maximum(count, 1), np.nan).reshape(rows, cols)
+    return grid, (0.0, cols * cell_m, 0.0, rows * cell_m)
+
+
 def pcse_raster(report: Report, points: np.ndarray, cap: int = PCSE_SAMPLE_CAP, cell_m: float = PCSE_CELL_M) -> Raster:
     """Unroll a capped sample of ``points`` (M, 3) F0 and average the depths per cell."""
     pts = np.asarray(points)
@@ -119,19 +134,11 @@ def pcse_raster(report: Report, points: np.ndarray, cap: int = PCSE_SAMPLE_CAP, 
     d0 = np.array([line[i][0] for i in u.segment]) if len(u.segment) else np.zeros(0)
     d1 = np.array([line[i][1] for i in u.segment]) if len(u.segment) else np.zeros(0)
     dev = (u.xyz[:, 2] - (d0 + d1 * u.xyz[:, 1])) * 1000
-    x1, y1 = report.n_sides * report.side_length_m, report.segments[-1].h_top_m
-    cols, rows = max(1, math.ceil(x1 / cell_m)), max(1, math.ceil(y1 / cell_m))
-    ix, iy = np.floor(u.xyz[:, 0] / cell_m).astype(int), np.floor(u.xyz[:, 1] / cell_m).astype(int)
-    ok = (ix >= 0) & (ix < cols) & (iy >= 0) & (iy < rows)
-    flat = iy[ok] * cols + ix[ok]
-    total = np.bincount(flat, weights=dev[ok], minlength=rows * cols)
-    count = np.bincount(flat, minlength=rows * cols)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        depth = np.where(count > 0, total / np.maximum(count, 1), np.nan).reshape(rows, cols)
+    depth, extent = cell_means(u.xyz, dev, report, cell_m)
     dz = [abs(getattr(w, k)) for s in report.segments for w in s.walls for k in colours.DZ_KEYS
           if getattr(w, k) is not None]
     rng = max(PCSE_MIN_RANGE_MM, math.ceil(max(dz, default=0.0) * 1000))
-    return Raster(depth, (0.0, cols * cell_m, 0.0, rows * cell_m), cell_m, float(rng))
+    return Raster(depth, extent, cell_m, float(rng))
 
 
 def pcse_figure(report: Report, raster: Raster) -> Figure:

@@ -21,7 +21,7 @@ from analysis.errors import InputError
 from analysis.results import Report
 from service.artifact_routes import ArtifactName, artifact_list, artifact_response
 from service.deps import Cfg, Owner, St, TheComparison
-from service.job_routes import PAGE, Limit, Offset, _too_many_jobs, event_stream, page_of
+from service.job_routes import EVENT_RESPONSES, PAGE, Limit, Offset, _too_many_jobs, event_stream, page_of
 from service.jobs import artifacts_dir, run_dir
 from service.problems import ERRORS, Problem, errors
 from service.schemas import ArtifactList, ComparisonIn, ComparisonList, ComparisonOut, Status, comparison_out
@@ -112,8 +112,7 @@ def get_comparison(job: TheComparison) -> ComparisonOut:
     return comparison_out(job)
 
 
-@router.get("/{comparison_id}/events", responses={**ERRORS, 200: {"content": {"text/event-stream": {}}}},
-            operation_id="getComparisonEvents")
+@router.get("/{comparison_id}/events", responses=EVENT_RESPONSES, operation_id="getComparisonEvents")
 async def events(job: TheComparison, who: Owner, st: St, settings: Cfg, request: Request):
     """The comparison's status as server-sent events (event: status), until it ends."""
     return event_stream(job, who, st, settings, request, "comparison", comparison_out)

@@ -38,6 +38,8 @@ EVENTS_EVERY_S = 0.5
 PAGE, MAX_PAGE = 50, 200
 Limit = Annotated[int, Query(ge=1, le=MAX_PAGE)]  # a list's page size
 Offset = Annotated[int, Query(ge=0, le=10**9)]
+# what an /events route answers: server-sent events, or the errors of every route
+EVENT_RESPONSES = {**ERRORS, 200: {"content": {"text/event-stream": {}}}}
 # The stored upload's name: the client's, without folders, cut to this length.
 FILENAME_MAX = 200
 
@@ -114,8 +116,7 @@ def get_job(job: TheJob) -> JobOut:
     return job_out(job)
 
 
-@router.get("/{job_id}/events", responses={**ERRORS, 200: {"content": {"text/event-stream": {}}}},
-            operation_id="getJobEvents")
+@router.get("/{job_id}/events", responses=EVENT_RESPONSES, operation_id="getJobEvents")
 async def events(job: TheJob, who: Owner, st: St, settings: Cfg, request: Request):
     """The job's status as server-sent events (event: status), until it ends. 429 when the
     key already holds its streams open."""

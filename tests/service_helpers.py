@@ -77,14 +77,15 @@ def submit(client: httpx.Client, path: Path, params: dict | None = None, name: s
                            data={"params": json.dumps(params or {})})
 
 
-def wait(client: httpx.Client, job_id: str, timeout: float = 180.0) -> dict:
+def wait(client: httpx.Client, job_id: str, timeout: float = 180.0, kind: str = "jobs") -> dict:
+    """The job (or with kind "comparisons" the comparison) once it has ended."""
     end = time.time() + timeout
     while time.time() < end:
-        job = client.get(f"/v1/jobs/{job_id}").json()
+        job = client.get(f"/v1/{kind}/{job_id}").json()
         if job["status"] in ("succeeded", "failed", "cancelled"):
             return job
         time.sleep(0.3)
-    raise TimeoutError(f"job {job_id} still {job['status']} after {timeout} s")
+    raise TimeoutError(f"{kind} {job_id} still {job['status']} after {timeout} s")
 
 
 class CeleryWorker:

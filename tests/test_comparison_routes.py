@@ -154,15 +154,7 @@ def test_a_compared_analysis_is_kept_until_the_comparison_goes(srv, tmp_path):
 
 
 def wait_comparison(c, cid: str, timeout: float = 180.0) -> dict:
-    import time
-
-    end = time.time() + timeout
-    while time.time() < end:
-        got = c.get(f"/v1/comparisons/{cid}").json()
-        if got["status"] in ("succeeded", "failed", "cancelled"):
-            return got
-        time.sleep(0.3)
-    raise TimeoutError(cid)
+    return wait(c, cid, timeout, kind="comparisons")
 
 
 def test_tower_history(srv):

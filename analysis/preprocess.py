@@ -101,30 +101,6 @@ def _sorted_groups(key: np.ndarray, n_keys: int) -> tuple[np.ndarray, np.ndarray
     return order, starts
 
 
-def voxel_centroids(points: np.ndarray, size: float, shift: np.ndarray | None = None,
-                    box: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
-    """One point per occupied cubic cell of edge ``size`` (m): the centroid of its points,
-    returned minus ``shift`` (the local origin). Output order is by cell key (deterministic).
-
-    Cells are grouped with a single integer sort; centroids are sums per run of equal keys,
-    accumulated relative to the cell grid's corner, so georeferenced coordinates keep their
-    precision. ``box``: the points' (min, max) if the caller has it."""
-    shift = np.zeros(3) if shift is None else shift
-    if size <= 0 or len(points) == 0:
-        return points - shift
-    lo, hi = box if box is not None else bounds(points)
-    key, n_keys = _cell_keys(points, lo, hi, size)
-    order, starts = _sorted_groups(key, n_keys)
-    del key
-    counts = np.diff(np.r_[starts, len(order)]).astype(np.float64)
-    out = np.empty((len(starts), 3))
-    for a in range(3):
-        col = points[order, a]
-        col -= lo[a]
-        out[:, a] = np.add.reduceat(col, starts) / counts + (lo[a] - shift[a])
-    return out
-
-
 def remove_gross_outliers(points: np.ndarray, cell: float = 0.25, min_fraction: float = 0.02) -> np.ndarray:
     """Mask (M,) of points kept: points in coarse cells (edge ``cell`` m) holding fewer than
     ``min_fraction`` of the median occupied-cell count (isolated returns: birds, multipath,

@@ -16,20 +16,25 @@ from analysis.factors import axial_factor, edge_factors, panel_angles, RefLine
 from analysis.orient import cardinal_angle, wall_labels
 from analysis.partition import partition
 from analysis.pcse import pcse, reference_prism
-from analysis.preprocess import remove_gross_outliers, voxel_centroids
+from analysis.preprocess import remove_gross_outliers
+from analysis.voxel import VoxelGrid
 
 
 def test_voxel_centroids_match_a_dictionary_reference():
+    """The voxel grid (analysis.voxel) against a dictionary of the cells about its origin."""
     rng = np.random.default_rng(0)
     p = rng.uniform(0, 0.5, (5000, 3)) + 582000.0
-    got = voxel_centroids(p, 0.05, shift=np.array([582000.0, 582000.0, 582000.0]))
-    lo = p.min(axis=0)
+    grid = VoxelGrid(0.05, origin=np.array([582000.0, 582000.0, 582000.0]))
+    grid.add_xyz(p)
+    got = grid.points().astype(float)
     cells: dict = {}
     for q in p:
-        cells.setdefault(tuple(np.floor((q - lo) / 0.05).astype(int)), []).append(q)
+        cells.setdefault(tuple(np.floor((q - 582000.0) / 0.05).astype(int)), []).append(q)
     ref = np.array([np.mean(v, axis=0) - 582000.0 for k, v in sorted(cells.items(), key=lambda kv: kv[0][::-1])])
+    key = np.floor(got / 0.05).astype(int)
+    got = got[np.lexsort((key[:, 0], key[:, 1], key[:, 2]))]
     assert got.shape == ref.shape
-    assert np.allclose(got, ref, atol=1e-9)
+    assert np.allclose(got, ref, atol=1e-6)  # float32 centroids within 1 m of the origin
 
 
 def test_gross_outliers_removed_surface_kept():

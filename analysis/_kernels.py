@@ -2,8 +2,9 @@
 
 Each function decides for one point what a numpy step decides for an array, with the same
 arithmetic: :func:`wall_of` is ``_geometry.wedge_labels`` (spec 8), :func:`label_points` the
-inlier rule of the wall planes (within the threshold of a fitted wall, on a patch facing like
-it, away from the segment's ends; ``wall_planes`` documents why each).
+inlier rule of the wall planes (within the threshold of a fitted wall, on a patch that is not
+thick and does not face away from it, away from the segment's ends; ``wall_planes`` and
+``tower.Patches`` document why each), :func:`cell_of` is ``tower.grid_lookup``.
 """
 
 from __future__ import annotations
@@ -58,10 +59,38 @@ def add_moments(a, r, qx, qy, qz):
 
 @_jit.jit
 def faces_like(px, py, pz, wx, wy, wz, cos_slack):
-    """A patch normal (NaN: too sparse to tell) agrees with a wall's normal: True when NaN or
-    within the slack (float32 products, as ``wall_planes.surface_agrees``)."""
+    """A patch normal (NaN: too sparse or too narrow to tell) agrees with a wall's normal: True
+    when NaN or within the slack (float32 products, as ``wall_planes.surface_agrees``)."""
     dot = abs(np.float32(px) * np.float32(wx) + np.float32(py) * np.float32(wy) + np.float32(pz) * np.float32(wz))
     return not dot <= cos_slack
+
+
+@_jit.jit
+def cell_of(x, y, z, lo, size, dims, keys):
+    """Index into the sorted ``keys`` of the point's cubic cell, -1 for none."""
+    i = np.int64(np.floor((x - lo[0]) / size))
+    j = np.int64(np.floor((y - lo[1]) / size))
+    k = np.int64(np.floor((z - lo[2]) / size))
+    if i < 0 or j < 0 or k < 0 or i >= dims[0] or j >= dims[1] or k >= dims[2]:
+        return -1
+    key = (k * dims[1] + j) * dims[0] + i
+    pos = np.searchsorted(keys, key)
+    if pos >= len(keys) or keys[pos] != key:
+        return -1
+    return pos
+
+
+@_jit.jit
+def surface_ok(x, y, z, wx, wy, wz, thr, lo, size, dims, keys, normal, thick, cos_slack):
+    """The surface rule of a wall inlier (``tower.Patches``): its patch is not a thick one (not
+    flat, and thicker than the inlier distance ``thr``) and does not face away from the wall
+    (w); no patch: True."""
+    pos = cell_of(x, y, z, lo, size, dims, keys)
+    if pos < 0:
+        return True
+    if thick[pos] >= thr:
+        return False
+    return faces_like(normal[pos, 0], normal[pos, 1], normal[pos, 2], wx, wy, wz, cos_slack)
 
 
 @_jit.jit
@@ -72,14 +101,15 @@ def off_ends(x, y, z, bot, top, s, margin):
 
 
 @_jit.jit
-def label_points(pts, start, stop, pn, divm, dive, wn, wd, fitted, thr, bot, top, end_margin, cos_slack, shift,
+def label_points(pts, start, stop, patches, divm, dive, wn, wd, fitted, thr, bot, top, end_margin, cos_slack, shift,
                  labels, reach, dist, mom):
     """Wall planes of one segment (index 0 of the tables): per point its wedge's distance
     ``dist``, ``reach`` (the wall when within the threshold of a fitted wall, else -1) and
     ``labels`` (the inlier's wall, else -1); the inliers' moments about ``shift`` per wall
-    into ``mom`` (N, 10). ``pn`` (M, 3) the points' patch normals, or (0, 3) for none."""
+    into ``mom`` (N, 10). ``patches``: the ``tower.Patches`` arrays (lo, size, dims, keys,
+    normal, thickness); an empty ``keys`` applies no surface rule."""
     pos = np.empty(divm.shape[1], dtype=np.bool_)
-    has_pn = pn.shape[0] > 0
+    c_lo, c_size, c_dims, c_keys, c_normal, c_thick = patches
     for i in range(start, stop):
         x, y, z = np.float64(pts[i, 0]), np.float64(pts[i, 1]), np.float64(pts[i, 2])
         lab = wall_of(x, y, z, divm, dive, wn, wd, 0, pos)
@@ -90,8 +120,8 @@ def label_points(pts, start, stop, pn, divm, dive, wn, wd, fitted, thr, bot, top
         if d >= thr or not fitted[0, lab]:
             continue
         reach[i] = lab
-        if has_pn and not faces_like(pn[i, 0], pn[i, 1], pn[i, 2], wn[0, lab, 0], wn[0, lab, 1], wn[0, lab, 2],
-                                     cos_slack):
+        if not surface_ok(x, y, z, wn[0, lab, 0], wn[0, lab, 1], wn[0, lab, 2], thr, c_lo, c_size, c_dims, c_keys,
+                          c_normal, c_thick, cos_slack):
             continue
         if not off_ends(x, y, z, bot, top, 0, end_margin):
             continue

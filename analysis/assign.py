@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from analysis import _jit
-from analysis._kernels import add_moments, faces_like, off_ends, wall_of
+from analysis._kernels import add_moments, off_ends, surface_ok, wall_of
 from analysis.moments import CELL_M, MOMENT_KEYS, SLAB_KEYS, SegmentMoments
-from analysis.tower import BELOW_M, MAX_FLATNESS, MIN_CELL_POINTS, Tower, inside_point
+from analysis.tower import BELOW_M, Tower, inside_point
 from analysis.wall_planes import END_SLACK_M, SURFACE_SLACK_DEG, panel_corners
 
 COL_MARGIN_M = 0.5  # the column grid reaches this far beyond a panel's edges (inliers hug the edges)
@@ -61,25 +61,11 @@ class Plan:
     hoff: np.ndarray
     goff: np.ndarray
     thick_half: float
-    cell_lo: np.ndarray
-    cell_size: float
-    cell_dims: np.ndarray
-    cell_keys: np.ndarray
-    cell_normal: np.ndarray
+    patches: tuple  # tower.Patches.arrays()
 
     @property
     def cells(self) -> int:
         return int(self.goff[-1])
-
-
-def patch_normals(tower: Tower) -> np.ndarray:
-    """Per cell of the tower's patch grid the normal ``Tower.point_normals`` gives its points:
-    NaN for a patch too sparse to tell, zero for one that is not plane (float32 (C, 3))."""
-    c = tower.cells
-    out = c.normal.astype(np.float32)
-    out[c.flatness >= MAX_FLATNESS] = 0.0
-    out[c.count < MIN_CELL_POINTS] = np.nan
-    return out
 
 
 def _plane4(plane) -> np.ndarray:
@@ -105,7 +91,6 @@ def plan(tower: Tower, bounds: np.ndarray, trans_planes: list, segments: list[di
         widths.append(np.where(np.isfinite(hi - lo), hi - lo, 2 * COL_MARGIN_M))
     ncols = int(np.clip(np.ceil(np.max(widths) / CELL_M), 1, MAX_COLS))
     k = np.array([len(s["heights"]) for s in segments], dtype=np.int64)
-    cells = tower.cells
     return Plan(
         band_z=np.ascontiguousarray(tower.band_z, dtype=float), band_c=np.ascontiguousarray(tower.band_centre, dtype=float),
         band_a=np.ascontiguousarray(tower.band_apothem, dtype=float).reshape(-1, 1), dirs=np.ascontiguousarray(tower.directions()),
@@ -120,27 +105,8 @@ def plan(tower: Tower, bounds: np.ndarray, trans_planes: list, segments: list[di
         shift=np.stack([s["shift"] for s in segments]).astype(float), tdir=np.ascontiguousarray(t), u0=np.stack(u0),
         ncols=ncols, heights=np.concatenate([np.asarray(s["heights"], dtype=float) for s in segments]),
         hoff=np.r_[0, np.cumsum(k)].astype(np.int64), goff=np.r_[0, np.cumsum(k * n * ncols)].astype(np.int64),
-        thick_half=0.5 * float(thickness), cell_lo=np.asarray(cells.lo, dtype=float), cell_size=float(cells.size),
-        cell_dims=np.asarray(cells.dims, dtype=np.int64), cell_keys=np.ascontiguousarray(cells.keys, dtype=np.int64),
-        cell_normal=patch_normals(tower),
+        thick_half=0.5 * float(thickness), patches=tower.patches().arrays(),
     )
-
-
-@_jit.jit
-def _cell_normal(x, y, z, lo, size, dims, keys, normal, out):
-    """The point's patch normal into ``out`` (3,); False when it has no patch (``Cells.lookup``)."""
-    i = np.int64(np.floor((x - lo[0]) / size))
-    j = np.int64(np.floor((y - lo[1]) / size))
-    k = np.int64(np.floor((z - lo[2]) / size))
-    if i < 0 or j < 0 or k < 0 or i >= dims[0] or j >= dims[1] or k >= dims[2]:
-        return False
-    key = (k * dims[1] + j) * dims[0] + i
-    pos = np.searchsorted(keys, key)
-    if pos >= len(keys) or keys[pos] != key:
-        return False
-    for a in range(3):
-        out[a] = normal[pos, a]
-    return True
 
 
 @_jit.jit
@@ -158,11 +124,11 @@ def _add(a, r, qx, qy, qz, in_slab):
 
 @_jit.jit
 def _pass(pts, start, stop, band_z, band_c, band_a, dirs, z_floor, z_lo, z_hi, trans, divm, dive, wn, wd, fitted,
-          thr, bot, top, end_margin, shift, tdir, u0, ncols, heights, hoff, goff, thick_half, cell_lo, cell_size,
-          cell_dims, cell_keys, cell_normal, cos_slack, g_lo, acc, part, used, count_parts):
+          thr, bot, top, end_margin, shift, tdir, u0, ncols, heights, hoff, goff, thick_half, patches, cos_slack, g_lo,
+          acc, part, used, count_parts):
     n = divm.shape[1]
     pos = np.empty(n, dtype=np.bool_)
-    pn = np.empty(3, dtype=np.float32)
+    c_lo, c_size, c_dims, c_keys, c_normal, c_thick = patches
     g_hi = g_lo + acc.shape[0]
     for i in range(start, stop):
         x, y, z = np.float64(pts[i, 0]), np.float64(pts[i, 1]), np.float64(pts[i, 2])
@@ -180,8 +146,8 @@ def _pass(pts, start, stop, band_z, band_c, band_a, dirs, z_floor, z_lo, z_hi, t
             continue
         if abs(x * wn[s, lab, 0] + y * wn[s, lab, 1] + z * wn[s, lab, 2] + wd[s, lab]) >= thr[s]:
             continue
-        if _cell_normal(x, y, z, cell_lo, cell_size, cell_dims, cell_keys, cell_normal, pn) and not faces_like(
-                pn[0], pn[1], pn[2], wn[s, lab, 0], wn[s, lab, 1], wn[s, lab, 2], cos_slack):
+        if not surface_ok(x, y, z, wn[s, lab, 0], wn[s, lab, 1], wn[s, lab, 2], thr[s], c_lo, c_size, c_dims, c_keys,
+                          c_normal, c_thick, cos_slack):
             continue
         if not off_ends(x, y, z, bot, top, s, end_margin[s]):
             continue
@@ -208,8 +174,7 @@ def _block(points: np.ndarray, p: Plan, g_lo: int, g_hi: int, count_parts: bool)
         used = np.zeros(s_count, dtype=np.int64)
         _pass(points, start, stop, p.band_z, p.band_c, p.band_a, p.dirs, p.z_floor, p.z_lo, p.z_hi, p.trans, p.divm,
               p.dive, p.wn, p.wd, p.fitted, p.thr, p.bot, p.top, p.end_margin, p.shift, p.tdir, p.u0, p.ncols,
-              p.heights, p.hoff, p.goff, p.thick_half, p.cell_lo, p.cell_size, p.cell_dims, p.cell_keys,
-              p.cell_normal, cos_slack, g_lo, acc, part, used, count_parts)
+              p.heights, p.hoff, p.goff, p.thick_half, p.patches, cos_slack, g_lo, acc, part, used, count_parts)
         return acc, part, used
 
     parts = _jit.run(one, _jit.ranges(len(points)))

@@ -17,7 +17,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -39,6 +39,14 @@ SIGNIFICANCE = 2.0
 # never flagged: a TLS and an ALS scan differ in noise by design, and a change of scatter
 # between epochs says the survey changed, not the tower.
 DIAGNOSTICS = frozenset({"rms_m", "rms_pcse_m", "sections_rms_m", "sections_angle_deg"})
+# dz is an edge's depth off its segment's reference line, and dl a wall's width against the
+# reference prism scaled to that line (spec 14). The line is fitted to the inliers, so two scans
+# that see different parts of the walls put it at different levels: by 3.6 mm at the top of the
+# demo tower's top segment, TLS against ALS, where the two scans' truths differ by 3.9 mm. That
+# shift is common to every edge of the segment at one height; its median over the 2N edge
+# depths is taken out before dz and dl are tested, and reported as ``reference_shift_m``.
+SHIFTED = ("dz_", "dl_")
+MEDIAN_EFFICIENCY = 1.2533  # sigma of a median of normal values over the sigma of their mean
 CSV_COLUMNS = ("level", "segment", "wall", "label", "quantity", "unit", "a", "b", "b_minus_a", "sigma", "significant")
 
 
@@ -59,19 +67,23 @@ class Difference:
     b: float | None
     diff: float | None
     sigma: float | None
+    common: float = 0.0  # the part of diff the segment's reference line carries (SHIFTED keys)
+    common_sigma: float = 0.0
 
     @property
     def significant(self) -> bool | None:
-        """|B - A| > SIGNIFICANCE sigma; None when the difference or its sigma is unknown, and
-        for the fit diagnostics (DIAGNOSTICS), which are not tested."""
-        if self.diff is None or not self.sigma or self.key in DIAGNOSTICS:
-            return None
-        return abs(self.diff) > SIGNIFICANCE * self.sigma
+        """|B - A - common| > SIGNIFICANCE sigma (the common part's sigma included); None when
+        the difference or its sigma is unknown, and for the fit diagnostics (DIAGNOSTICS),
+        which are not tested."""
+        z = self.z
+        return None if z is None or self.key in DIAGNOSTICS else abs(z) > SIGNIFICANCE
 
     @property
     def z(self) -> float | None:
-        """The difference in sigmas."""
-        return None if self.diff is None or not self.sigma else self.diff / self.sigma
+        """The difference in sigmas, its common part taken out."""
+        if self.diff is None or not self.sigma:
+            return None
+        return (self.diff - self.common) / math.hypot(self.sigma, self.common_sigma)
 
 
 def _sigma(sa, sb) -> float | None:
@@ -129,6 +141,7 @@ class Comparison:
     cloud_to_cloud: dict | None = None
     tower_ids: tuple[str | None, str | None] = (None, None)
     meta: dict = field(default_factory=dict)
+    shifts: dict = field(default_factory=dict)  # (segment, "bot" | "top") -> (m, sigma): see reference_shifts
 
     def select(self, level: str, segment: int | None = None, wall: int | None = None) -> list[Difference]:
         return [r for r in self.rows if r.level == level and (segment is None or r.segment == segment)
@@ -167,7 +180,38 @@ def compare(a: Report, b: Report) -> Comparison:
             rows += [_row("wall", k, wa, wb, sa.index, wa.eta, wa.label) for k in WALL_QUANTITIES]
     for ta, tb in zip(a.transitions, b.transitions):
         rows += _transition_rows(ta, tb)
-    return Comparison(a.n_sides, len(a.segments), tuple(rows), tower_ids=(a.tower_id, b.tower_id))
+    shifts = reference_shifts(rows, len(a.segments))
+    rows = [_shifted(r, shifts, a.n_sides) for r in rows]
+    return Comparison(a.n_sides, len(a.segments), tuple(rows), tower_ids=(a.tower_id, b.tower_id), shifts=shifts)
+
+
+def reference_shifts(rows: list[Difference], segments: int) -> dict[tuple[int, str], tuple[float, float]]:
+    """(segment, "bot" | "top") -> (shift, sigma) (m): the median of B - A over the segment's
+    2N edge depths dz at that height, and its sigma (MEDIAN_EFFICIENCY times the median sigma
+    over the square root of the count). Minus the reference line's own shift, when the edges
+    did not move."""
+    out = {}
+    for i in range(1, segments + 1):
+        for pos in ("bot", "top"):
+            sel = [r for r in rows if r.level == "wall" and r.segment == i and r.key.startswith(f"dz_{pos}_")
+                   and r.diff is not None and r.sigma]
+            if sel:
+                out[(i, pos)] = (float(np.median([r.diff for r in sel])),
+                                 MEDIAN_EFFICIENCY * float(np.median([r.sigma for r in sel])) / math.sqrt(len(sel)))
+    return out
+
+
+def _shifted(r: Difference, shifts: dict, n_sides: int) -> Difference:
+    """The row with its common part: the shift itself for dz, its effect on the reference
+    prism's width 2 g(y) tan(pi/N) for dl (the line moves by minus the shift)."""
+    if r.level != "wall" or not r.key.startswith(SHIFTED) or r.key.endswith("_pct"):
+        return r
+    pos = r.key.split("_")[1]
+    if (r.segment, pos) not in shifts:
+        return r
+    c, cs = shifts[(r.segment, pos)]
+    k = 1.0 if r.key.startswith("dz_") else 2 * math.tan(math.pi / n_sides)
+    return replace(r, common=k * c, common_sigma=k * cs)
 
 
 def _put(out: dict, r: Difference) -> None:
@@ -193,7 +237,12 @@ def _comparison_dict(c: Comparison) -> dict:
                 _put(w, r)
             walls.append(w)
         summary = {k: _stats([w[k] for w in walls]) for k in WALL_QUANTITIES}
-        out["segments"].append({"index": i, "axis": axis, "walls": walls, "walls_summary": summary})
+        shift = {}
+        for pos in ("bot", "top"):
+            if (i, pos) in c.shifts:
+                shift[pos], shift[f"{pos}_sigma"] = c.shifts[(i, pos)]
+        out["segments"].append({"index": i, "axis": axis, "walls": walls, "walls_summary": summary,
+                                "reference_shift_m": shift})
     for lower in sorted({r.segment for r in c.select("transition")}):
         rows = c.select("transition", lower)
         out["transitions"].append({"lower": lower, "upper": lower + 1, "t_mm": [r.diff for r in rows],

@@ -108,7 +108,7 @@ def _limits(seg, i: int):
     return bottom, top
 
 
-def _fit_segments(points, wall_dir, patch_normals, tower, seg, params, origin, rng, say, timings):
+def _fit_segments(points, wall_dir, patches, tower, seg, params, origin, rng, say, timings):
     """Wall planes of every segment (spec 3, 20), and the tower's bottom and top (spec 7) from
     the end segments' own wall inliers. With auto bounds the end segments take points a little
     beyond the found extent: their own wall planes then say where the walls end (roof and
@@ -126,7 +126,7 @@ def _fit_segments(points, wall_dir, patch_normals, tower, seg, params, origin, r
             raise TooFewPointsError(f"{what} holds {len(sp)} points; check segment_bounds against the cloud's heights.")
         bottom, top = _limits(seg, i)
         walls.append(fit_wall_planes(sp, n, rng, wall_dir=wall_dir[sel], theta0=tower.theta0, bottom=bottom, top=top,
-                                     patch_normals=patch_normals[sel], threshold=params.ransac_threshold, what=what))
+                                     patches=patches, threshold=params.ransac_threshold, what=what))
         seg_points.append(sp)
         timings.mark("wall_planes")
     lo_end, hi_end = _wall_ends(walls[0], seg_points[0], n), _wall_ends(walls[-1], seg_points[-1], n)
@@ -422,7 +422,7 @@ def analyze(cloud: Cloud | np.ndarray | Prepared, params: AnalysisParams | None 
     tower = find_tower(sample, n, rng)
     points = sample[tower.inside(sample)]
     wall_dir = tower.wall_direction(points)
-    patch_normals = tower.point_normals(points)
+    patches = tower.patches()
     timings.mark("find_tower")
 
     say("segment", 0.10)
@@ -432,7 +432,7 @@ def analyze(cloud: Cloud | np.ndarray | Prepared, params: AnalysisParams | None 
         seg = auto_segments(points, n, rng, wall_dir=wall_dir, tower=tower, threshold=params.ransac_threshold)
     timings.mark("segment")
     s_count = len(seg.bounds) - 1
-    walls, seg_points, seg, z_min, z_max, end_spread = _fit_segments(points, wall_dir, patch_normals, tower, seg,
+    walls, seg_points, seg, z_min, z_max, end_spread = _fit_segments(points, wall_dir, patches, tower, seg,
                                                                       params, origin, rng, say, timings)
     notes = _wall_warnings(walls, origin, seg)
 

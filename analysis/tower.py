@@ -59,17 +59,29 @@ MAX_WALL_DEV, MIN_WALL_DEV = 0.12, np.radians(2.0)  # a wall's patches face this
 MAX_POINTS = 2_000_000  # the tower is found on a subsample of at most this many points
 
 
+def grid_lookup(points: np.ndarray, lo, size: float, dims, keys: np.ndarray) -> np.ndarray:
+    """Index (M,) into the sorted cell ``keys`` of each point's cubic cell (corner ``lo``, edge
+    ``size``, ``dims`` cells), -1 for a cell not among them."""
+    ijk = np.floor((points - lo) / size).astype(np.int64)
+    inside = ((ijk >= 0) & (ijk < dims)).all(axis=1)
+    key = (ijk[:, 2] * dims[1] + ijk[:, 1]) * dims[0] + ijk[:, 0]
+    pos = np.clip(np.searchsorted(keys, key), 0, len(keys) - 1)
+    return np.where(inside & (keys[pos] == key), pos, -1)
+
+
 @dataclass(frozen=True)
 class Cells:
     """Surface patches of a cubic grid (corner ``lo`` (3,), edge ``size`` m, ``dims`` (3,)
     cells): the sorted keys (C,) of the occupied cells, and per cell its point count, mean
-    (C, 3), unit PCA normal (C, 3) (sign arbitrary) and flatness (smallest / middle eigenvalue)."""
+    (C, 3), unit PCA normal (C, 3) (sign arbitrary), flatness (smallest / middle eigenvalue)
+    and thickness (m, the RMS distance of its points from their PCA plane)."""
 
     keys: np.ndarray
     count: np.ndarray
     mean: np.ndarray
     normal: np.ndarray
     flatness: np.ndarray
+    thickness: np.ndarray
     size: float
     lo: np.ndarray
     dims: np.ndarray
@@ -79,11 +91,45 @@ class Cells:
 
     def lookup(self, points: np.ndarray) -> np.ndarray:
         """Cell index (M,) of each point, -1 for a point in a cell that held no point here."""
-        ijk = np.floor((points - self.lo) / self.size).astype(np.int64)
-        inside = ((ijk >= 0) & (ijk < self.dims)).all(axis=1)
-        key = (ijk[:, 2] * self.dims[1] + ijk[:, 1]) * self.dims[0] + ijk[:, 0]
-        pos = np.clip(np.searchsorted(self.keys, key), 0, len(self.keys) - 1)
-        return np.where(inside & (self.keys[pos] == key), pos, -1)
+        return grid_lookup(points, self.lo, self.size, self.dims, self.keys)
+
+
+@dataclass(frozen=True)
+class Patches:
+    """The surface patches as the wall inliers' rule reads them (:func:`analysis._kernels.surface_ok`):
+    the grid of :class:`Cells` and per cell a float32 unit normal, NaN where the patch cannot
+    tell which way it faces (fewer than MIN_CELL_POINTS points, or not flat: flatness at least
+    MAX_FLATNESS), and the thickness of a patch that is not flat (m; 0 for the others).
+
+    Not flat is not the same as not plane. A fixed grid cuts a wall into full cells and
+    slivers; a sliver's points are a strip of the noise band (2 cm ALS noise makes every strip
+    under about 20 cm "not flat" by the eigenvalue ratio), and which points fall into a sliver
+    depends on their noise across the wall. Rejecting every patch that is not flat biased the
+    ALS wall planes by half a sigma per wall, the same in every scan of a tower (issue 11). A
+    patch that is not flat is not plane when it is also thick, its points farther from one
+    plane than the wall's inlier distance (a corner, a ledge's edge, a window's reveal,
+    foliage); a flat one is judged by the way it faces."""
+
+    lo: np.ndarray
+    size: float
+    dims: np.ndarray
+    keys: np.ndarray
+    normal: np.ndarray
+    thickness: np.ndarray
+
+    def lookup(self, points: np.ndarray) -> np.ndarray:
+        """Cell index (M,) of each point, -1 where its cell held no point (``Cells.lookup``)."""
+        return grid_lookup(points, self.lo, self.size, self.dims, self.keys)
+
+    def arrays(self) -> tuple:
+        """The table as the compiled rule takes it."""
+        return self.lo, self.size, self.dims, self.keys, self.normal, self.thickness
+
+    @staticmethod
+    def none() -> "Patches":
+        """No patches: the surface rule keeps every point."""
+        return Patches(lo=np.zeros(3), size=1.0, dims=np.ones(3, dtype=np.int64), keys=np.empty(0, dtype=np.int64),
+                       normal=np.empty((0, 3), dtype=np.float32), thickness=np.empty(0, dtype=np.float32))
 
 
 def surface_cells(points: np.ndarray, size: float) -> Cells:
@@ -103,8 +149,8 @@ def surface_cells(points: np.ndarray, size: float) -> Cells:
     w, v = np.linalg.eigh(cov)
     flat = w[:, 0] / np.maximum(w[:, 1], 1e-12)
     dims = np.floor((hi - lo) / size).astype(np.int64) + 1
-    return Cells(keys=key[order[starts]], count=count, mean=mean + lo, normal=v[:, :, 0], flatness=flat, size=size,
-                 lo=lo, dims=dims)
+    return Cells(keys=key[order[starts]], count=count, mean=mean + lo, normal=v[:, :, 0], flatness=flat,
+                 thickness=np.sqrt(np.maximum(w[:, 0], 0.0)), size=size, lo=lo, dims=dims)
 
 
 def _cells_for(points: np.ndarray) -> Cells:
@@ -398,15 +444,15 @@ class Tower:
         _jit.run(lambda a, b: _inside_mask(pts, a, b, *args), _jit.ranges(len(pts)))
         return out
 
-    def point_normals(self, points: np.ndarray) -> np.ndarray:
-        """Unit normal (M, 3) of each point's surface patch: NaN where the patch has too few
-        points to tell, zero where it is not plane (a corner, a ledge's edge, foliage)."""
-        c = self.cells.lookup(points)
-        cc = np.maximum(c, 0)
-        out = self.cells.normal[cc].astype(np.float32)
-        out[(self.cells.flatness[cc] >= MAX_FLATNESS)] = 0.0
-        out[(c < 0) | (self.cells.count[cc] < MIN_CELL_POINTS)] = np.nan
-        return out
+    def patches(self) -> "Patches":
+        """The patch table of the wall inliers' surface rule (:class:`Patches`)."""
+        c = self.cells
+        sparse, flat = c.count < MIN_CELL_POINTS, c.flatness < MAX_FLATNESS
+        normal = c.normal.astype(np.float32)
+        normal[sparse | ~flat] = np.nan
+        thick = np.where(sparse | flat, 0.0, c.thickness).astype(np.float32)
+        return Patches(lo=np.asarray(c.lo, dtype=float), size=float(c.size), dims=np.asarray(c.dims, dtype=np.int64),
+                       keys=np.ascontiguousarray(c.keys, dtype=np.int64), normal=normal, thickness=thick)
 
     def wall_direction(self, points: np.ndarray) -> np.ndarray:
         """Direction k (M,) of the polygon wall a point's patch lies on, -1 for clutter."""

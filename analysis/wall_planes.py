@@ -28,6 +28,7 @@ from analysis._polygon import fit_polygon, implied_plane
 from analysis._ransac import ransac_plane
 from analysis.errors import HiddenWallsError, NotATowerError, TooFewPointsError
 from analysis.moments import planes_from_moments
+from analysis.tower import Patches
 
 MAX_WALL_TILT_DEG = 30.0  # walls steeper than 60 deg from horizontal are not walls
 THRESHOLD_BOUNDS_M = (0.005, 0.10)
@@ -123,16 +124,23 @@ def wedges(points: np.ndarray, normals: np.ndarray, d: np.ndarray, z_mid: float)
     return wedge_labels(points, p, v, np.array([c2[0, 0], c2[0, 1], z_mid]), normals, d)
 
 
-def surface_agrees(patch_normals: np.ndarray | None, normals: np.ndarray, labels: np.ndarray) -> np.ndarray:
-    """(M,) points whose surface patch faces like the wall they are given to (within
-    SURFACE_SLACK_DEG), or whose patch is too sparse to tell. Within the inlier distance of a
-    wall lie a ledge's or a roof's edge, the ground at the foot and a window's reveals: their
-    patches are horizontal, perpendicular or not plane, and they would tilt the wall's plane
-    (ALS sees ledges and roofs densely, and its threshold is several centimetres)."""
-    if patch_normals is None:
+def surface_agrees(patches: Patches | None, points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
+                   threshold: float) -> np.ndarray:
+    """(M,) points whose surface patch (:class:`analysis.tower.Patches`) is not a thick one (not
+    flat and thicker than the inlier distance) and does not face away from the wall they are
+    given to (more than SURFACE_SLACK_DEG), or that has too few points or is not flat enough
+    to tell. Within the inlier
+    distance of a wall lie a ledge's or a roof's edge, the ground at the foot and a window's
+    reveals: their patches are horizontal, perpendicular or not plane, and they would tilt the
+    wall's plane (ALS sees ledges and roofs densely, and its threshold is several centimetres)."""
+    if patches is None:
         return np.ones(len(labels), dtype=bool)
-    dots = np.abs(np.einsum("ij,ij->i", patch_normals, normals[labels].astype(np.float32)))
-    return np.isnan(dots) | (dots > np.cos(np.radians(SURFACE_SLACK_DEG)))
+    c = patches.lookup(points)
+    cc = np.maximum(c, 0)
+    pn = patches.normal[cc]
+    dots = np.abs(np.einsum("ij,ij->i", pn, normals[labels].astype(np.float32)))
+    agree = np.isnan(dots) | (dots > np.float32(np.cos(np.radians(SURFACE_SLACK_DEG))))
+    return (c < 0) | ((patches.thickness[cc] < threshold) & agree)
 
 
 def away_from_ends(points: np.ndarray, bottom, top, threshold: float) -> np.ndarray:
@@ -161,7 +169,7 @@ def _initial_planes(points, wall_dir, n_sides: int, theta0: float, coarse: float
     return found
 
 
-def _label(points, patch_normals, normals, d, fitted, thr: float, ends, z_mid: float, shift):
+def _label(points, patches, normals, d, fitted, thr: float, ends, z_mid: float, shift):
     """One compiled pass (:func:`analysis._kernels.label_points`) over the segment's points
     with the planes' current wedges (as :func:`wedges`): labels (M,) of the inliers (the
     rules of :func:`surface_agrees` and :func:`away_from_ends` applied), reach (M,) (within
@@ -172,24 +180,24 @@ def _label(points, patch_normals, normals, d, fitted, thr: float, ends, z_mid: f
     m, e = division_planes(p, v, np.array([c2[0, 0], c2[0, 1], z_mid]))
     n, count = len(d), len(points)
     pts = np.ascontiguousarray(points)
-    pn = np.empty((0, 3), dtype=np.float32) if patch_normals is None else np.ascontiguousarray(patch_normals, dtype=np.float32)
+    table = (patches or Patches.none()).arrays()
     labels, reach = np.empty(count, dtype=np.int32), np.empty(count, dtype=np.int32)
     dist = np.empty(count)
     planes = np.array([np.r_[ends[0][0], ends[0][1]]]), np.array([np.r_[ends[1][0], ends[1][1]]])
     cos_slack = float(np.float32(np.cos(np.radians(SURFACE_SLACK_DEG))))
-    tables = (m[None], e[None], np.ascontiguousarray(normals, dtype=float)[None], np.asarray(d, dtype=float)[None],
+    tables = (table, m[None], e[None], np.ascontiguousarray(normals, dtype=float)[None], np.asarray(d, dtype=float)[None],
               np.asarray(fitted, dtype=np.bool_)[None], float(thr), *planes, float(thr) + END_SLACK_M, cos_slack,
               np.asarray(shift, dtype=float))
 
     def one(start: int, stop: int) -> np.ndarray:
         mom = np.zeros((n, N_MOMENTS))
-        label_points(pts, start, stop, pn, *tables, labels, reach, dist, mom)
+        label_points(pts, start, stop, *tables, labels, reach, dist, mom)
         return mom
 
     return labels, reach, dist, sum(_jit.run(one, _jit.ranges(count)))
 
 
-def _refine(points, patch_normals, normals, d, fitted, threshold, n_sides: int, z_mid: float, rng,
+def _refine(points, patches, normals, d, fitted, threshold, n_sides: int, z_mid: float, rng,
             fixed_threshold: bool, ends):
     """Least squares of the fitted planes on their wedges' inliers: twice on a subsample, once
     on every point; the first round also measures the noise, which sets the threshold (3x,
@@ -197,10 +205,10 @@ def _refine(points, patch_normals, normals, d, fitted, threshold, n_sides: int, 
     normals, d = normals.copy(), d.copy()
     thr, noise = threshold, float("nan")
     sub = _subsample(len(points), REFINE_SUBSAMPLE, rng)
-    ref, ref_n = points[sub], None if patch_normals is None else patch_normals[sub]
-    for it, (pts, pn) in enumerate(((ref, ref_n), (ref, ref_n), (points, patch_normals))):
+    ref = points[sub]
+    for it, pts in enumerate((ref, ref, points)):
         shift = pts[:: max(1, len(pts) // 1000)].mean(axis=0)
-        labels, _, dist, mom = _label(pts, pn, normals, d, fitted, thr, ends, z_mid, shift)
+        labels, _, dist, mom = _label(pts, patches, normals, d, fitted, thr, ends, z_mid, shift)
         nn, dd, _ = planes_from_moments(mom, shift)
         for j in np.flatnonzero(fitted & (mom[:, 0] >= 3)):
             nj, dj = (nn[j], dd[j]) if nn[j] @ normals[j] >= 0 else (-nn[j], -dd[j])
@@ -329,13 +337,12 @@ def _status(cov: np.ndarray, counts: np.ndarray) -> tuple[str, ...]:
 
 
 def fit_wall_planes(points: np.ndarray, n_sides: int, rng: np.random.Generator, *, wall_dir: np.ndarray,
-                    theta0: float, bottom, top, patch_normals: np.ndarray | None = None, threshold: float | None = None,
+                    theta0: float, bottom, top, patches: Patches | None = None, threshold: float | None = None,
                     what: str = "segment") -> WallPlanes:
     """N wall planes of one segment's centred points (M, 3) (spec 3, 20). ``wall_dir`` (M,):
     the polygon direction of each point's patch (-1: not on the polygon), ``theta0`` the
     polygon's orientation, ``bottom``/``top`` the segment's limiting planes (n (3,), d),
-    ``patch_normals`` (M, 3) the normals of the points' surface patches (see
-    :func:`surface_agrees`)."""
+    ``patches`` the tower's surface patches (see :func:`surface_agrees`)."""
     m = len(points)
     if m < 20 * n_sides:
         raise TooFewPointsError(f"{what}: only {m} points for {n_sides} walls; at least {20 * n_sides} are needed.")
@@ -348,17 +355,17 @@ def fit_wall_planes(points: np.ndarray, n_sides: int, rng: np.random.Generator, 
     normals = np.array([f[0] if f is not None else [1.0, 0.0, 0.0] for f in found])
     d = np.array([f[1] if f is not None else 0.0 for f in found])
     normals, d = _impute(normals, d, fitted, z_mid)
-    normals, d, thr, noise = _refine(points, patch_normals, normals, d, fitted, coarse, n_sides, z_mid, rng,
+    normals, d, thr, noise = _refine(points, patches, normals, d, fitted, coarse, n_sides, z_mid, rng,
                                      threshold is not None, (bottom, top))
-    labels, counts, rms, cov, reach = _final(points, patch_normals, normals, d, fitted, thr, bottom, top, z_mid)
+    labels, counts, rms, cov, reach = _final(points, patches, normals, d, fitted, thr, bottom, top, z_mid)
     status = _status(cov, counts)
     newly = fitted & ~np.array([s != "imputed" for s in status])
     if newly.any():  # walls too little seen to trust: imputed, and the others re-fitted around them
         fitted &= ~newly
         _require_seen(fitted, theta0, what)
         normals, d = _impute(normals, d, fitted, z_mid)
-        normals, d, thr, _ = _refine(points, patch_normals, normals, d, fitted, thr, n_sides, z_mid, rng, True, (bottom, top))
-        labels, counts, rms, cov, reach = _final(points, patch_normals, normals, d, fitted, thr, bottom, top, z_mid)
+        normals, d, thr, _ = _refine(points, patches, normals, d, fitted, thr, n_sides, z_mid, rng, True, (bottom, top))
+        labels, counts, rms, cov, reach = _final(points, patches, normals, d, fitted, thr, bottom, top, z_mid)
         status = tuple("imputed" if not f else s for f, s in zip(fitted, _status(cov, counts)))
     _check_regularity(normals, fitted, theta0, what)
     _check_planar_walls(points, labels, normals, d, fitted, int(np.count_nonzero(wall_dir >= 0)), what)
@@ -366,9 +373,9 @@ def fit_wall_planes(points: np.ndarray, n_sides: int, rng: np.random.Generator, 
                       status=status, coverage=cov, reach=reach)
 
 
-def _final(points, patch_normals, normals, d, fitted, thr, bottom, top, z_mid):
+def _final(points, patches, normals, d, fitted, thr, bottom, top, z_mid):
     """Inliers of the final planes (labels, counts, RMS) and the panels' coverage."""
-    labels, reach, dist, _ = _label(points, patch_normals, normals, d, fitted, thr, (bottom, top), z_mid, np.zeros(3))
+    labels, reach, dist, _ = _label(points, patches, normals, d, fitted, thr, (bottom, top), z_mid, np.zeros(3))
     has = labels >= 0
     counts = np.bincount(labels[has], minlength=len(d))
     rms = np.sqrt(np.bincount(labels[has], dist[has] ** 2, minlength=len(d)) / np.maximum(counts, 1))

@@ -5,6 +5,7 @@ writes the same files."""
 
 from __future__ import annotations
 
+import copy
 import csv
 import io
 import json
@@ -111,13 +112,11 @@ def test_tls_against_als_within_the_als_tolerances(tls_als):
     assert max(worst.values()) <= 1.0, worst
 
 
-@pytest.mark.xfail(strict=True, reason="16 % (75 of 470) of the TLS-ALS differences pass 2 sigma, not < 5 %. Over 6 "
-                   "ALS seeds the sigmas match the spread (0.7-1.1) but dn, ds, dm and delta carry a systematic bias "
-                   "of 0.6-0.8 sigma (per-wall mean z; noise alone gives ~0.4): 40 of the 75 flags. And 16 of the 26 "
-                   "flagged dz are real: dz is relative to a reference line fitted to the parts each sensor sees "
-                   "(spec 14), and the two scans' own truths differ as much. The analysis, not the comparison, "
-                   "decides this")
 def test_tls_against_als_few_flagged(tls_als):
+    """Measured: 17 of 470 (3.6 %). It was 16 %: the wall inliers' surface rule dropped the ALS
+    slivers of the patch grid, biasing every ALS wall by about half a sigma (tower.Patches),
+    and dz carried the shift of the reference line between what the two scans see (3.6 mm at
+    the top segment's top; compare.reference_shifts)."""
     _, tls, _, als, _ = tls_als
     cmp = compare(tls, als)
     share = len(cmp.flagged()) / len(_tested(cmp))
@@ -209,8 +208,10 @@ def test_comparison_files_and_figures(tls_als, tmp_path):
     lines = paths["c2c.csv"].read_text().splitlines()
     assert lines[0] == "x,y,z,x_pcse,y_pcse,distance_m" and len(lines) == 50_001
     d = np.array([float(x.split(",")[5]) for x in lines[1:]])
-    within = (d <= c2c.stats["threshold_m"]).mean()
-    assert within == pytest.approx(c2c.stats["fraction_within"])
+    thr = c2c.stats["threshold_m"]
+    within = (d <= thr).mean()
+    at_thr = np.count_nonzero(np.abs(d - thr) <= 1e-6) / len(d)  # the file prints micrometres: these may round in
+    assert abs(within - c2c.stats["fraction_within"]) <= at_thr + 1e-12
 
 
 def test_fig15_draws_the_differences(tls_als):
@@ -326,3 +327,24 @@ def test_a_cloud_against_itself_is_zero_whatever_the_cap(tls_als):
     capped = cloud_to_cloud(syn_t.points, tls, syn_a.points, als, max_points=50_000)
     assert capped.stats["fraction_within"] == pytest.approx(whole.stats["fraction_within"], abs=0.01)
     assert capped.stats["median_m"] == pytest.approx(whole.stats["median_m"], abs=0.001)
+
+
+def test_a_reference_line_shift_is_not_a_change(analysed):
+    """Every edge depth of a segment at one height shifted by the same 4 mm (the reference
+    line's level, as when a second scan sees other parts of the walls; dl moves with the
+    reference prism's width, 2 tan(pi/N) of it): no difference flagged, the shift reported.
+    One edge moved 5 mm more than the rest is still a change."""
+    _, _, rep = analysed("gediminas", "tls")
+    a = Report.from_dict(rep)
+    shift, seg, n = 0.004, 2, rep["n_sides"]
+    moved = copy.deepcopy(rep)
+    for w in moved["segments"][seg - 1]["walls"]:
+        for side in ("left", "right"):
+            w[f"dz_top_{side}_m"] += shift
+        w["dl_top_m"] += 2 * math.tan(math.pi / n) * shift
+    moved["segments"][seg - 1]["walls"][3]["dz_top_left_m"] += 0.005
+    cmp = compare(a, Report.from_dict(moved))
+    assert cmp.shifts[(seg, "top")][0] == pytest.approx(shift, abs=1e-9)
+    assert cmp.shifts[(seg, "bot")][0] == 0.0
+    assert [(r.segment, r.wall, r.key) for r in cmp.flagged()] == [(seg, 3, "dz_top_left_m")]
+    assert cmp.to_dict()["segments"][seg - 1]["reference_shift_m"]["top"] == pytest.approx(shift, abs=1e-9)

@@ -19,6 +19,7 @@ from analysis.params import Roi
 from analysis.preprocess import prepare, prepare_file
 from analysis.readers import read_cloud, stream_cloud
 from analysis.voxel import VoxelGrid
+from analysis.tower import CELL_M, Patches, surface_cells
 from analysis.wall_planes import END_SLACK_M, _label, away_from_ends, surface_agrees, wedges
 
 F32_REL = 2e-7  # a float32 centroid holds ~7 digits of its distance from the origin
@@ -172,7 +173,9 @@ def test_streaming_equals_reading_whole(real_clouds, name):
 
 @pytest.fixture(scope="module")
 def segment():
-    """One segment of the hexagon: its points (local), exact planes, and noisy patch normals."""
+    """One segment of the hexagon: its points (local), exact planes, and its surface patches
+    with every branch of the rule made common: a third too sparse or narrow to tell (NaN),
+    a fifth facing a random way, a seventh thicker than the threshold."""
     spec, sampling = sy.preset("hexagon")
     syn = sy.generate(spec, sampling)
     geo = syn.geometry
@@ -180,9 +183,14 @@ def segment():
     z0, z1 = geo.bounds[0], geo.bounds[1]
     pts = local[(local[:, 2] > z0 - 0.3) & (local[:, 2] < z1 + 0.3)]
     rng = np.random.default_rng(5)
-    pn = rng.normal(size=(len(pts), 3)).astype(np.float32)
-    pn /= np.linalg.norm(pn, axis=1, keepdims=True)
-    pn[::3] = np.nan  # too sparse to tell
+    cells = surface_cells(pts, CELL_M)
+    normal = cells.normal.astype(np.float32)
+    turned = rng.normal(size=normal[::5].shape).astype(np.float32)
+    normal[::5] = turned / np.linalg.norm(turned, axis=1, keepdims=True)
+    normal[::3] = np.nan
+    thick = cells.thickness.astype(np.float32)
+    thick[::7] = 0.02
+    pn = Patches(lo=cells.lo, size=cells.size, dims=cells.dims, keys=cells.keys, normal=normal, thickness=thick)
     ends = (np.array([0.0, 0.0, 1.0]), -z0), (np.array([0.0, 0.0, 1.0]), -z1)
     return pts, pn, geo.normals[0], geo.d[0], ends, (z0 + z1) / 2
 
@@ -201,7 +209,7 @@ def test_wall_labels_equal_the_numpy_rules(segment, with_patches):
     assert np.allclose(dist, ref_dist, rtol=0, atol=1e-12)
     ref_reach = np.where((ref_dist < thr) & fitted[lab], lab, -1)
     assert np.array_equal(reach, ref_reach)
-    ok = (ref_reach >= 0) & surface_agrees(pn, normals, lab) & away_from_ends(pts, *ends, thr)
+    ok = (ref_reach >= 0) & surface_agrees(pn, pts, normals, lab, thr) & away_from_ends(pts, *ends, thr)
     assert np.array_equal(labels, np.where(ok, lab, -1))
     assert 0 < ok.sum() < (ref_reach >= 0).sum() or not with_patches
     for j in range(len(d)):

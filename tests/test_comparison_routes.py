@@ -6,11 +6,14 @@ epochs of one tower with their trend, flagged where a change passes 2 sigma."""
 
 from __future__ import annotations
 
+import io
 import json
 
 import numpy as np
 import pytest
-from service_helpers import CeleryWorker, Server, celery_env, postgres_database, submit, wait
+from helpers import offline_page
+from PIL import Image
+from service_helpers import KEYS, CeleryWorker, Server, celery_env, postgres_database, submit, wait
 
 from analysis import synthetic as sy
 
@@ -216,3 +219,44 @@ def test_comparison_of_a_failing_analysis_fails_with_its_reason(srv, tmp_path):
         assert _compare(c, srv.jobs["e1"], bad).status_code == 409  # failed: refused at once now
         assert c.delete(f"/v1/comparisons/{done['id']}").status_code == 204
         assert c.delete(f"/v1/jobs/{bad}").status_code == 204
+
+
+# a figure is drawn when its screenshot's grey levels spread at least this much (0-255), as the
+# datasheet's page test
+MIN_PIXEL_STD = 20.0
+
+
+def _figures_drawn(browser, url: str, figure_ids: tuple[str, ...], server_url: str) -> None:
+    """Open ``url`` as the server serves it (its CSP and headers) in headless Chromium with every
+    request outside the server aborted: each figure is there as inline SVG and not blank, no
+    console error (a CSP violation is one), nothing fetched elsewhere."""
+    ctx = browser.new_context(viewport={"width": 1100, "height": 1400},
+                              extra_http_headers={"Authorization": f"Bearer {KEYS['alice']}"})
+    blocked, problems = [], []
+    page = offline_page(ctx, lambda u: u.startswith(server_url) or u.startswith("data:"), blocked, problems)
+    assert page.goto(url).status == 200
+    page.wait_for_load_state("load")
+    for fig_id in figure_ids:
+        el = page.locator(f"#{fig_id} svg")
+        assert el.count() == 1, fig_id
+        grey = np.asarray(Image.open(io.BytesIO(el.screenshot())).convert("L"), dtype=float)
+        assert grey.std() > MIN_PIXEL_STD, (fig_id, grey.std())
+    assert not problems, problems
+    assert not blocked, blocked
+    ctx.close()
+
+
+def test_comparison_and_history_pages_in_chromium(srv, browser):
+    """comparison.html (Fig. 15, 16, 17), history.html (the trends) and a job's datasheet.html as
+    a browser shows them from the server: inline, not downloaded, and with a CSP that lets
+    their inline styles draw the figures."""
+    j = srv.jobs
+    with srv.client("alice") as c:
+        r = _compare(c, j["e1"], j["e2"])
+        assert r.status_code == 202, r.text
+        assert wait_comparison(c, r.json()["id"])["status"] == "succeeded"
+        items = {a["name"]: a for a in c.get(f"/v1/comparisons/{r.json()['id']}/artifacts").json()["items"]}
+    _figures_drawn(browser, srv.url + items["comparison.html"]["url"], ("fig-15", "fig-16", "fig-17"), srv.url)
+    _figures_drawn(browser, f"{srv.url}/v1/towers/{TOWER}/history.html", ("fig-trend",), srv.url)
+    _figures_drawn(browser, f"{srv.url}/v1/jobs/{j['e1']}/artifacts/datasheet.html",
+                   ("fig-pcse", "fig-axis", "fig-plan", "fig-edges"), srv.url)

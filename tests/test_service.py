@@ -76,6 +76,10 @@ def test_upload_analyse_download(server, tower_file, tmp_path):
         rep = c.get(f"/v1/jobs/{job['id']}/artifacts/report.json")
         assert rep.status_code == 200 and rep.headers["content-type"].startswith("application/json")
         assert "attachment" in rep.headers["content-disposition"] and rep.headers.get("etag")
+        sheet = c.get(f"/v1/jobs/{job['id']}/artifacts/datasheet.html")  # a page: shown, with its own CSP
+        assert sheet.headers["content-disposition"].startswith("inline")
+        assert "style-src 'unsafe-inline'" in sheet.headers["content-security-policy"]
+        assert "script-src" not in sheet.headers["content-security-policy"]
         report = rep.json()
         assert report["n_sides"] == 6 and len(report["segments"]) == 2
         truth = sy.truth(sy.generate(sy.preset("hexagon")[0], sy.Sampling.als(density=250.0)))

@@ -77,6 +77,14 @@ def new_figure(width_in: float, height_in: float) -> Figure:
         return Figure(figsize=(width_in, height_in), layout="constrained")
 
 
+def out_of_layout(ax) -> None:
+    """Leave what ``ax`` draws so far out of the constrained layout: for axes with fixed
+    limits that hold all they draw, the layout needs only their frame, labels and title
+    (the tight boxes of the edge schematic's 500 texts and arrows took 0.35 of its 0.57 s)."""
+    for artist in (*ax.texts, *ax.lines, *ax.patches):
+        artist.set_in_layout(False)
+
+
 def nice_factor(x: float) -> float:
     """The largest of 1, 2, 5 x 10^k at most ``x`` (at least 1)."""
     if not math.isfinite(x) or x <= 1:
@@ -303,6 +311,7 @@ def edges_figure(report: Report) -> Figure:
         ax.set_xlim(-1.0, WALL_PITCH * (report.n_sides - 1) + 1.0)
         ax.set_ylim(-0.5, 1.5)
         ax.set_axis_off()
+        out_of_layout(ax)
         ax.set_title(f"segment {s.index}", loc="left")
     bar = fig.colorbar(ScalarMappable(norm=norm, cmap=CMAP), ax=list(axes), orientation="horizontal", shrink=0.5, aspect=40)
     bar.set_label("arrow colour: the deviation (mm); dl edge length, dm wall-axis offset (its angle delta "

@@ -40,7 +40,7 @@ def measure(millions: float, out: Path, repeat: int) -> dict:
     analysis_s = time.perf_counter() - t
     t = time.perf_counter()
     from service.export.datasheet import write_datasheet
-    from service.export.page import print_pdf
+    from service.export.page import PdfPrint
 
     import_s = time.perf_counter() - t
     times = []
@@ -50,7 +50,7 @@ def measure(millions: float, out: Path, repeat: int) -> dict:
             paths = write_datasheet(report, tmp, cloud.points, pdf=False)
             times.append(time.perf_counter() - t)
         t = time.perf_counter()
-        pdf = print_pdf(paths["datasheet.html"], Path(tmp) / "datasheet.pdf")
+        pdf = PdfPrint(paths["datasheet.html"], Path(tmp) / "datasheet.pdf").result()
         pdf_s = time.perf_counter() - t if pdf else None
         size = paths["datasheet.html"].stat().st_size
     return {"points": len(cloud.points), "analysis_s": analysis_s, "import_s": import_s, "first_s": times[0],

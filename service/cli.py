@@ -25,11 +25,10 @@ from tqdm import tqdm
 
 from analysis import __version__
 from analysis import synthetic as sy
-from analysis.compare import SIGNIFICANCE, cloud_to_cloud, compare
+from analysis.compare import SIGNIFICANCE, c2c_cloud, cloud_to_cloud, compare
 from analysis.errors import HBIMError
 from analysis.params import AnalysisParams
 from analysis.pipeline import Timings, analyze_file
-from analysis.readers import read_cloud
 from analysis.results import Report
 from service.comparisons import C2C_MAX_POINTS, C2C_SEED
 from service.params import PARAMETER, add_cli_options, cli_values, job_params, options_from
@@ -197,7 +196,7 @@ def cmd_compare(args) -> int:
     cmp = compare(a, b)
     c2c = None
     if args.clouds:
-        pa, pb = (read_cloud(p).points for p in args.clouds)
+        pa, pb = (c2c_cloud(p) for p in args.clouds)
         c2c = cloud_to_cloud(pa, a, pb, b, threshold_m=args.threshold, seed=C2C_SEED, max_points=C2C_MAX_POINTS)
         cmp = replace(cmp, cloud_to_cloud=c2c.stats)
     if not args.out:

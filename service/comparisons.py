@@ -18,6 +18,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from analysis.errors import InputError
+from service.params import options_from
 from service.proc import cap_address_space
 from service.settings import Settings
 from service.store import Job, Store
@@ -40,6 +41,8 @@ class Side:
     filename: str
     report: Path
     cloud: Path
+    voxel_size: float = 0.0  # the analysis's grid and roi, which the distances read the cloud with
+    roi: object = None
 
 
 def sides(settings: Settings, store: Store, job: Job) -> tuple[Side, Side] | str:
@@ -53,7 +56,9 @@ def sides(settings: Settings, store: Store, job: Job) -> tuple[Side, Side] | str
             return f"the analysis {ref} is gone"
         if j.status != "succeeded":
             return f"the analysis {ref} {j.status}" + (f" ({j.error_code}: {j.error_message})" if j.error_code else "")
-        out.append(Side(j.id, j.filename, run_dir(settings, j.id, j.lease_gen) / "report.json", Path(j.input_path)))
+        params, _ = options_from(j.params)
+        out.append(Side(j.id, j.filename, run_dir(settings, j.id, j.lease_gen) / "report.json", Path(j.input_path),
+                        params.voxel_size, params.roi))
     return out[0], out[1]
 
 
@@ -74,8 +79,7 @@ def run_comparison(settings: Settings, job: Job, pair: tuple[Side, Side] | str, 
 
 
 def _compare(settings: Settings, job: Job, pair: tuple[Side, Side], folder: Path, send) -> list[str]:
-    from analysis.compare import cloud_to_cloud, compare
-    from analysis.readers import read_cloud
+    from analysis.compare import c2c_cloud, cloud_to_cloud, compare
     from analysis.results import Report
     from service.export.comparison import write_comparison
 
@@ -84,7 +88,7 @@ def _compare(settings: Settings, job: Job, pair: tuple[Side, Side], folder: Path
     ra, rb = (Report.from_dict(json.loads(s.report.read_text())) for s in pair)
     cmp = compare(ra, rb)
     send({"stage": "clouds", "progress": PROGRESS["clouds"]})
-    pa, pb = (read_cloud(s.cloud, max_points=settings.MAX_POINTS).points for s in pair)
+    pa, pb = (c2c_cloud(s.cloud, s.voxel_size, s.roi) for s in pair)
     send({"stage": "distances", "progress": PROGRESS["distances"]})
     t = time.monotonic()
     c2c = cloud_to_cloud(pa, ra, pb, rb, threshold_m=float(job.params["threshold_m"]), seed=C2C_SEED,

@@ -20,9 +20,10 @@ from tolerances import ONLY_IF, TOL, family
 
 from analysis import synthetic as sy
 from analysis._geometry import line_at_z
-from analysis.compare import DIAGNOSTICS, SIGNIFICANCE, cloud_to_cloud, compare
+from analysis.compare import C2C_VOXEL_M, DIAGNOSTICS, SIGNIFICANCE, c2c_cloud, cloud_to_cloud, compare
 from analysis.edges import edges
 from analysis.params import AnalysisParams
+from analysis.preprocess import prepare_file
 from analysis.pipeline import analyze
 from analysis.results import Report
 from service.export.comparison import FIG15, write_comparison
@@ -348,3 +349,20 @@ def test_a_reference_line_shift_is_not_a_change(analysed):
     assert cmp.shifts[(seg, "bot")][0] == 0.0
     assert [(r.segment, r.wall, r.key) for r in cmp.flagged()] == [(seg, 3, "dz_top_left_m")]
     assert cmp.to_dict()["segments"][seg - 1]["reference_shift_m"]["top"] == pytest.approx(shift, abs=1e-9)
+
+
+def test_distances_read_the_clouds_through_the_voxel_grid(tls_als, tmp_path):
+    """The clouds of a comparison stream into the voxel grid (memory: the grid's): every point
+    of a cloud 4 times denser than the 1 cm grid falls into a cell of it, the centroids are
+    what the analysis prepares, and a file against its reordered copy is 0 apart."""
+    syn, tls = tls_als[0], tls_als[1]
+    rng = np.random.default_rng(3)
+    dense = np.repeat(syn.points, 4, axis=0) + rng.normal(0, 0.001, (4 * len(syn.points), 3))
+    a = sy.write_cloud(dense, tmp_path / "a.laz")
+    b = sy.write_cloud(dense[rng.permutation(len(dense))], tmp_path / "b.laz")
+    pa, pb = c2c_cloud(a), c2c_cloud(b)
+    prep = prepare_file(a, C2C_VOXEL_M)
+    assert len(pa) == len(prep.points) < len(dense) / 2
+    assert np.allclose(pa, prep.points.astype(float) + prep.origin, rtol=0, atol=1e-9)
+    c2c = cloud_to_cloud(pa, tls, pb, tls)
+    assert c2c.stats["fraction_within"] == 1.0 and c2c.stats["mean_m"] < 1e-5

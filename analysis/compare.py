@@ -47,6 +47,9 @@ DIAGNOSTICS = frozenset({"rms_m", "rms_pcse_m", "sections_rms_m", "sections_angl
 # shift is common to every edge of the segment at one height; its median over the 2N edge
 # depths is taken out before dz and dl are tested, and reported as ``reference_shift_m``.
 SHIFTED = ("dz_", "dl_")
+# a magnitude is tested by its signed quantity: |B| - |A| is not normal where the value is near
+# zero (dl_pct = 100 |dl| / 2w), so dl_pct is significant where dl is
+TESTED_BY = {"dl_bot_pct": "dl_bot_m", "dl_top_pct": "dl_top_m"}
 MEDIAN_EFFICIENCY = 1.2533  # sigma of a median of normal values over the sigma of their mean
 CSV_COLUMNS = ("level", "segment", "wall", "label", "quantity", "unit", "a", "b", "b_minus_a", "sigma", "significant")
 
@@ -70,6 +73,7 @@ class Difference:
     sigma: float | None
     common: float = 0.0  # the part of diff the segment's reference line carries (SHIFTED keys)
     common_sigma: float = 0.0
+    tested_z: float | None = None  # the z of the signed quantity a magnitude is tested by (TESTED_BY)
 
     @property
     def significant(self) -> bool | None:
@@ -81,9 +85,12 @@ class Difference:
 
     @property
     def z(self) -> float | None:
-        """The difference in sigmas, its common part taken out."""
+        """The difference in sigmas, its common part taken out; a magnitude's, that of its
+        signed quantity (TESTED_BY)."""
         if self.diff is None or not self.sigma:
             return None
+        if self.tested_z is not None:
+            return self.tested_z
         return (self.diff - self.common) / math.hypot(self.sigma, self.common_sigma)
 
 
@@ -183,6 +190,9 @@ def compare(a: Report, b: Report) -> Comparison:
         rows += _transition_rows(ta, tb)
     shifts = reference_shifts(rows, len(a.segments))
     rows = [_shifted(r, shifts, a.n_sides) for r in rows]
+    signed = {(r.segment, r.wall, r.key): r.z for r in rows if r.level == "wall" and r.key in TESTED_BY.values()}
+    rows = [replace(r, tested_z=signed.get((r.segment, r.wall, TESTED_BY[r.key])))
+            if r.level == "wall" and r.key in TESTED_BY and r.z is not None else r for r in rows]
     return Comparison(a.n_sides, len(a.segments), tuple(rows), tower_ids=(a.tower_id, b.tower_id), shifts=shifts)
 
 

@@ -114,7 +114,7 @@ def test_tls_against_als_within_the_als_tolerances(tls_als):
 
 
 def test_tls_against_als_few_flagged(tls_als):
-    """Measured: 17 of 470 (3.6 %). It was 16 %: the wall inliers' surface rule dropped the ALS
+    """Measured: 16 of 470 (3.4 %; 0.4-3.4 % over seed pairs 1-8, 1.8 % pooled). It was 16 %: the wall inliers' surface rule dropped the ALS
     slivers of the patch grid, biasing every ALS wall by about half a sigma (tower.Patches),
     and dz carried the shift of the reference line between what the two scans see (3.6 mm at
     the top segment's top; compare.reference_shifts)."""
@@ -366,3 +366,16 @@ def test_distances_read_the_clouds_through_the_voxel_grid(tls_als, tmp_path):
     assert np.allclose(pa, prep.points.astype(float) + prep.origin, rtol=0, atol=1e-9)
     c2c = cloud_to_cloud(pa, tls, pb, tls)
     assert c2c.stats["fraction_within"] == 1.0 and c2c.stats["mean_m"] < 1e-5
+
+
+def test_a_magnitude_is_tested_by_its_signed_quantity(analysed):
+    """dl_pct = 100 |dl| / 2w: when dl changes sign its magnitude barely moves, and a magnitude
+    near zero is not normal; it is flagged exactly where dl is."""
+    _, _, rep = analysed("gediminas", "tls")
+    moved = copy.deepcopy(rep)
+    w = moved["segments"][0]["walls"][2]
+    w["dl_top_m"] += 0.02
+    w["dl_top_pct"] += 0.5  # a magnitude moved by less than its own 2 sigma would tell
+    cmp = compare(Report.from_dict(rep), Report.from_dict(moved))
+    flagged = {(r.segment, r.wall, r.key) for r in cmp.flagged()}
+    assert flagged == {(1, 2, "dl_top_m"), (1, 2, "dl_top_pct")}

@@ -67,19 +67,24 @@ class _Progress:
 def run_analysis(cloud_path: Path, out: Path, params, *, progress=None, export=None) -> dict:
     """Read, analyse and write ``out/report.json`` and, unless ``export`` is False, the IFC,
     IDS and USD files beside it (``export``: ExportOptions or None for the defaults)."""
-    from service.export import export_all, export_points  # heavy (ifcopenshell, pxr): only when exporting
+    from service.export import export_all, export_points, warm_browser  # heavy (ifcopenshell, pxr): only when exporting
 
     timings = Timings()
-    report, prep = analyze_file(cloud_path, params, progress=progress, timings=timings)
-    out.mkdir(parents=True, exist_ok=True)
-    if export is False:
-        paths = {"report.json": out / "report.json"}
-        paths["report.json"].write_text(report.to_json())
-        timings.mark("export")
-    else:
-        points = export_points(prep)
-        del prep  # the voxel cloud (12 B a point) is not needed beyond the exports' sample
-        paths = export_all(report, out, export, points=points, timings=timings)
+    browser = warm_browser(export)
+    try:
+        report, prep = analyze_file(cloud_path, params, progress=progress, timings=timings)
+        out.mkdir(parents=True, exist_ok=True)
+        if export is False:
+            paths = {"report.json": out / "report.json"}
+            paths["report.json"].write_text(report.to_json())
+            timings.mark("export")
+        else:
+            points = export_points(prep)
+            del prep  # the voxel cloud (12 B a point) is not needed beyond the exports' sample
+            paths = export_all(report, out, export, points=points, timings=timings, browser=browser)
+    finally:
+        if browser is not None:
+            browser.close()
     return {"paths": paths, "report": paths["report.json"], "timings": timings.stages, "result": report}
 
 

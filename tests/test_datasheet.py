@@ -8,6 +8,7 @@ from __future__ import annotations
 import base64
 import dataclasses
 import io
+import os
 import re
 import xml.etree.ElementTree as ET
 
@@ -19,7 +20,7 @@ from PIL import Image
 from analysis.quantities import at, scalar_estimates
 from analysis.results import Report
 from service.export import colours, figures
-from service.export.datasheet import FIGURES, write_datasheet
+from service.export.datasheet import FIGURES, start_datasheet, write_datasheet
 from service.export.page import STATUS_MARK, decimals, value_sigma
 
 SVG = "{http://www.w3.org/2000/svg}"
@@ -355,3 +356,31 @@ def test_realistic_scan_datasheet_in_chromium(browser, scans, tmp_path):
     for w in marked:
         assert f'<tr class="{w.status}"><td class=l>{w.label}{STATUS_MARK[w.status]}</td>' in text
     assert _pdf_pages(paths["datasheet.pdf"].read_bytes()) >= len(GROUPS)
+
+
+def test_a_warm_chromium_prints_the_datasheet_and_ends(sheet, tmp_path):
+    """The PDF printed by a Chromium started ahead (service.export.devtools, over its DevTools
+    pipe) has a page per figure group like the cold print; the browser is gone after close();
+    a browser that died prints nothing and the HTML stays the datasheet."""
+    from service.export.devtools import Browser
+
+    report, points, _ = sheet
+    browser = Browser.start()
+    assert browser is not None, "Chromium is here"
+    try:
+        _, printing = start_datasheet(report, tmp_path / "warm", points, browser=browser)
+        pdf = printing.result()
+        assert pdf is not None and _pdf_pages(pdf.read_bytes()) >= len(GROUPS)
+        pid = browser.proc.pid
+    finally:
+        browser.close()
+    assert browser.proc is None
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)
+    dead = Browser.start()
+    dead.proc.kill()
+    dead.proc.wait()
+    paths, printing = start_datasheet(report, tmp_path / "dead", points, browser=dead)
+    assert printing.result() is None and not (tmp_path / "dead" / "datasheet.pdf").exists()
+    assert paths["datasheet.html"].is_file()
+    dead.close()

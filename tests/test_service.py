@@ -104,12 +104,15 @@ def test_upload_analyse_download(server, tower_file, tmp_path):
 
 @pytest.fixture(scope="session")
 def partial_wall_file(tmp_path_factory) -> Path:
-    """The hexagon with 70 % of its east wall's lowest segment unseen: a wall_partial warning."""
+    """The hexagon with its east wall's lowest segment unseen over 80 % of its height and the
+    middle 81 % of its width (65 % of its area): a wall_partial warning. (70 % of the height
+    hid 56 % of the area; spec 20 counts a cell with one inlier as covered, and the rim cells
+    of the hidden part made that 0.51 once the sliver cells' inliers were kept.)"""
     spec, _ = sy.preset("hexagon")
     p = sy.generate(spec, sy.Sampling.als(density=250.0)).points
     az = np.degrees(np.arctan2(p[:, 1] - spec.origin[1], p[:, 0] - spec.origin[0]))
     z0, z1 = spec.bounds[0], spec.bounds[1]
-    hidden = (np.abs(az) < 25) & (p[:, 2] > z0) & (p[:, 2] < z0 + 0.7 * (z1 - z0))
+    hidden = (np.abs(az) < 25) & (p[:, 2] > z0) & (p[:, 2] < z0 + 0.8 * (z1 - z0))
     return sy.write_cloud(p[~hidden], tmp_path_factory.mktemp("partial") / "partial.laz")
 
 

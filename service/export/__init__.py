@@ -31,8 +31,21 @@ def export_points(prep) -> np.ndarray:
     return prep.sample_f0(EXPORT_POINTS, EXPORT_SEED)
 
 
+def warm_browser(opts):
+    """A Chromium for the datasheet's PDF, started now so that its start overlaps the analysis
+    (:mod:`service.export.devtools`); None when the options print no PDF or there is none. The
+    caller closes it."""
+    from service.params import ExportOptions
+
+    if opts is False or (opts or ExportOptions()).datasheet_pdf != "on":
+        return None
+    from service.export.devtools import Browser
+
+    return Browser.start()
+
+
 def export_all(report, out_dir: str | Path, opts=None, *, points: np.ndarray | None = None,
-               timings=None) -> dict[str, Path]:
+               timings=None, browser=None) -> dict[str, Path]:
     """Write report.json, model.ifc, NAME.ids, scene.usda, scene.usdz, viewer.html (the
     offline viewer page of model.ifc), datasheet.html with its figures (datasheet-*.svg) and
     datasheet.pdf (with ``datasheet_pdf`` on and a Chromium on the machine) into ``out_dir``.
@@ -41,7 +54,8 @@ def export_all(report, out_dir: str | Path, opts=None, *, points: np.ndarray | N
     :class:`service.params.ExportOptions` (None: the defaults); ``points`` (M, 3) F0 feeds the
     USD cloud subsample and the datasheet's PCSE image (each caps its own sample);
     ``timings`` (:class:`analysis.pipeline.Timings`), when given, gets the stages ``export``
-    (the model files) and ``datasheet`` (its page, figures and PDF)."""
+    (the model files) and ``datasheet`` (its page, figures and PDF); ``browser`` (from
+    :func:`warm_browser`) prints the PDF, else a Chromium of its own."""
     from service.export.datasheet import start_datasheet
     from service.export.ids import write_ids
     from service.export.ifc import write_ifc
@@ -55,7 +69,8 @@ def export_all(report, out_dir: str | Path, opts=None, *, points: np.ndarray | N
     paths = {"report.json": out / "report.json"}
     paths["report.json"].write_text(report.to_json())
     # the datasheet first: Chromium prints its PDF in its own process while the model files are written
-    sheet, printing = start_datasheet(report, out, points, pdf=opts.datasheet_pdf == "on", survey_date=opts.survey_date)
+    sheet, printing = start_datasheet(report, out, points, pdf=opts.datasheet_pdf == "on", survey_date=opts.survey_date,
+                                      browser=browser)
     if timings is not None:
         timings.mark("datasheet")
     try:

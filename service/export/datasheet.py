@@ -182,9 +182,11 @@ def write_datasheet(report: Report, out_dir: str | Path, points: np.ndarray | No
 
 
 def start_datasheet(report: Report, out_dir: str | Path, points: np.ndarray | None = None, *,
-                    pdf: bool = True, survey_date: str | None = None) -> tuple[dict[str, Path], PdfPrint | None]:
+                    pdf: bool = True, survey_date: str | None = None, browser=None) -> tuple[dict[str, Path], PdfPrint | None]:
     """:func:`write_datasheet` without waiting for the PDF: the page and figures written,
-    and the print started (None without ``pdf``); its ``result()`` is the PDF or None."""
+    and the print started (None without ``pdf``) in ``browser`` (a warm
+    :class:`service.export.devtools.Browser`) or a Chromium of its own; its ``result()`` is
+    the PDF or None."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     svgs, raster = figure_svgs(report, points)
@@ -197,4 +199,8 @@ def start_datasheet(report: Report, out_dir: str | Path, points: np.ndarray | No
     html_path = out / "datasheet.html"
     html_path.write_text(datasheet_html(report, svgs, raster, survey_date), encoding="utf-8")
     paths[html_path.name] = html_path
-    return paths, PdfPrint(html_path, out / "datasheet.pdf") if pdf else None
+    if not pdf:
+        return paths, None
+    if browser is not None:
+        return paths, browser.print_pdf(html_path, out / "datasheet.pdf")
+    return paths, PdfPrint(html_path, out / "datasheet.pdf")

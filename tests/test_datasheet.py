@@ -10,11 +10,15 @@ import dataclasses
 import io
 import os
 import re
+import subprocess
+import sys
+import time
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import offline_page
+from helpers import ROOT, offline_page
 from PIL import Image
 
 from analysis.quantities import at, scalar_estimates
@@ -384,3 +388,31 @@ def test_a_warm_chromium_prints_the_datasheet_and_ends(sheet, tmp_path):
     assert printing.result() is None and not (tmp_path / "dead" / "datasheet.pdf").exists()
     assert paths["datasheet.html"].is_file()
     dead.close()
+
+
+def test_a_warm_chromium_dies_with_the_process_that_started_it(tmp_path):
+    """An analysis child killed mid-run (the worker's timeout, the memory cap, kill -9) leaves no
+    Chromium behind: the browser ends when its DevTools pipe closes."""
+    code = ("import sys, time\nfrom service.export.devtools import Browser\nb = Browser.start()\n"
+            "print(b.proc.pid, flush=True)\ntime.sleep(60)\n")
+    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    pid = int(child.stdout.readline())
+    os.kill(pid, 0)  # running
+    child.kill()
+    child.wait()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        if not _running(pid):
+            return
+        time.sleep(0.1)
+    os.kill(pid, 9)
+    pytest.fail("the browser outlived the process that started it")
+
+
+def _running(pid: int) -> bool:
+    """Alive and not a zombie (an orphan's exit is reaped by whatever PID 1 this machine has)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, IndexError):
+        return False
+    return state != "Z"

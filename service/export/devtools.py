@@ -10,7 +10,9 @@ timeout), the print answers None and the HTML stays the datasheet, as with the c
 
 The browser runs with the job's hard address-space limit, not its soft cap (Chromium reserves
 far more than it uses), in its own profile directory, with no network: the same flags as the
-cold print. :meth:`Browser.close` always ends it; no Chromium outlives the export.
+cold print. :meth:`Browser.close` always ends it; and Chromium ends when its DevTools pipe
+closes, so an analysis child that is killed mid-run (the worker's timeout, the memory cap,
+kill -9) takes its browser with it.
 """
 
 from __future__ import annotations

@@ -10,7 +10,7 @@ from fastapi.responses import FileResponse
 
 from service.deps import Cfg, TheJob
 from service.edge import etag_matches, parse_range
-from service.export import page, viewer
+from service.export import page
 from service.jobs import run_dir
 from service.problems import ERRORS, Problem, errors
 from service.schemas import ArtifactList, ArtifactOut
@@ -30,13 +30,14 @@ MEDIA = {
 SUFFIX_MEDIA = {".svg": "image/svg+xml", ".html": "text/html; charset=utf-8", ".csv": "text/csv; charset=utf-8",
                 ".json": "application/json", ".pdf": "application/pdf"}
 IDS_MEDIA = "application/xml"  # NAME.ids, whatever the set's name
-# pages and figures a browser shows where they are linked, with the CSP each was written for:
-# the edge's deny-all CSP would block their inline styles and draw every figure black (found
-# by opening comparison.html from the server in Chromium). Every other file is offered for
-# saving, the PDF included.
+# pages and figures a browser shows where they are linked, with the CSP they were written for
+# (styles and data: images, no script): the edge's deny-all CSP would block their inline
+# styles and draw every figure black (found by opening comparison.html from the server in
+# Chromium). Every other file is offered for saving: the PDF, and viewer.html, whose script
+# runs only from a file (GET /v1/jobs/{id}/viewer shows it from the server)
 FRAMING = "; frame-ancestors 'none'; base-uri 'none'; form-action 'none'"
 SHOWN_CSP = {".html": page.CSP + FRAMING, ".svg": page.CSP + FRAMING}
-NAMED_CSP = {"viewer.html": viewer.CSP + FRAMING}
+SAVED = frozenset({"viewer.html"})
 # A finished run's artifacts never change (a new run is a new job): caches may keep them.
 ARTIFACT_CACHE = "private, max-age=86400, immutable"
 
@@ -100,7 +101,7 @@ def artifact_response(job: Job, name: str, settings: Settings, request: Request)
     if not path.is_file():
         raise Problem(404, "not_found", f"artifact {name!r} is gone")
     stat = path.stat()
-    csp = NAMED_CSP.get(name) or SHOWN_CSP.get(PurePath(name).suffix)
+    csp = None if name in SAVED else SHOWN_CSP.get(PurePath(name).suffix)
     headers = {"Cache-Control": ARTIFACT_CACHE} | ({"Content-Security-Policy": csp} if csp else {})
     resp = _RangedFile(path, media_type=media_type(name), filename=name, stat_result=stat, headers=headers,
                        content_disposition_type="inline" if csp else "attachment")

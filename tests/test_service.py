@@ -80,6 +80,9 @@ def test_upload_analyse_download(server, tower_file, tmp_path):
         assert sheet.headers["content-disposition"].startswith("inline")
         assert "style-src 'unsafe-inline'" in sheet.headers["content-security-policy"]
         assert "script-src" not in sheet.headers["content-security-policy"]
+        viewer_file = c.get(f"/v1/jobs/{job['id']}/artifacts/viewer.html")  # its script runs from a file only
+        assert viewer_file.headers["content-disposition"].startswith("attachment")
+        assert viewer_file.headers["content-security-policy"].startswith("default-src 'none'")
         report = rep.json()
         assert report["n_sides"] == 6 and len(report["segments"]) == 2
         truth = sy.truth(sy.generate(sy.preset("hexagon")[0], sy.Sampling.als(density=250.0)))

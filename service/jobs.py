@@ -72,7 +72,7 @@ def analyse(settings: Settings, job: Job, folder: Path, send) -> None:
     # heavy (scipy, ifcopenshell, pxr): the API process imports this module without them;
     # a worker has them loaded (warm_up) before it forks this child
     from analysis.pipeline import analyze_file
-    from service.export import export_all, export_points, warm_browser
+    from service.export import export_all, export_points
 
     cap_address_space(settings.JOB_MEMORY_MB)
     last = [0.0]
@@ -85,16 +85,13 @@ def analyse(settings: Settings, job: Job, folder: Path, send) -> None:
     def work() -> dict:
         params, opts = options_from(job.params)
         send({"stage": "read", "progress": PROGRESS_READ})
-        browser = warm_browser(opts)
-        try:
-            report, prep = analyze_file(job.input_path, params, max_points=settings.MAX_POINTS, progress=progress)
-            send({"stage": "export", "progress": PROGRESS_EXPORT})
-            points = export_points(prep)
-            del prep  # the voxel cloud is not needed beyond the exports' sample
-            paths = export_all(report, folder, opts, points=points, browser=browser)
-        finally:
-            if browser is not None:
-                browser.close()
+        report, prep = analyze_file(job.input_path, params, max_points=settings.MAX_POINTS, progress=progress)
+        send({"stage": "export", "progress": PROGRESS_EXPORT})
+        points = export_points(prep)
+        del prep  # the voxel cloud is not needed beyond the exports' sample
+        # the cold print, not a warm Chromium (service.export.devtools): a server runs several jobs,
+        # and a browser held through each analysis would add its 0.3-0.5 GB to every job's peak
+        paths = export_all(report, folder, opts, points=points)
         return {"status": "succeeded", "artifacts": sorted(p.name for p in paths.values()),
                 "warnings": [asdict(w) for w in report.warnings], "tower_id": report.tower_id}
 

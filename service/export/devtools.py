@@ -3,7 +3,9 @@
 Printing with ``chromium --print-to-pdf`` costs a Chromium start (0.6-0.7 s here) on the
 critical path of every export: the run waits for the print after the model files. A
 :class:`Browser` is started when the analysis starts, so its start overlaps the analysis; the
-print is then a page load and ``Page.printToPDF`` (0.4-0.6 s). The protocol runs over
+print is then a page load and ``Page.printToPDF`` (0.4-0.6 s). The CLI uses it; the worker
+does not (a browser held through an analysis adds its 0.3-0.5 GB, summed over its processes'
+RSS, to every job's peak, where the cold print comes after the cloud is freed). The protocol runs over
 ``--remote-debugging-pipe``: JSON messages ending in a NUL byte, Chromium reading fd 3 and
 writing fd 4 (the pipe Playwright uses). Whatever goes wrong (no Chromium, a crash, a
 timeout), the print answers None and the HTML stays the datasheet, as with the cold print.

@@ -416,3 +416,17 @@ def _running(pid: int) -> bool:
     except (FileNotFoundError, IndexError):
         return False
     return state != "Z"
+
+
+def test_a_cancelled_warm_print_leaves_no_pdf_and_no_browser(sheet, tmp_path):
+    """The export failed while the PDF printed (export_all cancels it): no PDF, the browser
+    gone, the print's thread ended."""
+    from service.export.devtools import Browser
+
+    report, points, _ = sheet
+    browser = Browser.start()
+    _, printing = start_datasheet(report, tmp_path, points, browser=browser)
+    pid = browser.proc.pid
+    printing.cancel()
+    assert browser.proc is None and not _running(pid)
+    assert printing.result() is None and not (tmp_path / "datasheet.pdf").exists()

@@ -81,7 +81,7 @@ class Browser:
         finally:
             os.close(to_chrome_r)
             os.close(from_chrome_w)
-        self._buf, self._next_id, self._lock = b"", 0, threading.Lock()
+        self._buf, self._next_id, self._lock, self._prints = b"", 0, threading.Lock(), []
 
     @classmethod
     def start(cls) -> "Browser | None":
@@ -144,10 +144,14 @@ class Browser:
 
     # --- what the exporters use --------------------------------------------------------------
     def print_pdf(self, html_path: Path, pdf_path: Path) -> "WarmPrint":
-        return WarmPrint(self, Path(html_path), Path(pdf_path))
+        printing = WarmPrint(self, Path(html_path), Path(pdf_path))
+        self._prints.append(printing)
+        return printing
 
     def close(self) -> None:
-        """End the browser: Browser.close, then kill after CLOSE_WAIT_S; the profile removed."""
+        """End the browser: Browser.close, then kill after CLOSE_WAIT_S; a print still running
+        ends on the closed pipe and is waited for before the pipe's descriptors are closed
+        (never closed under a reader); the profile removed."""
         if self.proc is None:
             return
         try:
@@ -156,6 +160,8 @@ class Browser:
         except (OSError, subprocess.TimeoutExpired):
             self.proc.kill()
             self.proc.wait()
+        for printing in self._prints:
+            printing.join(CLOSE_WAIT_S)
         for fd in (self._to_chrome, self._from_chrome):
             try:
                 os.close(fd)
@@ -188,8 +194,10 @@ class WarmPrint:
         self.pdf_path.unlink(missing_ok=True)
         return None
 
+    def join(self, timeout: float) -> None:
+        self._thread.join(timeout)
+
     def cancel(self) -> None:
         """The caller failed: the browser is closed (which ends the print) and no PDF kept."""
         self._browser.close()
-        self._thread.join(CLOSE_WAIT_S)
         self.pdf_path.unlink(missing_ok=True)

@@ -545,7 +545,11 @@ paths:
       summary: Artifact
       description: 'One artifact: ETag and If-None-Match (weak comparison, ``*``: 304), Range (206; an
 
-        invalid range is ignored, an unsatisfiable one is 416), cacheable (immutable).'
+        invalid range is ignored, an unsatisfiable one is 416), cacheable (immutable). HTML and SVG
+
+        (but viewer.html) are shown inline with a CSP of styles and data: images only; every other
+
+        file is an attachment.'
       operationId: getArtifact
       security:
       - HTTPBearer: []

@@ -105,7 +105,7 @@ def plan(tower: Tower, bounds: np.ndarray, trans_planes: list, segments: list[di
         shift=np.stack([s["shift"] for s in segments]).astype(float), tdir=np.ascontiguousarray(t), u0=np.stack(u0),
         ncols=ncols, heights=np.concatenate([np.asarray(s["heights"], dtype=float) for s in segments]),
         hoff=np.r_[0, np.cumsum(k)].astype(np.int64), goff=np.r_[0, np.cumsum(k * n * ncols)].astype(np.int64),
-        thick_half=0.5 * float(thickness), patches=tower.patches().arrays(),
+        thick_half=0.5 * float(thickness), patches=tower.patches.arrays(),
     )
 
 

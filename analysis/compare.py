@@ -24,6 +24,7 @@ import numpy as np
 from analysis._geometry import rotation_to_z, wrap_deg
 from analysis.errors import InputError
 from analysis.orient import cardinal_rotation
+from analysis.params import AnalysisParams
 from analysis.preprocess import prepare_file
 from analysis.quantities import by_key, scalar_estimates
 from analysis.results import Report
@@ -309,16 +310,15 @@ class CloudDistances:
 
 # the clouds of a comparison are read into a voxel grid of this cell as they decode, so its
 # memory is the grids', not the files' (two 100M-point scans would need 4.8 GB as float64):
-# the analysis's default cell, below the millimetres-to-centimetres the distances resolve
-C2C_VOXEL_M = 0.01
+# the analysis's default voxel_size, below the millimetres-to-centimetres the distances resolve
+C2C_VOXEL_M = AnalysisParams().voxel_size
 
 
 def c2c_cloud(path, voxel_size: float = C2C_VOXEL_M, roi=None) -> np.ndarray:
     """The points (M, 3) F0 float64 that :func:`cloud_to_cloud` measures of the file at
     ``path``: streamed into the voxel grid (``voxel_size`` > 0; the analysis's roi, if any),
     isolated cells removed, as the analysis prepares its cloud (spec 2)."""
-    prep = prepare_file(path, voxel_size if voxel_size > 0 else C2C_VOXEL_M, roi)
-    return prep.points.astype(np.float64) + prep.origin
+    return prepare_file(path, voxel_size if voxel_size > 0 else C2C_VOXEL_M, roi).points_f0()
 
 
 def _sample(n: int, k: int, rng: np.random.Generator) -> np.ndarray:

@@ -422,7 +422,7 @@ def analyze(cloud: Cloud | np.ndarray | Prepared, params: AnalysisParams | None 
     tower = find_tower(sample, n, rng)
     points = sample[tower.inside(sample)]
     wall_dir = tower.wall_direction(points)
-    patches = tower.patches()
+    patches = tower.patches
     timings.mark("find_tower")
 
     say("segment", 0.10)

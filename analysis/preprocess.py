@@ -31,12 +31,15 @@ class Prepared:
     roi: object = None
     metadata: CloudMetadata | None = None
 
+    def points_f0(self, idx=slice(None)) -> np.ndarray:
+        """The points (or those at ``idx``) in F0, float64."""
+        return self.points[idx].astype(np.float64) + self.origin
+
     def sample_f0(self, cap: int, seed: int) -> np.ndarray:
         """At most ``cap`` of the points, in F0 (float64), a seeded subsample in their order:
         what the exports draw (the USD point cloud, the datasheet's figures)."""
         m = len(self.points)
-        idx = slice(None) if m <= cap else np.sort(np.random.default_rng(seed).choice(m, cap, replace=False))
-        return self.points[idx].astype(np.float64) + self.origin
+        return self.points_f0(slice(None) if m <= cap else np.sort(np.random.default_rng(seed).choice(m, cap, replace=False)))
 
 
 CHUNK = 1 << 16

@@ -25,6 +25,7 @@ scene rather than a tower: the error asks for a region of interest (``roi``).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -444,8 +445,10 @@ class Tower:
         _jit.run(lambda a, b: _inside_mask(pts, a, b, *args), _jit.ranges(len(pts)))
         return out
 
+    @cached_property
     def patches(self) -> "Patches":
-        """The patch table of the wall inliers' surface rule (:class:`Patches`)."""
+        """The patch table of the wall inliers' surface rule (:class:`Patches`), made once: the
+        segments' fits and the final pass read the same."""
         c = self.cells
         sparse, flat = c.count < MIN_CELL_POINTS, c.flatness < MAX_FLATNESS
         normal = c.normal.astype(np.float32)

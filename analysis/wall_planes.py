@@ -129,10 +129,10 @@ def surface_agrees(patches: Patches | None, points: np.ndarray, normals: np.ndar
     """(M,) points whose surface patch (:class:`analysis.tower.Patches`) is not a thick one (not
     flat and thicker than the inlier distance) and does not face away from the wall they are
     given to (more than SURFACE_SLACK_DEG), or that has too few points or is not flat enough
-    to tell. Within the inlier
-    distance of a wall lie a ledge's or a roof's edge, the ground at the foot and a window's
-    reveals: their patches are horizontal, perpendicular or not plane, and they would tilt the
-    wall's plane (ALS sees ledges and roofs densely, and its threshold is several centimetres)."""
+    to tell. Within the inlier distance of a wall lie a ledge's or a roof's edge, the ground at
+    the foot and a window's reveals: their patches are horizontal, perpendicular or not plane,
+    and they would tilt the wall's plane (ALS sees ledges and roofs densely, and its threshold
+    is several centimetres)."""
     if patches is None:
         return np.ones(len(labels), dtype=bool)
     c = patches.lookup(points)

@@ -88,7 +88,9 @@ class _RangedFile(FileResponse):
                        206: {"description": "Partial Content"}, 304: {"description": "Not Modified"}})
 def artifact(job: TheJob, name: ArtifactName, settings: Cfg, request: Request):
     """One artifact: ETag and If-None-Match (weak comparison, ``*``: 304), Range (206; an
-    invalid range is ignored, an unsatisfiable one is 416), cacheable (immutable)."""
+    invalid range is ignored, an unsatisfiable one is 416), cacheable (immutable). HTML and SVG
+    (but viewer.html) are shown inline with a CSP of styles and data: images only; every other
+    file is an attachment."""
     return artifact_response(job, name, settings, request)
 
 

@@ -57,6 +57,7 @@ def export_all(report, out_dir: str | Path, opts=None, *, points: np.ndarray | N
     (the model files) and ``datasheet`` (its page, figures and PDF); ``browser`` (from
     :func:`warm_browser`) prints the PDF, else a Chromium of its own."""
     from service.export.datasheet import start_datasheet
+    from service.export.page import finish_print
     from service.export.ids import write_ids
     from service.export.ifc import write_ifc
     from service.export.usd import write_usd
@@ -87,10 +88,7 @@ def export_all(report, out_dir: str | Path, opts=None, *, points: np.ndarray | N
         raise
     if timings is not None:
         timings.mark("export")
-    paths.update(sheet)
-    printed = printing.result() if printing is not None else None
-    if printed is not None:
-        paths[printed.name] = printed
+    paths.update(finish_print(sheet, printing))
     if timings is not None:
         timings.mark("datasheet")  # the wait for the PDF, if it is still printing
     return paths

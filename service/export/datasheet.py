@@ -17,7 +17,8 @@ import numpy as np
 from analysis.quantities import at, scalar_estimates
 from analysis.results import Report
 from service.export import figures
-from service.export.page import STATUS_MARK, STATUS_NOTE, PdfPrint, esc, figure, group, page, table, value_sigma
+from service.export.page import (STATUS_MARK, STATUS_NOTE, PdfPrint, esc, figure, finish_print, group, page, table,
+                                 value_sigma)
 
 # display units of the report's units: lengths in millimetres on paper
 DISPLAY = {"m": ("mm", 1000.0)}
@@ -174,11 +175,7 @@ def write_datasheet(report: Report, out_dir: str | Path, points: np.ndarray | No
     and a Chromium on the machine, ``datasheet.pdf``; returns {name: path}. ``points`` (M, 3)
     F0 is the cloud (or a sample of it) for the PCSE image, capped at
     :data:`figures.PCSE_SAMPLE_CAP`."""
-    paths, printing = start_datasheet(report, out_dir, points, pdf=pdf, survey_date=survey_date)
-    printed = printing.result() if printing is not None else None
-    if printed is not None:
-        paths[printed.name] = printed
-    return paths
+    return finish_print(*start_datasheet(report, out_dir, points, pdf=pdf, survey_date=survey_date))
 
 
 def start_datasheet(report: Report, out_dir: str | Path, points: np.ndarray | None = None, *,

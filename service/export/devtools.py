@@ -31,7 +31,7 @@ import threading
 import time
 from pathlib import Path
 
-from service.export.page import CHROMIUM_FLAGS, PDF_TIMEOUT_S, _uncapped, chromium
+from service.export.page import CHROMIUM_FLAGS, PDF_TIMEOUT_S, _uncapped, chromium, kept_pdf
 
 logger = logging.getLogger(__name__)
 
@@ -189,10 +189,7 @@ class WarmPrint:
 
     def result(self) -> Path | None:
         self._thread.join(PDF_TIMEOUT_S)
-        if self._out is not None and self.pdf_path.is_file() and self.pdf_path.stat().st_size > 0:
-            return self.pdf_path
-        self.pdf_path.unlink(missing_ok=True)
-        return None
+        return kept_pdf(self.pdf_path, self._out is not None)
 
     def join(self, timeout: float) -> None:
         self._thread.join(timeout)

@@ -129,6 +129,23 @@ def _uncapped() -> None:
     resource.setrlimit(resource.RLIMIT_AS, (hard, hard))
 
 
+def kept_pdf(pdf_path: Path, ok: bool) -> Path | None:
+    """The printed PDF when the print succeeded and wrote one, else None (a partial file removed)."""
+    if ok and pdf_path.is_file() and pdf_path.stat().st_size > 0:
+        return pdf_path
+    pdf_path.unlink(missing_ok=True)
+    return None
+
+
+def finish_print(paths: dict[str, Path], printing) -> dict[str, Path]:
+    """``paths`` with the PDF of ``printing`` (a :class:`PdfPrint` or a warm print; None: no
+    print), once it is done."""
+    printed = printing.result() if printing is not None else None
+    if printed is not None:
+        paths[printed.name] = printed
+    return paths
+
+
 class PdfPrint:
     """A headless Chromium printing ``html_path`` to ``pdf_path`` (A4, the page's print
     stylesheet) in its own process, started at once: the caller writes its other files on
@@ -168,7 +185,4 @@ class PdfPrint:
             self.proc.wait()
             ok = False
         self.profile.cleanup()
-        if ok and self.pdf_path.is_file() and self.pdf_path.stat().st_size > 0:
-            return self.pdf_path
-        self.pdf_path.unlink(missing_ok=True)
-        return None
+        return kept_pdf(self.pdf_path, ok)

@@ -1,11 +1,13 @@
-# make run   - set up .venv (Debian packages included) and serve on 127.0.0.1:8000
-# make test  - set up, then the whole test suite
+# make run        - set up .venv (Debian packages included) and serve on 127.0.0.1:8000
+# make test       - set up, then the lint and the whole test suite (what CI runs)
+# make test-fast  - the edit-test loop: the lint and every test but the slow tiers
+# make lint       - ruff (lint and format) and the import contract
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup run demo test bench clean
+.PHONY: setup run demo lint test test-fast bench clean
 
 setup: $(STAMP)
 
@@ -27,9 +29,25 @@ run: setup
 demo: setup
 	$(BIN)/hbim-symmetry demo --out demo-output
 
-test: setup
+lint: setup
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/lint-imports
+
+# both cores for the suite (pytest-xdist, a module per worker with its module fixtures), then
+# alone the tests that time the machine (the serial marker: tests/conftest.py)
+WORKERS ?= 2
+PARALLEL := -n $(WORKERS) --dist loadfile
+
+test: lint
 	./scripts/services.sh
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q $(PARALLEL) -m "not serial"
+	$(BIN)/python -m pytest -q -m serial
+
+test-fast: lint
+	./scripts/services.sh
+	$(BIN)/python -m pytest -q $(PARALLEL) -m "not slow and not serial"
+	$(BIN)/python -m pytest -q -m "not slow and serial"
 
 bench: setup
 	$(BIN)/python bench/analysis.py

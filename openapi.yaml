@@ -78,6 +78,20 @@ paths:
               schema:
                 type: integer
           description: Too Many Requests
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Service Unavailable
         '408':
           content:
             application/problem+json:
@@ -230,6 +244,20 @@ paths:
               schema:
                 type: integer
           description: Too Many Requests
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Service Unavailable
   /v1/jobs/{job_id}:
     get:
       tags:
@@ -305,6 +333,20 @@ paths:
               schema:
                 type: integer
           description: Too Many Requests
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Service Unavailable
     delete:
       tags:
       - jobs
@@ -377,6 +419,20 @@ paths:
               schema:
                 type: integer
           description: Too Many Requests
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Service Unavailable
         '409':
           content:
             application/problem+json:
@@ -463,6 +519,20 @@ paths:
               schema:
                 type: integer
           description: Too Many Requests
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Service Unavailable
   /v1/jobs/{job_id}/artifacts:
     get:
       tags:
@@ -538,6 +608,20 @@ paths:
               schema:
                 type: integer
           description: Too Many Requests
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Service Unavailable
   /v1/jobs/{job_id}/artifacts/{name}:
     get:
       tags:
@@ -627,6 +711,20 @@ paths:
               schema:
                 type: integer
           description: Too Many Requests
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Service Unavailable
         '416':
           content:
             application/problem+json:
@@ -717,6 +815,20 @@ paths:
               schema:
                 type: integer
           description: Too Many Requests
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            text/html:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Service Unavailable
   /v1/comparisons:
     post:
       tags:
@@ -724,7 +836,15 @@ paths:
       summary: Submit
       description: 'Queue the comparison of two of the caller''s analyses with the same N and number of
 
-        segments (B - A, with sigmas and 2-sigma flags; cloud-to-cloud distances). The analyses
+        segments (B - A, with sigmas and 2-sigma flags; the registration of the two clouds, M3C2
+
+        distances with their LoD95, the changed patches as BCF topics, cloud-to-cloud distances;
+
+        a pair whose walls agree with no rigid motion fails with bad_pair). The same request again
+
+        (same analyses and parameters, one still queued, running or succeeded) answers 200 with
+
+        that comparison instead of computing it twice. The analyses
 
         may still be queued or running (two fresh uploads): it runs once both have ended. 404: no
 
@@ -797,6 +917,20 @@ paths:
               schema:
                 type: integer
           description: Too Many Requests
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Service Unavailable
         '409':
           content:
             application/problem+json:
@@ -806,6 +940,8 @@ paths:
               schema:
                 $ref: '#/components/schemas/ProblemOut'
           description: Conflict
+        '200':
+          description: 'the same comparison exists already (queued, running or succeeded): it is returned'
     get:
       tags:
       - comparisons
@@ -904,6 +1040,20 @@ paths:
               schema:
                 type: integer
           description: Too Many Requests
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Service Unavailable
   /v1/comparisons/{comparison_id}:
     get:
       tags:
@@ -979,6 +1129,20 @@ paths:
               schema:
                 type: integer
           description: Too Many Requests
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Service Unavailable
     delete:
       tags:
       - comparisons
@@ -1051,6 +1215,20 @@ paths:
               schema:
                 type: integer
           description: Too Many Requests
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Service Unavailable
   /v1/comparisons/{comparison_id}/events:
     get:
       tags:
@@ -1126,6 +1304,20 @@ paths:
               schema:
                 type: integer
           description: Too Many Requests
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Service Unavailable
   /v1/comparisons/{comparison_id}/artifacts:
     get:
       tags:
@@ -1134,7 +1326,9 @@ paths:
       summary: Comparison Artifacts
       description: 'The comparison''s files (none until it succeeded): comparison.json, comparison.csv,
 
-        comparison.html, its figures as SVG, c2c.csv.'
+        comparison.html, its figures as SVG, m3c2.csv, c2c.csv and changes.bcfzip (BCF 2.1: a topic
+
+        per significant patch on its wall''s GlobalId).'
       operationId: listComparisonArtifacts
       security:
       - HTTPBearer: []
@@ -1204,6 +1398,20 @@ paths:
               schema:
                 type: integer
           description: Too Many Requests
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Service Unavailable
   /v1/comparisons/{comparison_id}/artifacts/{name}:
     get:
       tags:
@@ -1288,6 +1496,20 @@ paths:
               schema:
                 type: integer
           description: Too Many Requests
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Service Unavailable
         '416':
           content:
             application/problem+json:
@@ -1380,12 +1602,30 @@ paths:
               schema:
                 type: integer
           description: Too Many Requests
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Service Unavailable
   /v1/towers/{tower_id}/history.html:
     get:
       tags:
       - towers
       summary: History Page
-      description: The same as a self-contained page with the trend plots (history.html).
+      description: 'The same as a self-contained page with the trend plots and each epoch''s M3C2 map
+
+        (history.html). Drawn once per set of epochs and comparisons and kept on disk (its ETag
+
+        names that set); drawing is bounded (MAX_PAGE_DRAWS at once, one per key: 429 beyond).'
       operationId: getTowerHistoryPage
       security:
       - HTTPBearer: []
@@ -1457,12 +1697,28 @@ paths:
               schema:
                 type: integer
           description: Too Many Requests
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            text/html:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          description: Service Unavailable
+        '304':
+          description: not modified (If-None-Match)
   /v1/health:
     get:
       tags:
       - service
       summary: Health
-      description: 'Liveness: the API process answers.'
+      description: 'Liveness: the API process answers; and whether it needs keys (the front page asks).'
       operationId: health
       responses:
         '200':
@@ -1530,8 +1786,133 @@ paths:
                 $ref: '#/components/schemas/ProblemOut'
       security:
       - HTTPBearer: []
+  /v1/parameters:
+    get:
+      tags:
+      - jobs
+      summary: Parameters
+      description: 'Every parameter of a job (the analysis''s and the exports''): name, kind, default
+        (its
+
+        JSON form), unit, help, range in words, choices and bounds; objects with their members. The
+
+        same table as the CLI''s options and the checks of ``params``.'
+      operationId: listParameters
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                items:
+                  $ref: '#/components/schemas/ParameterOut'
+                type: array
+                title: Response Listparameters
+  /v1/access:
+    post:
+      tags:
+      - jobs
+      summary: Create Access
+      description: 'A read token for the caller, for links a browser opens where it cannot send the key
+
+        (``?access=TOKEN`` on any GET the key may make), valid for 15 minutes. The key itself never
+
+        goes in a URL.'
+      operationId: createAccess
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/AccessOut'
+        '400':
+          description: Bad Request
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+        '401':
+          description: Unauthorized
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+        '404':
+          description: Not Found
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+        '422':
+          description: Unprocessable Entity
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+        '429':
+          description: Too Many Requests
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+        '503':
+          description: Service Unavailable
+          headers:
+            Retry-After:
+              description: seconds to wait
+              schema:
+                type: integer
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemOut'
+      security:
+      - HTTPBearer: []
 components:
   schemas:
+    AccessOut:
+      properties:
+        token:
+          type: string
+          title: Token
+          description: send as ?access=TOKEN on a GET where a header cannot go (a link)
+        expires_at:
+          type: integer
+          title: Expires At
+          description: epoch seconds
+        ttl_s:
+          type: integer
+          title: Ttl S
+      type: object
+      required:
+      - token
+      - expires_at
+      - ttl_s
+      title: AccessOut
     ArtifactList:
       properties:
         items:
@@ -1587,6 +1968,13 @@ components:
           title: Threshold M
           description: cloud-to-cloud distances are truncated here (m)
           default: 0.05
+        min_patch_m2:
+          type: number
+          maximum: 1000.0
+          exclusiveMinimum: 0.0
+          title: Min Patch M2
+          description: a significant M3C2 patch of at least this area (m^2) becomes a BCF topic in changes.bcfzip
+          default: 0.5
       additionalProperties: false
       type: object
       required:
@@ -1676,6 +2064,9 @@ components:
         threshold_m:
           type: number
           title: Threshold M
+        min_patch_m2:
+          type: number
+          title: Min Patch M2
         error:
           anyOf:
           - $ref: '#/components/schemas/JobError'
@@ -1695,6 +2086,7 @@ components:
       - a
       - b
       - threshold_m
+      - min_patch_m2
       - artifacts
       title: ComparisonOut
     HealthOut:
@@ -1706,10 +2098,19 @@ components:
         version:
           type: string
           title: Version
+        auth:
+          type: string
+          enum:
+          - keys
+          - open
+          title: Auth
+          description: '''keys'' when requests need an API key (what a 401 would say anyway), ''open''
+            when they do not'
       type: object
       required:
       - status
       - version
+      - auth
       title: HealthOut
     HistoryEpochOut:
       properties:
@@ -2085,7 +2486,7 @@ components:
           title: Tower Id
           description: identity of the tower across analyses (stable IFC GlobalIds, spec 16); default
             '<N>-gon-E<x>-N<y>', the base point rounded to 10 m. Accepts 1-64 printable characters without
-            leading or trailing spaces, or null (derived from N and position).
+            leading or trailing spaces, slashes or invisible ones, or null (derived from N and position).
         roi:
           anyOf:
           - $ref: '#/components/schemas/RoiParams'
@@ -2204,7 +2605,74 @@ components:
       - code
       - message
       title: JobWarning
-      description: 'A warning of the job''s report (spec 20, issue 5): something to know about a result.'
+      description: 'A warning of the job''s report (spec 20): something to know about a result.'
+    ParameterOut:
+      properties:
+        name:
+          type: string
+          title: Name
+        kind:
+          type: string
+          title: Kind
+          description: int, number, text, choice, heights, xy or object
+        default:
+          title: Default
+          description: 'the default''s JSON form (null: none; ''auto'' for heights)'
+        unit:
+          type: string
+          title: Unit
+        help:
+          type: string
+          title: Help
+        accepts:
+          type: string
+          title: Accepts
+          description: what the parameter accepts, in words
+        choices:
+          items:
+            type: string
+          type: array
+          title: Choices
+          default: []
+        low:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Low
+        high:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: High
+        nullable:
+          type: boolean
+          title: Nullable
+        none_means:
+          type: string
+          title: None Means
+          default: ''
+        group:
+          type: string
+          title: Group
+          description: analysis or export
+        members:
+          items:
+            $ref: '#/components/schemas/ParameterOut'
+          type: array
+          title: Members
+          default: []
+      type: object
+      required:
+      - name
+      - kind
+      - default
+      - unit
+      - help
+      - accepts
+      - nullable
+      - group
+      title: ParameterOut
+      description: 'One parameter of the table (service.params): what a form needs to ask for it.'
     ProblemOut:
       properties:
         type:

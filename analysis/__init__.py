@@ -1,15 +1,15 @@
-"""HBIM symmetry analysis of polygonal towers from point clouds (numpy/scipy/open3d only).
+"""HBIM symmetry analysis of polygonal towers from point clouds (numpy, numba, scipy; no service
+imports).
 
 Public surface: :func:`read_cloud`, :func:`analyze`, :class:`AnalysisParams`,
 :class:`Report` and the errors in :mod:`analysis.errors`.
 """
 
-__version__ = "0.1.0"
-
 from analysis.errors import HBIMError  # noqa: E402
+from analysis.io import read_cloud  # noqa: E402
 from analysis.params import AnalysisParams  # noqa: E402
-from analysis.readers import read_cloud  # noqa: E402
 from analysis.results import Report  # noqa: E402
+from analysis.version import __version__  # noqa: E402
 
 
 def analyze(*args, **kwargs):

@@ -20,19 +20,25 @@ class HBIMError(Exception):
 
 
 class InputError(HBIMError):
-    """The input (file or parameters) is unusable as given."""
+    """The input (file or parameters) is unusable as given: the message names what to change
+    in the file or the parameters."""
 
     code = "bad_input"
 
 
 class UnsupportedFormatError(InputError):
-    """No reader accepts the file's content."""
+    """No reader accepts the file's content (sniffed from its first bytes, not its name).
+
+    The readers take LAS/LAZ/COPC, E57, PLY, PCD and XYZ-like text; convert anything else,
+    or export the cloud again from the software that made it.
+    """
 
     code = "unsupported_format"
 
 
 class CorruptFileError(InputError):
-    """The file claims a format but its content is damaged or truncated."""
+    """The file claims a format but its content is damaged or truncated; the message names the
+    header field that lies, or where the data stops."""
 
     code = "corrupt_file"
 
@@ -44,13 +50,18 @@ class EmptyCloudError(InputError):
 
 
 class TooManyPointsError(InputError):
-    """The file holds (or its header announces) more points than one analysis may take."""
+    """The file holds (or its header announces) more points than one analysis may take.
+
+    Thin the cloud (a 1 cm voxel filter keeps every detail the analysis can use) or split it;
+    a service's operator sets the limit (HBIM_MAX_POINTS).
+    """
 
     code = "too_many_points"
 
 
 class ParameterError(InputError):
-    """An analysis parameter is out of range or contradicts the data."""
+    """An analysis parameter is out of range or contradicts the data (heights outside the
+    cloud's, a CRS PROJ does not know)."""
 
     code = "bad_parameter"
 
@@ -62,18 +73,32 @@ class NotATowerError(HBIMError):
 
 
 class TooFewPointsError(NotATowerError):
-    """Too few points to fit a wall, a section or a segment."""
+    """Too few points to fit a wall, a section or a segment: the message names the segment or
+    the step, and the count it found."""
 
     code = "too_few_points"
 
 
 class SceneError(NotATowerError):
-    """The cloud holds a tower, but as a small part of a scene: a region of interest is needed."""
+    """The cloud holds a tower, but as a small part of a scene (a town block, a hill with
+    its neighbours).
+
+    Give ``roi``, the tower's centre and a radius, so that the rest is left out first.
+    """
 
     code = "needs_roi"
 
 
 class HiddenWallsError(TooFewPointsError):
-    """Too many walls of a segment are unseen to imply the rest from the regular polygon."""
+    """Too many walls of a segment are unseen to imply the rest from the regular polygon
+    (spec 20: at least ceil(N/2) + 1 walls measured or partial); the message names them."""
 
     code = "walls_unseen"
+
+
+class PairError(InputError):
+    """Two analyses cannot be compared: their walls agree with no rigid motion (scans of two
+    towers, or one analysis failed), or too few walls are measured in both. The message gives
+    the residual and the worst wall."""
+
+    code = "bad_pair"

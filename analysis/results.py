@@ -35,19 +35,28 @@ def _quantity_fields(level: str) -> list[tuple]:
 
 def _result_class(name: str, level: str, doc: str, before=(), after=()):
     """A frozen, keyword-only dataclass: ``before`` fields, the level's quantities, ``after``."""
-    cls = make_dataclass(name, [*before, *_quantity_fields(level), *after], frozen=True, kw_only=True,
-                         namespace={"__module__": __name__})
+    cls = make_dataclass(
+        name, [*before, *_quantity_fields(level), *after], frozen=True, kw_only=True, namespace={"__module__": __name__}
+    )
     cls.__doc__ = doc
     return cls
 
 
 AxisResult = _result_class(
-    "AxisResult", "axis",
-    "Axial factor of one segment (spec sections 5, 7, 12): the table's axis quantities and sigmas.")
+    "AxisResult",
+    "axis",
+    "Axial factor of one segment (spec sections 5, 7, 12): the table's axis quantities and sigmas.",
+)
 
 WallResult = _result_class(
-    "WallResult", "wall",
-    "One wall panel (spec sections 3, 13, 14, 20): the table's wall quantities and sigmas.")
+    "WallResult",
+    "wall",
+    "One wall panel (spec sections 3, 13, 14, 20): the table's wall quantities and sigmas. Extras: "
+    "``plane_point`` its inliers' centroid (F0) and ``plane_cov`` the covariance (3, 3) of its plane's "
+    "(tilt along, tilt up (rad), offset (m)) there, the axes of analysis.core.geometry.plane_basis; "
+    "null for a wall without inliers of its own.",
+    after=[("plane_point", list[float] | None, field(default=None)), ("plane_cov", list | None, field(default=None))],
+)
 
 
 @dataclass(frozen=True)
@@ -77,14 +86,17 @@ class SegmentResult:
 
 
 TransitionResult = _result_class(
-    "TransitionResult", "transition", "Transition between segments ``lower`` and ``lower + 1`` (spec 6, 7, 12).",
+    "TransitionResult",
+    "transition",
+    "Transition between segments ``lower`` and ``lower + 1`` (spec 6, 7, 12).",
     before=[("lower", int, field()), ("upper", int, field())],
-    after=[("plane", list[float], field(default_factory=list))])
+    after=[("plane", list[float], field(default_factory=list))],
+)
 
 
 @dataclass(frozen=True)
 class AnalysisWarning:
-    """Something the user should know about a result (spec section 20 and issue 5): a dropped
+    """Something the user should know about a result (spec section 20): a dropped
     stray plane, an imputed wall, a partial wall, a transition read from one side only.
     ``segment`` (1-based) and ``wall`` (eta) say where, or are None."""
 
@@ -95,17 +107,22 @@ class AnalysisWarning:
 
 
 Report = _result_class(
-    "Report", "tower",
+    "Report",
+    "tower",
     "The whole analysis (spec section 18): the table's tower quantities, then segments, transitions, "
     "warnings and the documented extras (segmentation, preprocessing, input, parameters, software).",
-    after=[("segments", list, field()), ("transitions", list, field()),
-           ("warnings", list, field(default_factory=list)),
-           ("uncertainty_method", str | None, field(default=None)),
-           ("segmentation", dict, field(default_factory=dict)),
-           ("preprocessing", dict, field(default_factory=dict)),
-           ("input", dict, field(default_factory=dict)),
-           ("parameters", dict, field(default_factory=dict)),
-           ("software", dict, field(default_factory=dict))])
+    after=[
+        ("segments", list, field()),
+        ("transitions", list, field()),
+        ("warnings", list, field(default_factory=list)),
+        ("uncertainty_method", str | None, field(default=None)),
+        ("segmentation", dict, field(default_factory=dict)),
+        ("preprocessing", dict, field(default_factory=dict)),
+        ("input", dict, field(default_factory=dict)),
+        ("parameters", dict, field(default_factory=dict)),
+        ("software", dict, field(default_factory=dict)),
+    ],
+)
 
 
 def _to_dict(self) -> dict:
@@ -124,13 +141,25 @@ def _known(cls, data: dict) -> dict:
 
 def _from_dict(cls, data: dict):
     """The typed report of a report dict (report.json)."""
-    segs = [SegmentResult(**{**_known(SegmentResult, s), "axis": AxisResult(**_known(AxisResult, s["axis"])),
-                             "walls": [WallResult(**_known(WallResult, w)) for w in s["walls"]],
-                             "edges": [EdgeResult(**e) for e in s.get("edges", [])]})
-            for s in data["segments"]]
-    return cls(**{**_known(cls, data), "segments": segs,
-                  "transitions": [TransitionResult(**_known(TransitionResult, t)) for t in data["transitions"]],
-                  "warnings": [AnalysisWarning(**w) for w in data.get("warnings", [])]})
+    segs = [
+        SegmentResult(
+            **{
+                **_known(SegmentResult, s),
+                "axis": AxisResult(**_known(AxisResult, s["axis"])),
+                "walls": [WallResult(**_known(WallResult, w)) for w in s["walls"]],
+                "edges": [EdgeResult(**e) for e in s.get("edges", [])],
+            }
+        )
+        for s in data["segments"]
+    ]
+    return cls(
+        **{
+            **_known(cls, data),
+            "segments": segs,
+            "transitions": [TransitionResult(**_known(TransitionResult, t)) for t in data["transitions"]],
+            "warnings": [AnalysisWarning(**w) for w in data.get("warnings", [])],
+        }
+    )
 
 
 Report.to_dict = _to_dict

@@ -14,9 +14,13 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from analysis import synthetic as sy
+import numpy as np
+
 from analysis.params import AnalysisParams
 from analysis.pipeline import analyze, analyze_file
+from analysis.prepare.voxel import VoxelGrid
+from analysis.simulate import sensors
+from analysis.simulate import synthetic as sy
 
 # a sparse tower (~15k points): enough for every step, a second or two once compiled
 WARM_DENSITY = 40.0
@@ -32,6 +36,10 @@ def main() -> int:
         path = sy.write_cloud(syn.points, Path(tmp) / "warm.laz")
         analyze_file(path, AnalysisParams(n_sides=spec.n_sides))
         analyze_file(path, replace(given, voxel_size=0.0))
+    grid = VoxelGrid(0.01)  # an E57 scan's contiguous float64 columns
+    grid.add_columns(*np.ascontiguousarray(syn.points.T))
+    grid.points()
+    sensors.compile_kernels()  # the scan simulator's (the tests' oracle)
     print(f"analysis kernels compiled and cached ({time.perf_counter() - t:.1f} s)", file=sys.stderr)
     return 0
 

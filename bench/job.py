@@ -1,4 +1,4 @@
-"""The service path against the CLI (issue 8): the same LAZ analysed by ``hbim-symmetry
+"""The service path against the CLI: the same LAZ analysed by ``hbim-symmetry
 analyze`` and as a job of a local server (one worker), alternately, ``--runs`` times each.
 
 The job's time is from the POST of the upload to the status ``succeeded`` (polled every
@@ -30,8 +30,19 @@ POLL_S = 0.05  # the status poll: the job's time is known to this
 def cli_seconds(cloud: Path, bounds: str) -> float:
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
-        subprocess.run([str(Path(sys.executable).with_name("hbim-symmetry")), "analyze", str(cloud), "--out", tmp, "-q",
-                        "--segment-bounds", bounds], check=True)
+        subprocess.run(
+            [
+                str(Path(sys.executable).with_name("hbim-symmetry")),
+                "analyze",
+                str(cloud),
+                "--out",
+                tmp,
+                "-q",
+                "--segment-bounds",
+                bounds,
+            ],
+            check=True,
+        )
         return time.perf_counter() - t
 
 
@@ -58,8 +69,9 @@ def main() -> None:
     bounds = json.loads(cloud.with_suffix(".json").read_text())["bounds"]
     text = ",".join(f"{z:.3f}" for z in bounds)
     mb = cloud.stat().st_size / 2**20
-    srv = Server(Path(tempfile.mkdtemp(prefix="hbim-bench-job-")), {"HBIM_WORKERS": "1",
-                                                                   "HBIM_MAX_UPLOAD_MB": str(int(mb) + 10)}).start()
+    srv = Server(
+        Path(tempfile.mkdtemp(prefix="hbim-bench-job-")), {"HBIM_WORKERS": "1", "HBIM_MAX_UPLOAD_MB": str(int(mb) + 10)}
+    ).start()
     try:
         cli, job = [], []
         for _ in range(args.runs):
@@ -67,8 +79,10 @@ def main() -> None:
             job.append(job_seconds(srv, cloud, bounds))
     finally:
         srv.stop()
-    print(f"{cloud.name} ({mb:.0f} MB): CLI {' '.join(f'{t:.2f}' for t in cli)} s (best {min(cli):.2f}); "
-          f"job {' '.join(f'{t:.2f}' for t in job)} s (best {min(job):.2f}); job - CLI {min(job) - min(cli):+.2f} s")
+    print(
+        f"{cloud.name} ({mb:.0f} MB): CLI {' '.join(f'{t:.2f}' for t in cli)} s (best {min(cli):.2f}); "
+        f"job {' '.join(f'{t:.2f}' for t in job)} s (best {min(job):.2f}); job - CLI {min(job) - min(cli):+.2f} s"
+    )
 
 
 if __name__ == "__main__":

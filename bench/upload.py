@@ -23,9 +23,11 @@ from service_helpers import Server, submit  # noqa: E402
 
 
 def body(boundary: str, mb: int, chunk: bytes):
-    yield (f"--{boundary}\r\nContent-Disposition: form-data; name=\"params\"\r\n\r\n{{}}\r\n"
-           f"--{boundary}\r\nContent-Disposition: form-data; name=\"file\"; filename=\"big.las\"\r\n"
-           "Content-Type: application/octet-stream\r\n\r\n").encode()
+    yield (
+        f'--{boundary}\r\nContent-Disposition: form-data; name="params"\r\n\r\n{{}}\r\n'
+        f'--{boundary}\r\nContent-Disposition: form-data; name="file"; filename="big.las"\r\n'
+        "Content-Type: application/octet-stream\r\n\r\n"
+    ).encode()
     yield b"LASF" + chunk[4:]
     for _ in range(mb - 1):
         yield chunk
@@ -37,7 +39,9 @@ def main() -> None:
     ap.add_argument("--mb", type=int, default=1024)
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="hbim-bench-"))
-    srv = Server(tmp / "srv", {"HBIM_MAX_UPLOAD_MB": str(args.mb + 10), "HBIM_WORKERS": "2", "HBIM_LEASE_S": "10"}).start()
+    srv = Server(
+        tmp / "srv", {"HBIM_MAX_UPLOAD_MB": str(args.mb + 10), "HBIM_WORKERS": "2", "HBIM_LEASE_S": "10"}
+    ).start()
     proc = psutil.Process(srv.proc.pid)
     samples, stop = [], threading.Event()
 
@@ -53,16 +57,22 @@ def main() -> None:
     chunk = bytes(1024 * 1024)
     with srv.client() as c:
         t = time.perf_counter()
-        r = c.post("/v1/jobs", content=body(boundary, args.mb, chunk),
-                   headers={"Content-Type": f"multipart/form-data; boundary={boundary}"}, timeout=600)
+        r = c.post(
+            "/v1/jobs",
+            content=body(boundary, args.mb, chunk),
+            headers={"Content-Type": f"multipart/form-data; boundary={boundary}"},
+            timeout=600,
+        )
         dt = time.perf_counter() - t
     stop.set()
     th.join()
     assert r.status_code == 202, r.text
-    print(f"upload {args.mb} MB: {dt:.1f} s, {args.mb / dt:.0f} MB/s; server RSS {base / 2**20:.0f} MB before, "
-          f"peak {max(samples) / 2**20:.0f} MB during (+{(max(samples) - base) / 2**20:.0f} MB)")
+    print(
+        f"upload {args.mb} MB: {dt:.1f} s, {args.mb / dt:.0f} MB/s; server RSS {base / 2**20:.0f} MB before, "
+        f"peak {max(samples) / 2**20:.0f} MB during (+{(max(samples) - base) / 2**20:.0f} MB)"
+    )
 
-    from analysis import synthetic as sy
+    from analysis.simulate import synthetic as sy
 
     spec, sampling = sy.preset("gediminas")
     from dataclasses import replace
@@ -80,8 +90,10 @@ def main() -> None:
                 break
             time.sleep(0.02)
         lat.sort()
-        print(f"status calls while 2 jobs ran: n={len(lat)}, p50 {1000 * lat[len(lat) // 2]:.1f} ms, "
-              f"p99 {1000 * lat[int(0.99 * (len(lat) - 1))]:.1f} ms; jobs {states}")
+        print(
+            f"status calls while 2 jobs ran: n={len(lat)}, p50 {1000 * lat[len(lat) // 2]:.1f} ms, "
+            f"p99 {1000 * lat[int(0.99 * (len(lat) - 1))]:.1f} ms; jobs {states}"
+        )
     srv.stop()
 
 

@@ -1,5 +1,5 @@
 # The HBIM Symmetry service image: the API (hbim-symmetry serve) and the Celery worker
-# (celery -A service.celery_app worker) run from it. Build from the repository root:
+# (celery -A service.queue.celery_app worker) run from it. Build from the repository root:
 #   docker build -f docker/Dockerfile -t hbim-symmetry .
 FROM python:3.11-slim
 

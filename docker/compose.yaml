@@ -30,7 +30,7 @@ services:
 
   worker:
     image: hbim-symmetry:latest
-    command: ["celery", "-A", "service.celery_app", "worker", "--concurrency", "2", "--loglevel", "INFO"]
+    command: ["celery", "-A", "service.queue.celery_app", "worker", "--concurrency", "2", "--loglevel", "INFO"]
     environment: *hbim-env
     volumes:
       - shared:/data

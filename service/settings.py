@@ -38,31 +38,54 @@ class Settings(BaseSettings):
     DATABASE_URL: str | None = Field(None, description="sqlite:///path or postgresql://...; default sqlite in DATA_DIR")
     QUEUE: str = Field("local", pattern="^(local|celery)$", description="local worker processes, or celery")
     BROKER_URL: str = Field("redis://127.0.0.1:6379/0", description="Celery broker (HBIM_QUEUE=celery)")
-    CELERY_QUEUE: str = Field("celery", pattern=r"^[A-Za-z0-9_.-]{1,64}$",
-                              description="the broker queue the API sends jobs to and workers consume")
+    CELERY_QUEUE: str = Field(
+        "celery",
+        pattern=r"^[A-Za-z0-9_.-]{1,64}$",
+        description="the broker queue the API sends jobs to and workers consume",
+    )
     API_KEYS: str = Field("", description="name:secret,name:secret; empty: open, loopback only")
     MAX_UPLOAD_MB: int = Field(2048, ge=1)
     JOB_TIMEOUT_S: int = Field(1800, ge=5)
     MAX_ATTEMPTS: int = Field(3, ge=1, description="a job whose worker dies is retried up to this many runs in all")
     LEASE_S: float = Field(15.0, ge=1.0, description="a running job's lease; its worker renews it every LEASE_S/3")
     WORKERS: int = Field(0, ge=0, description="local worker processes; 0 = as many as cores")
-    JOB_MEMORY_MB: int = Field(8192, ge=0, description="address space one analysis may add to its worker "
-                               "(RLIMIT_AS); beyond it the job fails as out_of_memory; 0 = no cap")
-    MAX_POINTS: int = Field(60_000_000, ge=1, description="points one job may read; a larger cloud fails as "
-                            "too_many_points before it is read. Streamed into the voxel grid a job's memory is "
-                            "the grid's (100M points of a 17 m tower: 0.95 GB resident); the default bounds the "
-                            "reading time and a voxel_size 0 job, which keeps every point (10M: 0.6 GB)")
+    JOB_MEMORY_MB: int = Field(
+        8192,
+        ge=0,
+        description="address space one analysis may add to its worker "
+        "(RLIMIT_AS); beyond it the job fails as out_of_memory; 0 = no cap",
+    )
+    MAX_POINTS: int = Field(
+        60_000_000,
+        ge=1,
+        description="points one job may read; a larger cloud fails as "
+        "too_many_points before it is read. Streamed into the voxel grid a job's memory is "
+        "the grid's (100M points of a 17 m tower: 0.95 GB resident); the default bounds the "
+        "reading time and a voxel_size 0 job, which keeps every point (10M: 0.6 GB)",
+    )
     MAX_ACTIVE_JOBS_PER_KEY: int = Field(20, ge=1, description="queued + running jobs one key may have (429 beyond)")
     MAX_UPLOADS_PER_KEY: int = Field(8, ge=1, description="uploads one key may stream at once, per API process")
-    MAX_EVENT_STREAMS_PER_KEY: int = Field(8, ge=1, description="/events streams one key may hold open, per API "
-                                           "process (each polls the store twice a second)")
+    MAX_EVENT_STREAMS_PER_KEY: int = Field(
+        8,
+        ge=1,
+        description="/events streams one key may hold open, per API process (each polls the store twice a second)",
+    )
+    MAX_REQUESTS_IN_FLIGHT_PER_KEY: int = Field(
+        8,
+        ge=1,
+        description="requests of one key inside the API at once, per API process; the next ones wait their turn "
+        "(service.api.lanes: 256 waiting at most, 30 s each)",
+    )
     UPLOAD_IDLE_S: float = Field(60.0, gt=0, description="an upload that sends nothing for this long is dropped (408)")
-    REQUESTS_PER_MINUTE_PER_KEY: int = Field(1200, ge=0, description="requests per key and minute, bursts of a "
-                                             "tenth of it (429 beyond); 0 = no limit")
-    MIN_FREE_DISK_MB: int = Field(1024, ge=0, description="free space the data dir keeps; an upload that would "
-                                  "leave less is refused (507)")
-    CORS_ORIGINS: str = Field("", description="comma-separated origins allowed to call the API from a browser; "
-                              "empty: no CORS")
+    REQUESTS_PER_MINUTE_PER_KEY: int = Field(
+        1200, ge=0, description="requests per key and minute, bursts of a tenth of it (429 beyond); 0 = no limit"
+    )
+    MIN_FREE_DISK_MB: int = Field(
+        1024, ge=0, description="free space the data dir keeps; an upload that would leave less is refused (507)"
+    )
+    CORS_ORIGINS: str = Field(
+        "", description="comma-separated origins allowed to call the API from a browser; empty: no CORS"
+    )
     PUBLIC_DOCS: bool = Field(True, description="docs, redoc and openapi.json without a key")
     PUBLIC_METRICS: bool = Field(False, description="/metrics without a key")
     HOST: str = "127.0.0.1"
@@ -86,12 +109,16 @@ class Settings(BaseSettings):
             name, sep, secret = item.partition(":")
             name, secret = name.strip(), secret.strip()
             if not sep or not name or not secret:
-                raise SettingsError(f"HBIM_API_KEYS item {pos} ({name or item[:20]!r}) is not name:secret; "
-                                    "write HBIM_API_KEYS=name:secret,name:secret")
+                raise SettingsError(
+                    f"HBIM_API_KEYS item {pos} ({name or item[:20]!r}) is not name:secret; "
+                    "write HBIM_API_KEYS=name:secret,name:secret"
+                )
             digest = _digest(secret.encode("utf-8", "surrogateescape"))
             if out.get(digest, name) != name:
-                raise SettingsError(f"HBIM_API_KEYS gives the names {out[digest]!r} and {name!r} the same secret; "
-                                    "give every name its own secret")
+                raise SettingsError(
+                    f"HBIM_API_KEYS gives the names {out[digest]!r} and {name!r} the same secret; "
+                    "give every name its own secret"
+                )
             out[digest] = name
         return out
 
@@ -138,7 +165,9 @@ class Settings(BaseSettings):
         if self.api_keys:
             return
         if not is_loopback(self.HOST):
-            raise SettingsError(f"refusing to serve without HBIM_API_KEYS on {self.HOST}: set keys or bind to 127.0.0.1")
+            raise SettingsError(
+                f"refusing to serve without HBIM_API_KEYS on {self.HOST}: set keys or bind to 127.0.0.1"
+            )
 
 
 def is_loopback(host: str) -> bool:

@@ -10,16 +10,84 @@ from pathlib import Path
 import pytest
 from helpers import REAL_CLOUDS, ROOT
 
-from analysis import scansim as ss
-from analysis import synthetic as sy
+from analysis import simulate as ss
 from analysis.params import AnalysisParams
 from analysis.pipeline import analyze
+from analysis.simulate import synthetic as sy
+from analysis.simulate.truth import reference_estimate
+from analysis.simulate.truth import truth as truth_of
+
+# The slow tiers: make test runs everything, make test-fast (-m "not slow") leaves these out.
+# A test is in a tier by its module, by the fixtures it uses, or by its parameter's id.
+TIER_MODULES = {
+    "test_realistic": "realistic",
+    "test_uncertainty": "realistic",
+    "test_incomplete": "realistic",
+    "test_m3c2": "realistic",
+    "test_auto_ends": "realistic",
+    "test_fuzz_readers": "fuzz",
+    "test_hardening": "hardening",
+    "test_docker": "docker",
+    "test_package": "package",
+    "test_load": "hardening",
+    "test_fairness": "hardening",
+    "test_service": "server",
+    "test_comparison_routes": "server",
+    "test_generated_client": "server",
+    "test_invariance": "invariance",
+}
+TIER_FIXTURES = {"browser": "chromium", "scans": "realistic"}
+# Tests that time the machine or measure its memory (latencies under load, bounded work of
+# hostile inputs, a 1 s lease's heartbeat): `make test` runs them alone, after the rest has run
+# on both cores (pytest-xdist), so that another test's load is not in what they measure.
+SERIAL_MODULES = {"test_fairness", "test_hardening", "test_fuzz_readers"}
+
+TIER_PARAMS = {"celery": "celery", "postgres": "postgres"}
+# tiers a test may also name itself, as a marker (a real server in a module of quick tests, say)
+TIERS = (
+    "realistic",
+    "fuzz",
+    "hardening",
+    "server",
+    "celery",
+    "postgres",
+    "chromium",
+    "validators",
+    "many_sides",
+    "invariance",
+    "docker",
+    "package",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        tiers = set()
+        module = item.module.__name__.rsplit(".", 1)[-1]
+        if module in SERIAL_MODULES:
+            item.add_marker(pytest.mark.serial)
+        if module in TIER_MODULES:
+            tiers.add(TIER_MODULES[module])
+        tiers |= {tier for fixture, tier in TIER_FIXTURES.items() if fixture in item.fixturenames}
+        ids = item.nodeid.partition("[")[2]
+        tiers |= {tier for word, tier in TIER_PARAMS.items() if word in ids}
+        tiers |= {m.name for m in item.iter_markers() if m.name in TIERS}
+        for tier in sorted(tiers):
+            item.add_marker(getattr(pytest.mark, tier))
+        if tiers:
+            item.add_marker(pytest.mark.slow)
 
 
 # Debian's chromium (scripts/system-deps.sh), driven headless by Playwright for every page test
 CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                  "--disable-component-update", "--no-first-run"]
+CHROMIUM_FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--no-first-run",
+]
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +133,7 @@ def tower():
             spec, _ = sy.preset(preset)
             sampling = (sy.Sampling.als if sensor == "als" else sy.Sampling.tls)(seed=seed, **kw)
             syn = _frozen(sy.generate(spec, sampling))
-            made[key] = (syn, sy.truth(syn))
+            made[key] = (syn, truth_of(syn))
         syn, truth = made[key]
         return syn, copy.deepcopy(truth)
 
@@ -91,7 +159,7 @@ def analysed(tower):
 
 
 class Scans:
-    """Realistic scans (analysis.scansim), each simulated once per test session, with their
+    """Realistic scans (analysis.simulate), each simulated once per test session, with their
     truth, the reference estimate (an ideal analysis of the same points) and analyses."""
 
     def __init__(self):
@@ -102,8 +170,8 @@ class Scans:
         if name not in self._scan:
             spec, scene, sensor = ss.scenarios()[name]
             syn = _frozen(ss.simulate(spec, scene, sensor))
-            tr = sy.truth(syn)
-            self._scan[name] = (syn, tr, sy.reference_estimate(syn, tr["reference_radius_m"]))
+            tr = truth_of(syn)
+            self._scan[name] = (syn, tr, reference_estimate(syn, tr["reference_radius_m"]))
         syn, tr, ref = self._scan[name]
         return syn, copy.deepcopy(tr), copy.deepcopy(ref)
 

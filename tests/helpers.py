@@ -17,6 +17,7 @@ def offline_page(ctx, allowed, blocked: list, problems: list):
     """A new page of the Playwright context ``ctx`` that may fetch only what ``allowed(url)``
     admits: every other request is aborted and its URL put in ``blocked``; console errors and
     page errors go to ``problems``."""
+
     def gate(route):
         u = route.request.url
         if allowed(u):

@@ -1,4 +1,4 @@
-"""The hostile inputs of issue 9, written on demand (none is committed: some are 54 MB).
+"""Hostile inputs, written on demand (none is committed: some are 54 MB).
 
 Each function writes one file into ``folder`` and returns its path.
 """
@@ -41,8 +41,10 @@ def wide_csv(folder: Path, columns: int = 10**6) -> Path:
 def lying_pcd(folder: Path) -> Path:
     """A 155-byte binary_compressed PCD whose header and block sizes claim 600 MB (749 MB
     allocated before)."""
-    head = (b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 50000000\nHEIGHT 1\n"
-            b"POINTS 50000000\nDATA binary_compressed\n")
+    head = (
+        b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 50000000\nHEIGHT 1\n"
+        b"POINTS 50000000\nDATA binary_compressed\n"
+    )
     path = folder / "lying.pcd"
     body = struct.pack("<II", 600_000_000, 600_000_000)
     path.write_bytes(head + body + b"\x00" * (155 - len(head) - len(body)))

@@ -31,8 +31,14 @@ class Server:
         self.data_dir = data_dir
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
-        self.env = {**os.environ, "HBIM_LEASE_S": "2", "HBIM_WORKERS": "2", "HBIM_MAX_ATTEMPTS": "3",
-                    "HBIM_MAX_UPLOAD_MB": "20", **(env or {})}
+        self.env = {
+            **os.environ,
+            "HBIM_LEASE_S": "2",
+            "HBIM_WORKERS": "2",
+            "HBIM_MAX_ATTEMPTS": "3",
+            "HBIM_MAX_UPLOAD_MB": "20",
+            **(env or {}),
+        }
         if keys:
             self.env["HBIM_API_KEYS"] = ",".join(f"{k}:{v}" for k, v in KEYS.items())
         self.proc = None
@@ -41,8 +47,13 @@ class Server:
     def start(self, timeout: float = 60.0) -> "Server":
         self.data_dir.mkdir(parents=True, exist_ok=True)
         self._fh = open(self.log, "ab")
-        self.proc = subprocess.Popen([str(BIN / "hbim-symmetry"), "serve", "--port", str(self.port), "--data-dir", str(self.data_dir)],
-                                     env=self.env, stdout=self._fh, stderr=subprocess.STDOUT, start_new_session=True)
+        self.proc = subprocess.Popen(
+            [str(BIN / "hbim-symmetry"), "serve", "--port", str(self.port), "--data-dir", str(self.data_dir)],
+            env=self.env,
+            stdout=self._fh,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
         end = time.time() + timeout
         while time.time() < end:
             if self.proc.poll() is not None:
@@ -73,8 +84,11 @@ class Server:
 def submit(client: httpx.Client, path: Path, params: dict | None = None, name: str | None = None):
 
     with open(path, "rb") as fh:
-        return client.post("/v1/jobs", files={"file": (name or path.name, fh, "application/octet-stream")},
-                           data={"params": json.dumps(params or {})})
+        return client.post(
+            "/v1/jobs",
+            files={"file": (name or path.name, fh, "application/octet-stream")},
+            data={"params": json.dumps(params or {})},
+        )
 
 
 def wait(client: httpx.Client, job_id: str, timeout: float = 180.0, kind: str = "jobs") -> dict:
@@ -94,9 +108,25 @@ class CeleryWorker:
 
     def start(self) -> "CeleryWorker":
         self._fh = open(self.log, "ab")
-        self.proc = subprocess.Popen([str(BIN / "celery"), "-A", "service.celery_app", "worker", "--concurrency", "2",
-                                      "--loglevel", "WARNING", "--without-gossip", "--without-mingle", "--without-heartbeat"],
-                                     env=self.env, stdout=self._fh, stderr=subprocess.STDOUT, start_new_session=True)
+        self.proc = subprocess.Popen(
+            [
+                str(BIN / "celery"),
+                "-A",
+                "service.queue.celery_app",
+                "worker",
+                "--concurrency",
+                "2",
+                "--loglevel",
+                "WARNING",
+                "--without-gossip",
+                "--without-mingle",
+                "--without-heartbeat",
+            ],
+            env=self.env,
+            stdout=self._fh,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
         return self
 
     def stop(self) -> None:

@@ -7,12 +7,13 @@ range thinning, a hidden patch on the top segment)."""
 from __future__ import annotations
 
 import pytest
-
-from analysis import synthetic as sy
-from analysis.params import AnalysisParams
-from analysis.pipeline import analyze
 from helpers import angle_diff
 from tolerances import TOL, errors
+
+from analysis.params import AnalysisParams
+from analysis.pipeline import analyze
+from analysis.simulate import synthetic as sy
+from analysis.simulate.truth import truth as truth_of
 
 CASES = [("gediminas", "tls"), ("gediminas", "als"), ("hexagon", "tls"), ("hexagon", "als"), ("dodecagon", "tls")]
 
@@ -48,10 +49,19 @@ def test_auto_segmentation_finds_the_steps(analysed, preset, sensor):
 
 def _ngon(n: int, apothem: float):
 
-    return sy.TowerSpec(n_sides=n, rotation_deg=7.0, jitter_azimuth_deg=0.2, jitter_apothem_m=0.01, segments=(
-        sy.SegmentSpec(5.0, apothem, 0.5, 0.2, 60.0), sy.SegmentSpec(4.0, apothem - 0.35, 0.7, 0.1, 200.0, (0.01, 0.02))))
+    return sy.TowerSpec(
+        n_sides=n,
+        rotation_deg=7.0,
+        jitter_azimuth_deg=0.2,
+        jitter_apothem_m=0.01,
+        segments=(
+            sy.SegmentSpec(5.0, apothem, 0.5, 0.2, 60.0),
+            sy.SegmentSpec(4.0, apothem - 0.35, 0.7, 0.1, 200.0, (0.01, 0.02)),
+        ),
+    )
 
 
+@pytest.mark.many_sides
 @pytest.mark.parametrize("n,apothem", [(3, 4.0), (4, 4.2), (5, 4.3), (16, 6.2)])
 def test_other_numbers_of_sides(n, apothem):
     """Triangle, square, pentagon and 16-gon towers (TLS-like): every quantity in tolerance."""
@@ -59,11 +69,12 @@ def test_other_numbers_of_sides(n, apothem):
     spec = _ngon(n, apothem)
     syn = sy.generate(spec, sy.Sampling.tls())
     rep = analyze(syn.points, AnalysisParams(n_sides=n, segment_bounds=tuple(spec.bounds))).to_dict()
-    worst = errors(rep, sy.truth(syn))
+    worst = errors(rep, truth_of(syn))
     failed = {k: (v, TOL[k][0]) for k, v in worst.items() if v > TOL[k][0]}
     assert not failed, failed
 
 
+@pytest.mark.many_sides
 def test_32_sides_runs_and_orients():
     """A 32-gon (1.4 m facets): neighbouring walls 11 deg apart. Orientation, axis and wall
     inclinations stay within the TLS tolerances; the edge quantities, which intersect nearly
@@ -73,7 +84,7 @@ def test_32_sides_runs_and_orients():
     spec = _ngon(32, 7.1)
     syn = sy.generate(spec, sy.Sampling.tls())
     rep = analyze(syn.points, AnalysisParams(n_sides=32, segment_bounds=tuple(spec.bounds))).to_dict()
-    worst = errors(rep, sy.truth(syn))
+    worst = errors(rep, truth_of(syn))
     for k in ("cardinal_angle_deg", "dv_deg", "dl_mm_per_m", "t_mm", "dn_deg", "ds_deg", "dz_m", "delta_deg"):
         assert worst[k] <= TOL[k][0], (k, worst[k])
     assert worst["dl_m"] <= 0.005 and worst["dm_m"] <= 0.003

@@ -11,13 +11,51 @@ import numpy as np
 
 EXE = Path(sys.executable).with_name("hbim-symmetry")
 
-TOP = {"n_sides", "reference_radius_m", "side_length_m", "apothem_m", "cardinal_angle_deg", "cardinal_shift",
-       "point_count", "segments", "transitions"}
+TOP = {
+    "n_sides",
+    "reference_radius_m",
+    "side_length_m",
+    "apothem_m",
+    "cardinal_angle_deg",
+    "cardinal_shift",
+    "point_count",
+    "segments",
+    "transitions",
+}
 SEG = {"index", "z_bottom_m", "z_top_m", "axis", "walls"}
-AXIS = {"bottom", "top", "direction", "hz_deg", "dv_deg", "dl_mm_per_m", "rms_m", "sections_rms_m", "sections_angle_deg"}
-WALL = {"eta", "label", "plane", "rms_m", "inliers", "rms_pcse_m", "dn_deg", "ds_deg", "dl_bot_m", "dl_top_m",
-        "dl_bot_pct", "dl_top_pct", "dm_bot_m", "dm_top_m", "delta_bot_deg", "delta_top_deg", "dz_bot_left_m",
-        "dz_bot_right_m", "dz_top_left_m", "dz_top_right_m"}
+AXIS = {
+    "bottom",
+    "top",
+    "direction",
+    "hz_deg",
+    "dv_deg",
+    "dl_mm_per_m",
+    "rms_m",
+    "sections_rms_m",
+    "sections_angle_deg",
+}
+WALL = {
+    "eta",
+    "label",
+    "plane",
+    "rms_m",
+    "inliers",
+    "rms_pcse_m",
+    "dn_deg",
+    "ds_deg",
+    "dl_bot_m",
+    "dl_top_m",
+    "dl_bot_pct",
+    "dl_top_pct",
+    "dm_bot_m",
+    "dm_top_m",
+    "delta_bot_deg",
+    "delta_top_deg",
+    "dz_bot_left_m",
+    "dz_bot_right_m",
+    "dz_top_left_m",
+    "dz_top_right_m",
+}
 TRANS = {"lower", "upper", "t_mm"}
 
 
@@ -55,8 +93,16 @@ def test_synth_then_analyze(tmp_path):
     truth = json.loads((tmp_path / "s" / "truth.json").read_text())
     r0 = [l for l in r.stdout.splitlines() if l.startswith("segment bounds:")][0]
     bounds = r0.split(":", 1)[1].strip()
-    r = run("analyze", str(tmp_path / "s" / "tower.laz"), "--out", str(tmp_path / "o"), "--n-sides", "6",
-            "--segment-bounds", bounds)
+    r = run(
+        "analyze",
+        str(tmp_path / "s" / "tower.laz"),
+        "--out",
+        str(tmp_path / "o"),
+        "--n-sides",
+        "6",
+        "--segment-bounds",
+        bounds,
+    )
     assert r.returncode == 0, r.stderr
     rep = json.loads((tmp_path / "o" / "report.json").read_text())
     assert rep["n_sides"] == 6 and len(rep["segments"]) == 2

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.compare import cloud_distances, compare_reports
+from analysis.compare.c2c import c2c_nn
+from analysis.compare.differences import compare_reports
 from analysis.errors import InputError
 from analysis.params import AnalysisParams
 from analysis.pipeline import analyze
@@ -16,7 +17,10 @@ def test_a_report_against_itself_is_zero(analysed):
     _, _, rep = analysed("gediminas", "tls")
     cmp = compare_reports(Report.from_dict(rep), Report.from_dict(rep))
     assert cmp["cardinal_angle_deg"] == 0
-    diffs = lambda d: [v for k, v in d.items() if k not in ("eta", "label") and not k.endswith(("_sigma", "_significant"))]  # noqa: E731
+
+    def diffs(d):
+        return [v for k, v in d.items() if k not in ("eta", "label") and not k.endswith(("_sigma", "_significant"))]
+
     for s in cmp["segments"]:
         assert all(v in (0.0, None) for v in diffs(s["axis"]))
         for w in s["walls"]:
@@ -33,7 +37,7 @@ def test_tls_against_als_of_one_tower(analysed):
         assert abs(s["axis"]["dv_deg"]) < 0.05
         assert s["walls_summary"]["dn_deg"]["mean_abs"] < 0.1
         assert s["walls_summary"]["dl_bot_m"]["n"] == 8
-    c2c = cloud_distances(syn_t.points, Report.from_dict(tls), syn_a.points, Report.from_dict(als))
+    c2c = c2c_nn(syn_t.points, Report.from_dict(tls), syn_a.points, Report.from_dict(als)).stats
     assert c2c["from"] == "b" and c2c["points"] == len(syn_a.points)
     assert c2c["fraction_within"] > 0.75 and c2c["median_m"] < 0.03
 
@@ -46,7 +50,7 @@ def test_harmonization_undoes_a_rigid_motion(analysed):
     centre = np.array([*syn.spec.origin[:2], 0.0])
     moved = (syn.points - centre) @ rot.T + centre + [12.0, -7.0, 3.0]
     rep2 = analyze(moved, AnalysisParams(n_sides=6, segment_bounds=tuple(syn.spec.bounds + 3.0)))
-    c2c = cloud_distances(syn.points, Report.from_dict(rep), moved, rep2)
+    c2c = c2c_nn(syn.points, Report.from_dict(rep), moved, rep2).stats
     assert c2c["fraction_within"] > 0.99 and c2c["median_m"] < 0.002
 
 

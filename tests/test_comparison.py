@@ -1,4 +1,4 @@
-"""Comparisons with sigmas (issue 11): a TLS and an ALS scan of one tower agree within the ALS
+"""Comparisons with sigmas: a TLS and an ALS scan of one tower agree within the ALS
 tolerances, a second epoch with planted changes flags exactly what the changes move, and the
 comparison's files (JSON, CSV, HTML with Fig. 15-17, c2c.csv) hold the numbers; the CLI
 writes the same files."""
@@ -18,15 +18,17 @@ import numpy as np
 import pytest
 from tolerances import ONLY_IF, TOL, family
 
-from analysis import synthetic as sy
-from analysis._geometry import line_at_z
-from analysis.compare import C2C_VOXEL_M, DIAGNOSTICS, SIGNIFICANCE, c2c_cloud, cloud_to_cloud, compare
-from analysis.edges import edges
+from analysis.compare.c2c import C2C_MAX_POINTS, C2C_VOXEL_M, c2c_cloud, c2c_nn
+from analysis.compare.clouds import compare_clouds
+from analysis.compare.differences import DIAGNOSTICS, SIGNIFICANCE, compare
+from analysis.core.geometry import line_at_z
 from analysis.params import AnalysisParams
-from analysis.preprocess import prepare_file
 from analysis.pipeline import analyze
+from analysis.prepare.preprocess import prepare_file
+from analysis.reference.edges import edges
 from analysis.results import Report
-from service.export.comparison import FIG15, write_comparison
+from analysis.simulate import synthetic as sy
+from service.export.pages.comparison import FIG15, write_comparison
 
 # the planted changes of the second epoch: segment 2 leans 0.05 deg more (towards its lean's
 # azimuth), wall j = 2 of segment 3 stands 5 mm further out
@@ -65,8 +67,12 @@ def second_epoch(syn: sy.Synthetic) -> np.ndarray:
     k = MOVED_SEGMENT - 1
     n, d = geo.normals[k], geo.d[k]
     dist = loc @ n.T + d
-    on_wall = ((loc[:, 2] >= geo.bounds[k]) & (loc[:, 2] < geo.bounds[k + 1])
-               & (np.argmin(np.abs(dist), axis=1) == MOVED_WALL) & (np.abs(dist[:, MOVED_WALL]) < 0.05))
+    on_wall = (
+        (loc[:, 2] >= geo.bounds[k])
+        & (loc[:, 2] < geo.bounds[k + 1])
+        & (np.argmin(np.abs(dist), axis=1) == MOVED_WALL)
+        & (np.abs(dist[:, MOVED_WALL]) < 0.05)
+    )
     out[on_wall] += MOVE_M * n[MOVED_WALL]
     return out + origin
 
@@ -105,7 +111,7 @@ def test_tls_against_als_within_the_als_tolerances(tls_als):
         fam = family(r.key.split("[")[0])
         if fam not in TOL or r.diff is None:
             continue
-        cond = ONLY_IF.get(r.key)  # a tolerance applies where the quantity is well defined (issue 2)
+        cond = ONLY_IF.get(r.key)  # a tolerance applies where the quantity is well defined
         if cond and (true[(r.segment, r.wall)] if r.level == "wall" else true_axis[r.segment])[cond[0]] < cond[1]:
             continue
         worst[fam] = max(worst.get(fam, 0.0), abs(r.diff) / (TOL[fam][1] + TOL[fam][0]))
@@ -114,9 +120,10 @@ def test_tls_against_als_within_the_als_tolerances(tls_als):
 
 
 def test_tls_against_als_few_flagged(tls_als):
-    """Measured: 16 of 470 (3.4 %; 0.4-3.4 % over seed pairs 1-8, 1.8 % pooled). It was 16 %: the wall inliers' surface rule dropped the ALS
-    slivers of the patch grid, biasing every ALS wall by about half a sigma (tower.Patches),
-    and dz carried the shift of the reference line between what the two scans see (3.6 mm at
+    """Measured: 16 of 470 (3.4 %; 0.4-3.4 % over seed pairs 1-8, 1.8 % pooled). It was 16 %:
+    the wall inliers' surface rule dropped the ALS slivers of the patch grid, biasing every ALS
+    wall by about half a sigma (tower.Patches), and dz carried the shift of the reference line
+    between what the two scans see (3.6 mm at
     the top segment's top; compare.reference_shifts)."""
     _, tls, _, als, _ = tls_als
     cmp = compare(tls, als)
@@ -193,31 +200,48 @@ def test_json_and_csv_hold_every_difference(epochs, tmp_path):
     assert sum(1 for row in rows if row["level"] == "wall" and row["quantity"] == "dn_deg") == n
 
 
-def test_comparison_files_and_figures(tls_als, tmp_path):
+@pytest.fixture(scope="module")
+def tls_als_clouds(tls_als):
+    """The TLS/ALS pair's cloud comparison (registration, M3C2, C2C)."""
     syn_t, tls, syn_a, als, _ = tls_als
-    c2c = cloud_to_cloud(syn_t.points, tls, syn_a.points, als, max_points=50_000)
-    cmp = replace(compare(tls, als), cloud_to_cloud=c2c.stats)
-    paths = write_comparison(cmp, tmp_path, labels=("TLS", "ALS"), c2c=c2c, sparse_report=als)
-    assert {"comparison.json", "comparison.csv", "comparison.html", "c2c.csv", "comparison-fig15.svg",
-            "comparison-fig16.svg", "comparison-fig17.svg"} <= set(paths)
+    return compare_clouds(syn_t.points.copy(), tls, syn_a.points.copy(), als)
+
+
+def test_comparison_files_and_figures(tls_als, tls_als_clouds, tmp_path):
+    _, tls, _, als, _ = tls_als
+    clouds = tls_als_clouds
+    cmp = replace(compare(tls, als), cloud_to_cloud=clouds.c2c.stats)
+    paths = write_comparison(cmp, tmp_path, labels=("TLS", "ALS"), clouds=clouds, report_a=tls)
+    assert {
+        "comparison.json",
+        "comparison.csv",
+        "comparison.html",
+        "c2c.csv",
+        "m3c2.csv",
+        "changes.bcfzip",
+        "comparison-fig15.svg",
+        "comparison-fig16.svg",
+        "comparison-fig17.svg",
+    } <= set(paths)
     html = paths["comparison.html"].read_text()
     for fig_id in ("fig-15", "fig-16", "fig-17"):
         assert f'<figure id="{fig_id}"><svg' in html
     assert "<script" not in html and "default-src 'none'" in html
     data = json.loads(paths["comparison.json"].read_text())
-    assert data["cloud_to_cloud"]["from"] == "b" and data["cloud_to_cloud"]["points"] == 50_000
+    c2c = data["cloud_to_cloud"]
+    assert c2c["from"] == "b" and c2c["points"] == C2C_MAX_POINTS and c2c["method"] == "point_to_plane"
+    assert {"registration", "m3c2", "c2c_nn", "cloud_warnings"} <= set(data)
     lines = paths["c2c.csv"].read_text().splitlines()
-    assert lines[0] == "x,y,z,x_pcse,y_pcse,distance_m" and len(lines) == 50_001
-    d = np.array([float(x.split(",")[5]) for x in lines[1:]])
-    thr = c2c.stats["threshold_m"]
-    within = (d <= thr).mean()
+    assert lines[0] == "x,y,z,x_pcse,y_pcse,distance_m" and len(lines) == C2C_MAX_POINTS + 1
+    d = np.abs(np.array([float(x.split(",")[5]) for x in lines[1:]]))
+    thr = c2c["threshold_m"]
     at_thr = np.count_nonzero(np.abs(d - thr) <= 1e-6) / len(d)  # the file prints micrometres: these may round in
-    assert abs(within - c2c.stats["fraction_within"]) <= at_thr + 1e-12
+    assert abs((d <= thr).mean() - c2c["fraction_within"]) <= at_thr + 1e-12
 
 
 def test_fig15_draws_the_differences(tls_als):
     """Fig. 15: each wall's point is its B - A (mm or %), flagged ones red."""
-    from service.export.comparison import SIGNIFICANT_COLOUR, differences_figure
+    from service.export.pages.comparison import SIGNIFICANT_COLOUR, differences_figure
 
     _, tls, _, als, _ = tls_als
     cmp = compare(tls, als)
@@ -237,9 +261,22 @@ def test_cli_compare_writes_the_files(analysed, tmp_path):
     _, _, als = analysed("gediminas", "als")
     (tmp_path / "a.json").write_text(json.dumps(tls))
     (tmp_path / "b.json").write_text(json.dumps(als))
-    res = subprocess.run([sys.executable, "-m", "service.cli", "compare", str(tmp_path / "a.json"),
-                          str(tmp_path / "b.json"), "--out", str(tmp_path / "cmp")], capture_output=True, text=True,
-                         timeout=300, check=False)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "service.cli",
+            "compare",
+            str(tmp_path / "a.json"),
+            str(tmp_path / "b.json"),
+            "--out",
+            str(tmp_path / "cmp"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     assert res.returncode == 0, res.stderr
     for name in ("comparison.json", "comparison.csv", "comparison.html"):
         assert (tmp_path / "cmp" / name).is_file(), name
@@ -247,50 +284,48 @@ def test_cli_compare_writes_the_files(analysed, tmp_path):
     assert data == json.loads(json.dumps(compare(Report.from_dict(tls), Report.from_dict(als)).to_dict()))
 
 
-def test_fig17_draws_the_distances(tls_als):
-    """Fig. 17: each cell of the map holds the mean truncated distance of the sparser cloud's
-    points that unroll into it, and the image's pixel there has that distance's colour."""
+def test_fig17_draws_the_m3c2_distances(tls_als_clouds):
+    """Fig. 17: one pixel per core cell, coloured by its M3C2 distance where significant, grey
+    where within its LoD95, transparent where no core point is."""
     import base64
     import xml.etree.ElementTree as ET
 
+    from matplotlib.colors import Normalize
     from PIL import Image
 
-    from analysis.unroll import unroll
-    from service.export import figures
-    from service.export.comparison import C2C_CELL_M, DISTANCE_CMAP, c2c_figure, c2c_raster
+    from service.export.pages import figures
+    from service.export.pages.distance_map import GREY, distance_raster, m3c2_figure
 
-    syn_t, tls, syn_a, als, _ = tls_als
-    c2c = cloud_to_cloud(syn_t.points, tls, syn_a.points, als, max_points=30_000)
-    thr = c2c.stats["threshold_m"]
-    grid, _ = c2c_raster(c2c, als, thr)
-    u = unroll(c2c.points, als)
-    d = np.minimum(c2c.distances[u.source], thr)
-    cells = {}
-    for x, y, dist in zip(u.xyz[:, 0], u.xyz[:, 1], d):
-        cells.setdefault((int(y // C2C_CELL_M), int(x // C2C_CELL_M)), []).append(dist)
-    root = ET.fromstring(figures.svg_text(c2c_figure(c2c, als)))
-    image = next(e for e in root.iter() if e.get("id") == "c2c-image")
+    clouds = tls_als_clouds
+    dist, sig, _, scale = distance_raster(clouds)
+    root = ET.fromstring(figures.svg_text(m3c2_figure(clouds, 8, 4.6)))
+    image = next(e for e in root.iter() if e.get("id") == "m3c2-image")
     data = image.get("{http://www.w3.org/1999/xlink}href").split("base64,", 1)[1]
-    img = np.asarray(Image.open(io.BytesIO(base64.b64decode(data))).convert("RGB")).astype(float)
-    assert img.shape[:2] == grid.shape  # one PNG pixel per cell, row 0 at the bottom (flipped by the SVG)
-    checked = 0
-    for (iy, ix), ds in list(cells.items())[::25]:
-        if not (0 <= iy < grid.shape[0] and 0 <= ix < grid.shape[1]):
+    img = np.asarray(Image.open(io.BytesIO(base64.b64decode(data))).convert("RGBA")).astype(float)
+    assert img.shape[:2] == dist.shape  # one PNG pixel per cell, row 0 first (the SVG flips it to the bottom)
+    norm = Normalize(-scale, scale)
+    core = clouds.distances.core
+    rows, cols = core.row - core.row.min(), core.col - core.col.min()
+    checked = {True: 0, False: 0}
+    for r, c, d, s in list(zip(rows, cols, clouds.distances.distance, clouds.distances.significant))[::7]:
+        if not np.isfinite(d):  # a core point with no point of one cloud in its cylinder: not drawn
+            assert img[r, c, 3] == 0
             continue
-        assert grid[iy, ix] == pytest.approx(np.mean(ds))
-        want = np.array(DISTANCE_CMAP(np.mean(ds) / thr)[:3]) * 255
-        assert np.abs(img[iy, ix] - want).max() <= 2.0, (iy, ix)
-        checked += 1
-    assert checked > 100
+        want = np.array(figures.CMAP(norm(d * 1000)) if s else GREY) * 255
+        assert np.abs(img[r, c] - want).max() <= 2.0, (r, c)
+        checked[bool(s)] += 1
+    assert checked[True] > 20 and checked[False] > 200
+    empty = ~np.isfinite(dist)
+    assert empty.any() and (img[empty][:, 3] == 0).all()
 
 
-# --- a tower's history (analysis.history, history.html) --------------------------------------
+# --- a tower's history (analysis.compare.history, history.html) --------------------------------------
 def test_history_follows_the_epochs(epochs, analysed):
     """Epoch 1, epoch 2 (the planted changes) and a hexagon analysis under the same name: the
     hexagon is listed as not comparable, the changes are the comparison's differences and flags,
     the trend plot draws each series' values."""
-    from analysis.history import trend
-    from service.export.history import history_html, trend_figure
+    from analysis.compare.history import trend
+    from service.export.pages.history import history_html, trend_figure
 
     _, a, b, _ = epochs
     _, _, hexa = analysed("hexagon", "als")
@@ -322,10 +357,10 @@ def test_a_cloud_against_itself_is_zero_whatever_the_cap(tls_als):
     to: the same cloud twice gives zero distance (and the statistics of the cap estimate the
     whole's)."""
     syn_t, tls, syn_a, als, _ = tls_als
-    same = cloud_to_cloud(syn_t.points, tls, syn_t.points, tls, max_points=20_000)
+    same = c2c_nn(syn_t.points, tls, syn_t.points, tls, max_points=20_000)
     assert same.stats["points"] == 20_000 and same.distances.max() == 0.0
-    whole = cloud_to_cloud(syn_t.points, tls, syn_a.points, als)
-    capped = cloud_to_cloud(syn_t.points, tls, syn_a.points, als, max_points=50_000)
+    whole = c2c_nn(syn_t.points, tls, syn_a.points, als)
+    capped = c2c_nn(syn_t.points, tls, syn_a.points, als, max_points=50_000)
     assert capped.stats["fraction_within"] == pytest.approx(whole.stats["fraction_within"], abs=0.01)
     assert capped.stats["median_m"] == pytest.approx(whole.stats["median_m"], abs=0.001)
 
@@ -364,7 +399,7 @@ def test_distances_read_the_clouds_through_the_voxel_grid(tls_als, tmp_path):
     prep = prepare_file(a, C2C_VOXEL_M)
     assert len(pa) == len(prep.points) < len(dense) / 2
     assert np.allclose(pa, prep.points.astype(float) + prep.origin, rtol=0, atol=1e-9)
-    c2c = cloud_to_cloud(pa, tls, pb, tls)
+    c2c = c2c_nn(pa, tls, pb, tls)
     assert c2c.stats["fraction_within"] == 1.0 and c2c.stats["mean_m"] < 1e-5
 
 

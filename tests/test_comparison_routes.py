@@ -1,7 +1,8 @@
 """Comparisons and a tower's history through a real server (uvicorn over loopback, two API
-keys; local workers and SQLite, then Celery workers and PostgreSQL; issue 11): a comparison is a job (202, status, events, files), another
-key sees nothing (404), bad pairs are refused with the reason (422), an analysis that a
-comparison uses cannot be deleted (409) until the comparison is, and the history lists the
+keys; local workers and SQLite, then Celery workers and PostgreSQL): a comparison is a job
+(202, status, events, files), another key sees nothing (404), bad pairs are refused with the
+reason (422), an analysis that a comparison uses cannot be deleted (409) until the comparison is,
+and the history lists the
 epochs of one tower with their trend, flagged where a change passes 2 sigma."""
 
 from __future__ import annotations
@@ -15,13 +16,22 @@ from helpers import offline_page
 from PIL import Image
 from service_helpers import KEYS, CeleryWorker, Server, celery_env, postgres_database, submit, wait
 
-from analysis import synthetic as sy
+from analysis.simulate import synthetic as sy
 
 TOWER = "route-tower"
 SEG = [120.0, 126.0, 131.0]
 PARAMS = {"n_sides": 6, "segment_bounds": SEG, "tower_id": TOWER, "datasheet_pdf": "off"}
-COMPARISON_FILES = {"comparison.json", "comparison.csv", "comparison.html", "c2c.csv", "comparison-fig15.svg",
-                    "comparison-fig16.svg", "comparison-fig17.svg"}
+COMPARISON_FILES = {
+    "comparison.json",
+    "comparison.csv",
+    "comparison.html",
+    "c2c.csv",
+    "m3c2.csv",
+    "changes.bcfzip",
+    "comparison-fig15.svg",
+    "comparison-fig16.svg",
+    "comparison-fig17.svg",
+}
 
 
 def _cloud(tmp, name: str, seed: int, spec=None):
@@ -47,9 +57,12 @@ def srv(request, tmp_path_factory):
     clouds["octagon"] = _cloud(tmp, "octagon", 7, spec8)
     jobs = {}
     with server.client("alice") as c:
-        for name, params in (("e1", PARAMS), ("e2", PARAMS), ("one_segment", {**PARAMS, "segment_bounds": [120.0, 131.0]}),
-                             ("octagon", {"n_sides": 8, "segment_bounds": [float(z) for z in spec8.bounds],
-                                          "datasheet_pdf": "off"})):
+        for name, params in (
+            ("e1", PARAMS),
+            ("e2", PARAMS),
+            ("one_segment", {**PARAMS, "segment_bounds": [120.0, 131.0]}),
+            ("octagon", {"n_sides": 8, "segment_bounds": [float(z) for z in spec8.bounds], "datasheet_pdf": "off"}),
+        ):
             r = submit(c, clouds.get(name, clouds["e1"]), params)
             assert r.status_code == 202, r.text
             jobs[name] = r.json()["id"]
@@ -91,6 +104,11 @@ def test_comparison_is_a_job_with_files(srv):
         data = c.get(items["comparison.json"]["url"]).json()
         assert data["n_sides"] == 6 and len(data["segments"]) == 2 and data["inputs"] == {"a": j["e1"], "b": j["e2"]}
         assert data["cloud_to_cloud"]["threshold_m"] == 0.05 and 0 < data["cloud_to_cloud"]["fraction_within"] <= 1
+        assert data["m3c2"]["core_points"] > 500 and data["registration"]["walls_used"] >= 8
+        assert items["changes.bcfzip"]["media_type"] == "application/zip"
+        assert c.get(items["m3c2.csv"]["url"]).text.startswith(
+            "x,y,z,x_pcse,y_pcse,segment,wall,distance_m,lod95_m,significant"
+        )
         page = c.get(items["comparison.html"]["url"])
         assert page.headers["content-type"].startswith("text/html") and 'id="fig-17"' in page.text
         listed = c.get("/v1/comparisons").json()
@@ -109,11 +127,36 @@ def test_comparison_is_a_job_with_files(srv):
         assert r.status_code == 404 and "a: no job" in r.json()["detail"]
 
 
-@pytest.mark.parametrize("pair, status, words", [
-    (("e1", "octagon"), 422, "N = 6 and N = 8"),
-    (("e1", "one_segment"), 422, "2 and 1 segments"),
-    (("e1", "e1"), 422, "the same analysis"),
-])
+def test_identical_comparisons_are_computed_once(srv):
+    """Twenty identical requests at once (issue 19) make one comparison: one 202, the others 200
+    with it; other parameters are another comparison; another key's is its own."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    j = srv.jobs
+
+    def post(_):
+        with srv.client("alice") as c:
+            return _compare(c, j["e2"], j["e1"], threshold_m=0.04)
+
+    with ThreadPoolExecutor(20) as pool:
+        answers = list(pool.map(post, range(20)))
+    assert sorted(r.status_code for r in answers) == [200] * 19 + [202]
+    assert len({r.json()["id"] for r in answers}) == 1
+    with srv.client("alice") as c:
+        other = _compare(c, j["e2"], j["e1"], threshold_m=0.03)
+        assert other.status_code == 202 and other.json()["id"] != answers[0].json()["id"]
+        listed = [x for x in c.get("/v1/comparisons", params={"limit": 100}).json()["items"] if x["a"] == j["e2"]]
+        assert sorted(x["threshold_m"] for x in listed) == [0.03, 0.04]
+
+
+@pytest.mark.parametrize(
+    "pair, status, words",
+    [
+        (("e1", "octagon"), 422, "N = 6 and N = 8"),
+        (("e1", "one_segment"), 422, "2 and 1 segments"),
+        (("e1", "e1"), 422, "the same analysis"),
+    ],
+)
 def test_bad_pairs_are_refused_with_the_reason(srv, pair, status, words):
     with srv.client("alice") as c:
         r = _compare(c, srv.jobs[pair[0]], srv.jobs[pair[1]])
@@ -209,8 +252,11 @@ def test_comparison_of_a_failing_analysis_fails_with_its_reason(srv, tmp_path):
     rng = np.random.default_rng(3)
     flat = np.column_stack([rng.uniform(0, 20, 50_000), rng.uniform(0, 20, 50_000), rng.normal(0, 0.01, 50_000)])
     with srv.client("alice") as c:
-        bad = submit(c, sy.write_cloud(flat + [582000.0, 6061000.0, 120.0], tmp_path / "flat.laz"),
-                     {"n_sides": 6, "datasheet_pdf": "off"}).json()["id"]
+        bad = submit(
+            c,
+            sy.write_cloud(flat + [582000.0, 6061000.0, 120.0], tmp_path / "flat.laz"),
+            {"n_sides": 6, "datasheet_pdf": "off"},
+        ).json()["id"]
         r = _compare(c, srv.jobs["e1"], bad)
         assert r.status_code == 202, r.text
         done = wait_comparison(c, r.json()["id"])
@@ -230,8 +276,9 @@ def _figures_drawn(browser, url: str, figure_ids: tuple[str, ...], server_url: s
     """Open ``url`` as the server serves it (its CSP and headers) in headless Chromium with every
     request outside the server aborted: each figure is there as inline SVG and not blank, no
     console error (a CSP violation is one), nothing fetched elsewhere."""
-    ctx = browser.new_context(viewport={"width": 1100, "height": 1400},
-                              extra_http_headers={"Authorization": f"Bearer {KEYS['alice']}"})
+    ctx = browser.new_context(
+        viewport={"width": 1100, "height": 1400}, extra_http_headers={"Authorization": f"Bearer {KEYS['alice']}"}
+    )
     blocked, problems = [], []
     page = offline_page(ctx, lambda u: u.startswith(server_url) or u.startswith("data:"), blocked, problems)
     assert page.goto(url).status == 200
@@ -253,10 +300,15 @@ def test_comparison_and_history_pages_in_chromium(srv, browser):
     j = srv.jobs
     with srv.client("alice") as c:
         r = _compare(c, j["e1"], j["e2"])
-        assert r.status_code == 202, r.text
+        assert r.status_code in (200, 202), r.text  # 200: the first test's identical comparison
         assert wait_comparison(c, r.json()["id"])["status"] == "succeeded"
         items = {a["name"]: a for a in c.get(f"/v1/comparisons/{r.json()['id']}/artifacts").json()["items"]}
     _figures_drawn(browser, srv.url + items["comparison.html"]["url"], ("fig-15", "fig-16", "fig-17"), srv.url)
-    _figures_drawn(browser, f"{srv.url}/v1/towers/{TOWER}/history.html", ("fig-trend",), srv.url)
-    _figures_drawn(browser, f"{srv.url}/v1/jobs/{j['e1']}/artifacts/datasheet.html",
-                   ("fig-pcse", "fig-axis", "fig-plan", "fig-edges"), srv.url)
+    # the history shows the epoch's M3C2 map against the epoch before: the comparison just run
+    _figures_drawn(browser, f"{srv.url}/v1/towers/{TOWER}/history.html", ("fig-trend", f"fig-map-{j['e2']}"), srv.url)
+    _figures_drawn(
+        browser,
+        f"{srv.url}/v1/jobs/{j['e1']}/artifacts/datasheet.html",
+        ("fig-pcse", "fig-axis", "fig-plan", "fig-edges"),
+        srv.url,
+    )

@@ -1,4 +1,4 @@
-"""The datasheet (issue 11, spec 21): each figure draws the report's numbers (checked against
+"""The datasheet (spec 21): each figure draws the report's numbers (checked against
 the report by means of their own, not by the code that drew them), every value is on the page
 with its sigma, partial and imputed walls are marked, the figures are SVG files of their own,
 and the page is self-contained."""
@@ -23,9 +23,10 @@ from PIL import Image
 
 from analysis.quantities import at, scalar_estimates
 from analysis.results import Report
-from service.export import colours, figures
-from service.export.datasheet import FIGURES, start_datasheet, write_datasheet
-from service.export.page import STATUS_MARK, decimals, value_sigma
+from service.export import colours
+from service.export.pages import figures
+from service.export.pages.datasheet import FIGURES, start_datasheet, write_datasheet
+from service.export.pages.page import STATUS_MARK, decimals, value_sigma
 
 SVG = "{http://www.w3.org/2000/svg}"
 XLINK = "{http://www.w3.org/1999/xlink}"
@@ -129,8 +130,12 @@ def test_pcse_image_draws_each_walls_depth(sheet):
                     px = img[iy if flipped else rows - 1 - iy, ix]
                     step = 2 * raster.range_mm / 256
                     seen = _depth_of_colour(px, raster.range_mm)
-                    assert abs(seen - np.clip(cell, -raster.range_mm, raster.range_mm)) <= COLOUR_TOL_STEPS * step, \
-                        (s.index, w.label, seen, cell)
+                    assert abs(seen - np.clip(cell, -raster.range_mm, raster.range_mm)) <= COLOUR_TOL_STEPS * step, (
+                        s.index,
+                        w.label,
+                        seen,
+                        cell,
+                    )
     assert checked >= 0.9 * len(report.segments) * report.n_sides * 4
     assert near >= CELL_SHARE * checked, (near, checked)
 
@@ -206,13 +211,14 @@ def test_edge_factor_arrows(sheet):
                 if not key.startswith("dm_"):
                     assert float(_text(ids[gid])) == pytest.approx(round(value * 1000, 1), abs=0.051), gid
                 stroke = re.search(r"stroke: (#[0-9a-f]{6})", ET.tostring(ids[gid + "-arrow"], encoding="unicode"))
-                rgb = np.array([int(stroke.group(1)[i:i + 2], 16) for i in (1, 3, 5)]) / 255
+                rgb = np.array([int(stroke.group(1)[i : i + 2], 16) for i in (1, 3, 5)]) / 255
                 want = table[int(np.clip((value * 1000 / rng + 1) / 2, 0, 1) * 255)]
                 assert np.abs(rgb - want).max() < 2.5 / 255 + 1 / 64, (gid, rgb, want)
                 drawn += 1
             for pos in ("bot", "top"):
                 assert float(_text(ids[f"s{s.index}-w{w.eta}-delta_{pos}_deg"])) == pytest.approx(
-                    round(getattr(w, f"delta_{pos}_deg"), 3), abs=0.00051)
+                    round(getattr(w, f"delta_{pos}_deg"), 3), abs=0.00051
+                )
     assert drawn == len(report.segments) * report.n_sides * len(figures.EDGE_LENGTH_KEYS)
 
 
@@ -247,10 +253,10 @@ def test_value_sigma_prints_sigma_with_two_digits():
 def test_partial_and_imputed_walls_are_marked(demo, tmp_path):
     report, points = demo
     seg = report.segments[1]
-    walls = [dataclasses.replace(w, status={1: "partial", 2: "imputed"}.get(w.eta, "measured"))
-             for w in seg.walls]
-    marked = dataclasses.replace(report, segments=[report.segments[0], dataclasses.replace(seg, walls=walls),
-                                                   *report.segments[2:]])
+    walls = [dataclasses.replace(w, status={1: "partial", 2: "imputed"}.get(w.eta, "measured")) for w in seg.walls]
+    marked = dataclasses.replace(
+        report, segments=[report.segments[0], dataclasses.replace(seg, walls=walls), *report.segments[2:]]
+    )
     text = write_datasheet(marked, tmp_path, points[:20000], pdf=False)["datasheet.html"].read_text()
     label1, label2 = walls[1].label, walls[2].label
     assert f'<tr class="partial"><td class=l>{label1}{STATUS_MARK["partial"]}</td>' in text
@@ -293,7 +299,7 @@ def test_same_report_same_files(demo, tmp_path):
 
 def test_every_wall_quantity_has_a_column():
     """The wall tables cover every scalar wall estimate of the quantity table."""
-    from service.export.datasheet import WALL_TABLES
+    from service.export.pages.datasheet import WALL_TABLES
 
     shown = {k for _, keys in WALL_TABLES for k in keys}
     assert {q.key for q in scalar_estimates("wall")} == shown
@@ -309,7 +315,6 @@ GROUPS = ("summary", "pcse", "axial", "panels", "edges")
 REALISTIC = "tls-top-unseen"
 
 
-
 def _pdf_pages(pdf: bytes) -> int:
     return len(re.findall(rb"/Type\s*/Page\b(?!s)", pdf))
 
@@ -319,8 +324,9 @@ def _check_in_browser(browser, paths, shots=None):
     and not blank, no console error, nothing fetched."""
     ctx = browser.new_context(viewport=VIEWPORT)
     blocked, problems = [], []
-    page = offline_page(ctx, lambda u: u == paths["datasheet.html"].as_uri() or u.startswith("data:"), blocked,
-                        problems)
+    page = offline_page(
+        ctx, lambda u: u == paths["datasheet.html"].as_uri() or u.startswith("data:"), blocked, problems
+    )
     page.goto(paths["datasheet.html"].as_uri())
     page.wait_for_load_state("load")
     for group_id in GROUPS:
@@ -348,7 +354,7 @@ def test_demo_datasheet_in_chromium(browser, sheet, tmp_path):
 
 
 def test_realistic_scan_datasheet_in_chromium(browser, scans, tmp_path):
-    """A simulated TLS survey whose upper walls are not seen (analysis.scansim): partial or
+    """A simulated TLS survey whose upper walls are not seen (analysis.simulate): partial or
     imputed walls are marked on the page, which still renders whole."""
     syn = scans.scan(REALISTIC)[0]
     report = Report.from_dict(scans.report(REALISTIC, False))
@@ -362,11 +368,12 @@ def test_realistic_scan_datasheet_in_chromium(browser, scans, tmp_path):
     assert _pdf_pages(paths["datasheet.pdf"].read_bytes()) >= len(GROUPS)
 
 
+@pytest.mark.chromium
 def test_a_warm_chromium_prints_the_datasheet_and_ends(sheet, tmp_path):
-    """The PDF printed by a Chromium started ahead (service.export.devtools, over its DevTools
+    """The PDF printed by a Chromium started ahead (service.export.pages.devtools, over its DevTools
     pipe) has a page per figure group like the cold print; the browser is gone after close();
     a browser that died prints nothing and the HTML stays the datasheet."""
-    from service.export.devtools import Browser
+    from service.export.pages.devtools import Browser
 
     report, points, _ = sheet
     browser = Browser.start()
@@ -390,11 +397,14 @@ def test_a_warm_chromium_prints_the_datasheet_and_ends(sheet, tmp_path):
     dead.close()
 
 
+@pytest.mark.chromium
 def test_a_warm_chromium_dies_with_the_process_that_started_it(tmp_path):
     """An analysis child killed mid-run (the worker's timeout, the memory cap, kill -9) leaves no
     Chromium behind: the browser ends when its DevTools pipe closes."""
-    code = ("import sys, time\nfrom service.export.devtools import Browser\nb = Browser.start()\n"
-            "print(b.proc.pid, flush=True)\ntime.sleep(60)\n")
+    code = (
+        "import sys, time\nfrom service.export.pages.devtools import Browser\nb = Browser.start()\n"
+        "print(b.proc.pid, flush=True)\ntime.sleep(60)\n"
+    )
     child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, cwd=ROOT)
     pid = int(child.stdout.readline())
     os.kill(pid, 0)  # running
@@ -418,10 +428,11 @@ def _running(pid: int) -> bool:
     return state != "Z"
 
 
+@pytest.mark.chromium
 def test_a_cancelled_warm_print_leaves_no_pdf_and_no_browser(sheet, tmp_path):
     """The export failed while the PDF printed (export_all cancels it): no PDF, the browser
     gone, the print's thread ended."""
-    from service.export.devtools import Browser
+    from service.export.pages.devtools import Browser
 
     report, points, _ = sheet
     browser = Browser.start()

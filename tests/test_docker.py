@@ -9,7 +9,6 @@ import shutil
 import subprocess
 
 import yaml
-
 from helpers import ROOT
 
 
@@ -23,8 +22,13 @@ def _compose() -> list[str]:
 
 def test_compose_config_is_accepted():
     env = {**os.environ, "HBIM_API_KEYS": "alice:secret"}
-    res = subprocess.run([*_compose(), "-f", str(ROOT / "docker" / "compose.yaml"), "config"], capture_output=True,
-                         text=True, env=env, timeout=120)
+    res = subprocess.run(
+        [*_compose(), "-f", str(ROOT / "docker" / "compose.yaml"), "config"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
     assert res.returncode == 0, res.stderr
     cfg = yaml.safe_load(res.stdout)
     assert {"api", "worker", "redis", "postgres"} <= set(cfg["services"])
@@ -36,8 +40,13 @@ def test_compose_config_is_accepted():
 
 def test_compose_needs_api_keys():
     env = {k: v for k, v in os.environ.items() if k != "HBIM_API_KEYS"}
-    res = subprocess.run([*_compose(), "-f", str(ROOT / "docker" / "compose.yaml"), "config"], capture_output=True,
-                         text=True, env=env, timeout=120)
+    res = subprocess.run(
+        [*_compose(), "-f", str(ROOT / "docker" / "compose.yaml"), "config"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
     assert res.returncode != 0 and "HBIM_API_KEYS" in (res.stderr + res.stdout)
 
 

@@ -27,9 +27,16 @@ def _cylinder():
     return np.column_stack([6 * np.cos(a), 6 * np.sin(a), RNG.uniform(0, 12, len(a))])
 
 
-@pytest.mark.parametrize("make,why", [(_flat, "no walls"), (_sphere, "curved"), (_cylinder, "curved"),
-                                      (lambda: RNG.uniform(0, 20, (100_000, 3)), "no walls")],
-                         ids=["flat-plane", "sphere", "cylinder", "random-noise"])
+@pytest.mark.parametrize(
+    "make,why",
+    [
+        (_flat, "no walls"),
+        (_sphere, "curved"),
+        (_cylinder, "curved"),
+        (lambda: RNG.uniform(0, 20, (100_000, 3)), "no walls"),
+    ],
+    ids=["flat-plane", "sphere", "cylinder", "random-noise"],
+)
 def test_not_a_tower(make, why):
     """Each refusal says what the cloud lacks (no wall-like surface, walls that are curved)."""
     with pytest.raises(NotATowerError, match=why):
@@ -64,13 +71,21 @@ def test_bounds_outside_the_cloud(tower):
         analyze(syn.points, AnalysisParams(segment_bounds=(0.0, 5.0, 10.0)))
 
 
-@pytest.mark.parametrize("kw,match", [
-    ({"n_sides": 2}, "n_sides"), ({"n_sides": 65}, "n_sides"), ({"n_sides": 8.0}, "n_sides"),
-    ({"segment_bounds": (5.0, 4.0)}, "increase"), ({"segment_bounds": (5.0,)}, "two heights"),
-    ({"cardinal_shift": 8}, "cardinal_shift"), ({"reference_radius": -1.0}, "reference_radius"),
-    ({"voxel_size": -0.1}, "voxel_size"), ({"ransac_threshold": 5.0}, "ransac_threshold"),
-    ({"section_spacing": 0.0}, "section_spacing"),
-])
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        ({"n_sides": 2}, "n_sides"),
+        ({"n_sides": 65}, "n_sides"),
+        ({"n_sides": 8.0}, "n_sides"),
+        ({"segment_bounds": (5.0, 4.0)}, "increase"),
+        ({"segment_bounds": (5.0,)}, "two heights"),
+        ({"cardinal_shift": 8}, "cardinal_shift"),
+        ({"reference_radius": -1.0}, "reference_radius"),
+        ({"voxel_size": -0.1}, "voxel_size"),
+        ({"ransac_threshold": 5.0}, "ransac_threshold"),
+        ({"section_spacing": 0.0}, "section_spacing"),
+    ],
+)
 def test_bad_parameters(kw, match):
     with pytest.raises(ParameterError, match=match):
         AnalysisParams(**kw)

@@ -1,5 +1,5 @@
 """IFC4 and USD exports checked by independent tools (issue: IFC4 with Pset_HBIMSymmetry and a
-USD scene; issue 10: federate, clash-check, re-link): ifcopenshell.validate --rules, ifctester
+USD scene; federate, clash-check, re-link): ifcopenshell.validate --rules, ifctester
 with our IDS, web-ifc (node), the ifcopenshell geometry kernel (closed, outward, no shared
 volume, quantities), pyproj, and pxr's UsdValidation."""
 
@@ -24,32 +24,42 @@ from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, HalfspaceIntersection
 
 from analysis.results import Report, WallResult
-from service.export import colours
-from service.export import export_all
-from service.georef import base_origin
-from service.export.ifc import AXIS_COLOUR, IMPUTED_TRANSPARENCY
-from service.ifc_templates import TEMPLATE_DIR, VIEW_DEFINITION, build_template_file, write_templates
-from service.params import ExportOptions
-from service.pset import AXIS_OBJECT_TYPE, PROPS, props, sigma_props
-from service.pset import values as pset_values
+from service.export import colours, export_all
+from service.export.georef import base_origin
+from service.export.ifc.model import AXIS_COLOUR, IMPUTED_TRANSPARENCY
+from service.export.ifc.pset import AXIS_OBJECT_TYPE, PROPS, props, sigma_props
+from service.export.ifc.pset import values as pset_values
+from service.export.ifc.templates import TEMPLATE_DIR, VIEW_DEFINITION, build_template_file, write_templates
+from service.export.options import ExportOptions
 from service.export.usd import AXIS_KEYS, IMPUTED_OPACITY, WALL_KEYS, validate_usd
 
 WEBIFC = ROOT / "tests" / "webifc"
 CASES = {
     "octagon": ("gediminas", "tls", ExportOptions(sensor="TLS")),
     "octagon-crs": ("gediminas", "tls", ExportOptions(sensor="TLS", crs="EPSG:3346")),
-    "hexagon-crs": ("hexagon", "als", ExportOptions(sensor="ALS", crs="EPSG:3346", wall_thickness=0.8,
-                                                    colour_parameter="dl_bot_m")),
+    "hexagon-crs": (
+        "hexagon",
+        "als",
+        ExportOptions(sensor="ALS", crs="EPSG:3346", wall_thickness=0.8, colour_parameter="dl_bot_m"),
+    ),
     "compliant-name": ("hexagon", "als", ExportOptions(pset_name="HBIM_Symmetry")),
 }
 
+# the model files are what most tests here read: their exports print no PDF
+NO_PDF = ExportOptions(datasheet_pdf="off")
 
-@pytest.fixture(scope="module", params=sorted(CASES))
+
+# the quick tier exports one case (the octagon); the other three are the validators' tier
+@pytest.fixture(
+    scope="module",
+    params=[pytest.param(name, marks=() if name == "octagon" else pytest.mark.validators) for name in sorted(CASES)],
+)
 def export(analysed, request, tmp_path_factory):
     preset, sensor, opts = CASES[request.param]
     syn, _, rep = analysed(preset, sensor)
     out = tmp_path_factory.mktemp(request.param)
-    paths = export_all(Report.from_dict(rep), out, opts, points=syn.points)
+    # the model files are what these tests read: no PDF (test_compliant_name_everywhere prints one)
+    paths = export_all(Report.from_dict(rep), out, replace(opts, datasheet_pdf="off"), points=syn.points)
     return rep, opts, paths
 
 
@@ -58,10 +68,15 @@ def _ifc(paths):
     return ifcopenshell.open(str(paths["model.ifc"]))
 
 
+@pytest.mark.validators
 def test_express_rules(export):
     rep, opts, paths = export
-    res = subprocess.run([sys.executable, "-m", "ifcopenshell.validate", "--rules", "--json", str(paths["model.ifc"])],
-                         capture_output=True, text=True, timeout=300)
+    res = subprocess.run(
+        [sys.executable, "-m", "ifcopenshell.validate", "--rules", "--json", str(paths["model.ifc"])],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     issues = [json.loads(line) for line in res.stdout.splitlines() if line.strip().startswith("{")]
     assert res.returncode == 0 and not issues, (res.stdout[-2000:], res.stderr[-2000:])
 
@@ -91,7 +106,9 @@ def test_header_units_structure(export):
         assert max(abs(c) for c in pt.Coordinates) < 100
     for pl in f.by_type("IfcCartesianPointList3D"):
         assert np.abs(np.array(pl.CoordList)).max() < 100
-    ctx = [c for c in f.by_type("IfcGeometricRepresentationContext") if not c.is_a("IfcGeometricRepresentationSubContext")][0]
+    ctx = [
+        c for c in f.by_type("IfcGeometricRepresentationContext") if not c.is_a("IfcGeometricRepresentationSubContext")
+    ][0]
     origin = base_origin(Report.from_dict(rep))
     if opts.crs:
         (mc,) = f.by_type("IfcMapConversion")
@@ -127,13 +144,31 @@ def _expected(rep, opts, get_values=None):
 
     get_values = get_values or pset_values
     typed = Report.from_dict(rep)
-    exp = [("IfcBuilding", None, get_values("building", {
-        "report": typed, "sensor": opts.sensor, "version": typed.software["version"], "origin": base_origin(typed),
-        "colour": (opts.colour_parameter, *colours.legend(typed, opts.colour_parameter))}))]
+    exp = [
+        (
+            "IfcBuilding",
+            None,
+            get_values(
+                "building",
+                {
+                    "report": typed,
+                    "sensor": opts.sensor,
+                    "version": typed.software["version"],
+                    "origin": base_origin(typed),
+                    "colour": (opts.colour_parameter, *colours.legend(typed, opts.colour_parameter)),
+                },
+            ),
+        )
+    ]
     trans = {t.lower: t for t in typed.transitions}
     for seg in typed.segments:
-        exp.append(("IfcBuildingElementProxy", f"Axis {seg.index}",
-                    get_values("axis", {"segment": seg, "transition": trans.get(seg.index)})))
+        exp.append(
+            (
+                "IfcBuildingElementProxy",
+                f"Axis {seg.index}",
+                get_values("axis", {"segment": seg, "transition": trans.get(seg.index)}),
+            )
+        )
         for w in seg.walls:
             exp.append(("IfcWall", f"Wall {seg.index}-{w.label}", get_values("wall", {"segment": seg, "wall": w})))
     return exp
@@ -170,7 +205,11 @@ def test_every_value_equals_the_report(export):
 def test_ids_passes_and_catches_broken_copies(export, tmp_path):
 
     rep, opts, paths = export
-    spec_path = TEMPLATE_DIR / "Pset_HBIMSymmetry.ids" if opts.pset_name == "Pset_HBIMSymmetry" else paths[f"{opts.pset_name}.ids"]
+    spec_path = (
+        TEMPLATE_DIR / "Pset_HBIMSymmetry.ids"
+        if opts.pset_name == "Pset_HBIMSymmetry"
+        else paths[f"{opts.pset_name}.ids"]
+    )
     doc = ids.open(str(spec_path), validate=True)
     f = _ifc(paths)
     doc.validate(f)
@@ -185,7 +224,11 @@ def test_ids_passes_and_catches_broken_copies(export, tmp_path):
     assert not all(s.status for s in doc.specifications)
     # a missing property
     h = ifcopenshell.open(str(paths["model.ifc"]))
-    pset = next(p for p in h.by_type("IfcPropertySet") if p.Name == opts.pset_name and any(x.Name == "WallLabel" for x in p.HasProperties))
+    pset = next(
+        p
+        for p in h.by_type("IfcPropertySet")
+        if p.Name == opts.pset_name and any(x.Name == "WallLabel" for x in p.HasProperties)
+    )
     pset.HasProperties = [x for x in pset.HasProperties if x.Name != "NormalDeviation"]
     doc = ids.open(str(spec_path))
     doc.validate(h)
@@ -222,8 +265,12 @@ def _intersection_volume(va, vb) -> float:
 
     hs = np.vstack([ConvexHull(va).equations, ConvexHull(vb).equations])  # A x + b <= 0
     a, b = hs[:, :3], hs[:, 3]
-    res = linprog([0, 0, 0, -1], A_ub=np.hstack([a, np.linalg.norm(a, axis=1)[:, None]]), b_ub=-b,
-                  bounds=[(None, None)] * 3 + [(0, None)])
+    res = linprog(
+        [0, 0, 0, -1],
+        A_ub=np.hstack([a, np.linalg.norm(a, axis=1)[:, None]]),
+        b_ub=-b,
+        bounds=[(None, None)] * 3 + [(0, None)],
+    )
     if res.status != 0 or res.x[3] < CHEBYSHEV_EPS_M:
         return 0.0
     return float(ConvexHull(HalfspaceIntersection(hs, res.x[:3]).intersections).volume)
@@ -297,7 +344,6 @@ def test_presentation_styles_layers_material(export):
     """Every wall has a surface style from the colour map, axes the fixed axis colour; layers
     and the material (spec 16), read back by ifcopenshell's own geometry kernel."""
 
-
     rep, opts, paths = export
     f = _ifc(paths)
     typed = Report.from_dict(rep)
@@ -307,7 +353,11 @@ def test_presentation_styles_layers_material(export):
     for el in f.by_type("IfcWall") + f.by_type("IfcBuildingElementProxy"):
         shape = ifcopenshell.geom.create_shape(settings, el)
         (mat,) = {tuple(round(c, 6) for c in m.diffuse.components) for m in shape.geometry.materials}
-        want = colours.srgb(colours.wall_t(walls[el.Name], opts.colour_parameter, rng)) if el.is_a("IfcWall") else AXIS_COLOUR
+        want = (
+            colours.srgb(colours.wall_t(walls[el.Name], opts.colour_parameter, rng))
+            if el.is_a("IfcWall")
+            else AXIS_COLOUR
+        )
         assert mat == pytest.approx(want, abs=1e-6), el.Name
     layers = {la.Name: la for la in f.by_type("IfcPresentationLayerAssignment")}
     assert set(layers) == {"HBIM-Walls", "HBIM-Axes"}
@@ -318,11 +368,14 @@ def test_presentation_styles_layers_material(export):
     assert (b["ColourParameter"], b["ColourMin"], b["ColourMax"]) == (opts.colour_parameter, *rng)
 
 
+@pytest.mark.validators
 def test_web_ifc_reads_every_property_and_meshes_everything(export):
     if shutil.which("node") is None or not (WEBIFC / "node_modules" / "web-ifc").is_dir():
         pytest.fail("web-ifc is not installed: run `make setup` (npm ci in tests/webifc)")
     rep, opts, paths = export
-    res = subprocess.run(["node", str(WEBIFC / "read_ifc.js"), str(paths["model.ifc"])], capture_output=True, text=True, timeout=300)
+    res = subprocess.run(
+        ["node", str(WEBIFC / "read_ifc.js"), str(paths["model.ifc"])], capture_output=True, text=True, timeout=300
+    )
     assert res.returncode == 0, res.stderr
     data = json.loads(res.stdout)
     f = _ifc(paths)
@@ -347,7 +400,11 @@ def test_web_ifc_reads_every_property_and_meshes_everything(export):
     for el in f.by_type("IfcWall") + f.by_type("IfcBuildingElementProxy"):
         assert data["meshes"].get(el.GlobalId, 0) >= 4, el.Name
         # the surface styles, as web-ifc reads them
-        want = colours.srgb(colours.wall_t(walls[el.Name], opts.colour_parameter, rng)) if el.is_a("IfcWall") else AXIS_COLOUR
+        want = (
+            colours.srgb(colours.wall_t(walls[el.Name], opts.colour_parameter, rng))
+            if el.is_a("IfcWall")
+            else AXIS_COLOUR
+        )
         assert data["colours"][el.GlobalId] == pytest.approx([*want, 1.0], abs=1e-6), el.Name
 
 
@@ -449,8 +506,8 @@ def test_usdz_is_reproducible_and_holds_usdc(analysed, tmp_path):
     give the same bytes."""
 
     syn, _, rep = analysed("hexagon", "als")
-    a = export_all(Report.from_dict(rep), tmp_path / "a", ExportOptions(), points=syn.points)["scene.usdz"]
-    b = export_all(Report.from_dict(rep), tmp_path / "b", ExportOptions(), points=syn.points)["scene.usdz"]
+    a = export_all(Report.from_dict(rep), tmp_path / "a", NO_PDF, points=syn.points)["scene.usdz"]
+    b = export_all(Report.from_dict(rep), tmp_path / "b", NO_PDF, points=syn.points)["scene.usdz"]
     assert a.read_bytes() == b.read_bytes()
     with zipfile.ZipFile(a) as zf:
         (info,) = zf.infolist()
@@ -465,9 +522,20 @@ def test_compliant_name_everywhere(analysed, tmp_path):
     syn, _, rep = analysed("hexagon", "als")
     opts = ExportOptions(pset_name="HBIM_Symmetry", crs="EPSG:3346")
     paths = export_all(Report.from_dict(rep), tmp_path, opts, points=syn.points)
-    assert set(paths) == {"report.json", "model.ifc", "HBIM_Symmetry.ids", "scene.usda", "scene.usdz", "viewer.html",
-                          "datasheet.html", "datasheet.pdf", "datasheet-pcse.svg", "datasheet-axis.svg",
-                          "datasheet-plan.svg", "datasheet-edges.svg"}
+    assert set(paths) == {
+        "report.json",
+        "model.ifc",
+        "HBIM_Symmetry.ids",
+        "scene.usda",
+        "scene.usdz",
+        "viewer.html",
+        "datasheet.html",
+        "datasheet.pdf",
+        "datasheet-pcse.svg",
+        "datasheet-axis.svg",
+        "datasheet-plan.svg",
+        "datasheet-edges.svg",
+    }
     for name, p in paths.items():
         if p.suffix in (".usdz", ".pdf"):
             continue
@@ -480,8 +548,8 @@ def test_compliant_name_everywhere(analysed, tmp_path):
 
 def test_deterministic_global_ids(analysed, tmp_path):
     syn, _, rep = analysed("hexagon", "als")
-    a = export_all(Report.from_dict(rep), tmp_path / "a", ExportOptions())
-    b = export_all(Report.from_dict(rep), tmp_path / "b", ExportOptions())
+    a = export_all(Report.from_dict(rep), tmp_path / "a", NO_PDF)
+    b = export_all(Report.from_dict(rep), tmp_path / "b", NO_PDF)
     assert a["model.ifc"].read_bytes() == b["model.ifc"].read_bytes()
 
     ids = [e.GlobalId for e in ifcopenshell.open(str(a["model.ifc"])).by_type("IfcRoot")]
@@ -499,9 +567,11 @@ def test_committed_templates_are_current(tmp_path):
     by = {(t.Name, t.ApplicableEntity): t for t in f.by_type("IfcPropertySetTemplate")}
     for on, entity in (("building", "IfcBuilding"), ("axis", "IfcBuildingElementProxy"), ("wall", "IfcWall")):
         assert [(t.Name, t.PrimaryMeasureType) for t in by[("Pset_HBIMSymmetry", entity)].HasPropertyTemplates] == [
-            (p.name, p.measure) for p in props(on)]
-        assert [(t.Name, t.PrimaryMeasureType) for t in by[("Pset_HBIMSymmetryUncertainty", entity)].HasPropertyTemplates] \
-            == [(p.name, p.measure) for p in sigma_props(on)]
+            (p.name, p.measure) for p in props(on)
+        ]
+        assert [
+            (t.Name, t.PrimaryMeasureType) for t in by[("Pset_HBIMSymmetryUncertainty", entity)].HasPropertyTemplates
+        ] == [(p.name, p.measure) for p in sigma_props(on)]
 
 
 def test_imputed_walls_are_translucent(analysed, tmp_path):
@@ -509,20 +579,18 @@ def test_imputed_walls_are_translucent(analysed, tmp_path):
     translucent in the IFC (surface style transparency) and the USD (material opacity). The
     report's WallResult gets ``status`` with the coverage step; a subclass plants it here."""
 
-
-
     _, _, rep = analysed("hexagon", "als")
     report = Report.from_dict(rep)
     if "status" in {f.name for f in fields(WallResult)}:
         Wall = WallResult
     else:
-        Wall = make_dataclass("Wall", [("status", str, field(default="measured"))], bases=(WallResult,), frozen=True,
-                              kw_only=True)
+        Wall = make_dataclass(
+            "Wall", [("status", str, field(default="measured"))], bases=(WallResult,), frozen=True, kw_only=True
+        )
     seg = report.segments[0]
-    walls = [Wall(**{**asdict(w), "status": "imputed" if w.eta == 2 else "measured"})
-             for w in seg.walls]
+    walls = [Wall(**{**asdict(w), "status": "imputed" if w.eta == 2 else "measured"}) for w in seg.walls]
     report = replace(report, segments=[replace(seg, walls=walls), *report.segments[1:]])
-    paths = export_all(report, tmp_path, ExportOptions())
+    paths = export_all(report, tmp_path, NO_PDF)
     f = _ifc(paths)
     for wall in f.by_type("IfcWall"):
         (styled,) = wall.Representation.Representations[0].Items[0].StyledByItem

@@ -1,10 +1,13 @@
 """Fuzzing the sniffer and every reader with a seeded byte mutator.
 
-10,000 mutations of small valid files of every format (headers and bodies: bit flips,
-"interesting" integers written over header fields, numbers in text headers replaced,
-truncation, splices, repeated and over-long lines). Each case must either parse or raise a
-typed HBIMError, in under 1 s and with under 256 MB of peak resident memory above the
-process's resting size (VmHWM, reset before each case through /proc/self/clear_refs). Cases
+10,000 mutations (HBIM_FUZZ_CASES) of small valid files of every format (headers and
+bodies: bit flips, "interesting" integers written over header fields, numbers in text
+headers replaced, truncation, splices, repeated and over-long lines). Each case is read into
+both sinks every reader streams into, an array (read_cloud) and the voxel grid (what an
+analysis reads with); it must either parse or raise a typed HBIMError, the same in both,
+within 1 s (or 5x the median of its seed's cases, if longer) and with under 256 MB of peak
+resident memory above the process's resting size (VmHWM, reset before each case through
+/proc/self/clear_refs). Cases
 run in two worker processes watched from here, so a crash or a hang in a C library is a
 reported failure of its case, not a dead test run.
 """
@@ -29,31 +32,89 @@ import pye57
 import pyproj
 
 from analysis.errors import HBIMError
-from analysis.readers import read_cloud, sniff_format
+from analysis.io import read_cloud, sniff_format, stream_cloud
+from analysis.prepare.voxel import VoxelGrid
 
-CASES = 10_000
+# cases per run: HBIM_FUZZ_CASES (make test runs the default; a longer hunt sets more)
+CASES = int(os.environ.get("HBIM_FUZZ_CASES", "10000"))
 SEED = int(os.environ.get("HBIM_FUZZ_SEED", "20261212"))
 WORKERS = 2
+# a case must end within CASE_TIME_S, or within TIME_FACTOR x the median of its seed's cases if
+# that is longer (this 2-core machine is shared: a bound at the median's scale would flake)
 CASE_TIME_S = 1.0
+TIME_FACTOR = 5.0
 CASE_MEMORY_MB = 256
+GRID_M = 0.01  # the voxel grid of the second sink: the analysis's default cell
 MAX_CASE_BYTES = 200_000  # cases stay small: a case's cost is its reader's, not the disk's
 HANG_S = 20.0  # a worker silent this long is stuck in a case: it is killed and the case fails
 # Room for the worker's own address space; an allocation beyond it is a MemoryError (a failure).
 ADDRESS_SPACE_SLACK = 4 << 30
-INTERESTING = [0, 1, 2, 3, 7, 8, 255, 256, 1023, 1024, 65535, 65536, 2**31 - 1, 2**31, 2**32 - 1, 2**32,
-               2**53, 2**62, 2**63 - 1, 2**64 - 1]
+INTERESTING = [
+    0,
+    1,
+    2,
+    3,
+    7,
+    8,
+    255,
+    256,
+    1023,
+    1024,
+    65535,
+    65536,
+    2**31 - 1,
+    2**31,
+    2**32 - 1,
+    2**32,
+    2**53,
+    2**62,
+    2**63 - 1,
+    2**64 - 1,
+]
 # Where the binary formats keep their sizes and counts: (offset, width) of the LAS header
 # (header size, offset to points, VLR count, format, record length, counts, EVLRs, the first
 # VLR's LASzip chunk size and items) and of the E57 header (length, XML offset and length,
 # page size). A third of the integer mutations aim at one of them.
 FIELDS = {
-    ".las": [(94, 2), (96, 4), (100, 4), (104, 1), (105, 2), (107, 4), (235, 8), (243, 4), (247, 8),
-             (227 + 54 + 12, 4), (227 + 54 + 32, 2), (227 + 54 + 36, 2), (375 + 54 + 12, 4), (375 + 54 + 32, 2)],
+    ".las": [
+        (94, 2),
+        (96, 4),
+        (100, 4),
+        (104, 1),
+        (105, 2),
+        (107, 4),
+        (235, 8),
+        (243, 4),
+        (247, 8),
+        (227 + 54 + 12, 4),
+        (227 + 54 + 32, 2),
+        (227 + 54 + 36, 2),
+        (375 + 54 + 12, 4),
+        (375 + 54 + 32, 2),
+    ],
     ".e57": [(16, 8), (24, 8), (32, 8), (40, 8)],
 }
 FIELDS[".laz"] = FIELDS[".las"]
-TEXT_NUMBERS = [b"0", b"-1", b"1", b"3", b"255", b"65536", b"4294967296", b"9" * 19, b"9" * 40, b"1e308", b"-1e308",
-                b"nan", b"inf", b"1.5", b"0x10", b"", b"a", b"1" * 5000]
+TEXT_NUMBERS = [
+    b"0",
+    b"-1",
+    b"1",
+    b"3",
+    b"255",
+    b"65536",
+    b"4294967296",
+    b"9" * 19,
+    b"9" * 40,
+    b"1e308",
+    b"-1e308",
+    b"nan",
+    b"inf",
+    b"1.5",
+    b"0x10",
+    b"",
+    b"a",
+    b"1" * 5000,
+]
 
 
 # --- seeds ---------------------------------------------------------------------------------
@@ -96,22 +157,39 @@ def make_seeds(folder: Path) -> list[Path]:
     e57.close()
     seeds.append(folder / "s.e57")
     vert = "element vertex 200\nproperty double x\nproperty double y\nproperty double z\n"
-    put("a.ply", f"ply\nformat ascii 1.0\ncomment c\n{vert}end_header\n".encode()
-        + b"".join(b"%.3f %.3f %.3f\n" % tuple(p) for p in pts))
-    put("le.ply", f"ply\nformat binary_little_endian 1.0\n{vert}element face 1\nproperty list uchar int v\nend_header\n".encode()
-        + pts.astype("<f8").tobytes() + b"\x03" + np.array([0, 1, 2], "<i4").tobytes())
+    put(
+        "a.ply",
+        f"ply\nformat ascii 1.0\ncomment c\n{vert}end_header\n".encode()
+        + b"".join(b"%.3f %.3f %.3f\n" % tuple(p) for p in pts),
+    )
+    put(
+        "le.ply",
+        f"ply\nformat binary_little_endian 1.0\n{vert}element face 1\nproperty list uchar int v\nend_header\n".encode()
+        + pts.astype("<f8").tobytes()
+        + b"\x03"
+        + np.array([0, 1, 2], "<i4").tobytes(),
+    )
     put("be.ply", f"ply\nformat binary_big_endian 1.0\n{vert}end_header\n".encode() + pts.astype(">f8").tobytes())
-    put("faces-first.ply", f"ply\nformat ascii 1.0\nelement face 2\nproperty list uchar int vertex_indices\n{vert}"
-        "end_header\n3 0 1 2\n3 1 2 3\n".encode() + b"".join(b"%.3f %.3f %.3f\n" % tuple(p) for p in pts))
-    head = "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 200\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 200\nDATA {}\n"
+    put(
+        "faces-first.ply",
+        f"ply\nformat ascii 1.0\nelement face 2\nproperty list uchar int vertex_indices\n{vert}"
+        "end_header\n3 0 1 2\n3 1 2 3\n".encode()
+        + b"".join(b"%.3f %.3f %.3f\n" % tuple(p) for p in pts),
+    )
+    head = (
+        "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 200\nHEIGHT 1\n"
+        "VIEWPOINT 0 0 0 1 0 0 0\nPOINTS 200\nDATA {}\n"
+    )
     f4 = pts.astype("<f4")
     put("a.pcd", head.format("ascii").encode() + b"".join(b"%.3f %.3f %.3f\n" % tuple(p) for p in pts))
     put("b.pcd", head.format("binary").encode() + f4.tobytes())
     raw = np.ascontiguousarray(f4.T).tobytes()  # binary_compressed: field after field
     comp = _lzf_literals(raw)
     put("c.pcd", head.format("binary_compressed").encode() + struct.pack("<II", len(comp), len(raw)) + comp)
-    organised = ("VERSION 0.7\nFIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F U\nCOUNT 1 1 1 1\nWIDTH 20\nHEIGHT 10\n"
-                 "VIEWPOINT 0 0 0 1 0 0 0\nPOINTS 200\nDATA binary\n")
+    organised = (
+        "VERSION 0.7\nFIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F U\nCOUNT 1 1 1 1\nWIDTH 20\nHEIGHT 10\n"
+        "VIEWPOINT 0 0 0 1 0 0 0\nPOINTS 200\nDATA binary\n"
+    )
     rec = np.zeros(200, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgb", "<u4")])
     rec["x"], rec["y"], rec["z"] = f4.T
     rec["x"][::7] = np.nan  # organised clouds' placeholders
@@ -196,7 +274,7 @@ def mutate(rnd: random.Random, seed: bytes, other: bytes, suffix: str = "") -> b
             b = _lines(rnd, b)
         else:
             cut = rnd.randrange(max(len(b), 1))
-            b = b[:cut] + bytearray(other[rnd.randrange(max(len(other), 1)):])
+            b = b[:cut] + bytearray(other[rnd.randrange(max(len(other), 1)) :])
         if len(b) > MAX_CASE_BYTES:
             b = b[:MAX_CASE_BYTES]
     return bytes(b)
@@ -211,14 +289,30 @@ def _status_kb(key: str) -> int:
 
 
 def _one(path: Path) -> str:
-    try:
-        sniff_format(path)
-        cloud = read_cloud(path)
-        assert cloud.points.ndim == 2 and cloud.points.shape[1] == 3
-        return "parsed"
-    except HBIMError as exc:
-        assert exc.message and "\n" not in exc.message, repr(exc.message)
-        return exc.code
+    """The sniffer, then the two sinks every reader streams into: the array (read_cloud) and
+    the voxel grid (what an analysis reads with); both must agree on parse or refusal."""
+    outcomes = []
+    for read in (_as_array, _into_grid):
+        try:
+            sniff_format(path)
+            read(path)
+            outcomes.append("parsed")
+        except HBIMError as exc:
+            assert exc.message and "\n" not in exc.message, repr(exc.message)
+            outcomes.append(exc.code)
+    assert outcomes[0] == outcomes[1] or "needs_roi" in outcomes, outcomes  # a grid's reach is its own refusal
+    return outcomes[0]
+
+
+def _as_array(path: Path) -> None:
+    cloud = read_cloud(path)
+    assert cloud.points.ndim == 2 and cloud.points.shape[1] == 3
+
+
+def _into_grid(path: Path) -> None:
+    grid = VoxelGrid(GRID_M)
+    meta = stream_cloud(path, grid)
+    assert meta.point_count >= 0 and grid.points().shape[1] == 3
 
 
 def fuzz_worker(conn, seed_paths: list[str], start: int, stop: int, folder: str) -> None:
@@ -227,6 +321,8 @@ def fuzz_worker(conn, seed_paths: list[str], start: int, stop: int, folder: str)
     # open3d (heavy, compressed PCD only) is imported here, in the case workers, before the
     # first case's clock starts, and not by the test process
     import open3d  # noqa: F401
+
+    VoxelGrid(GRID_M).add_xyz(np.zeros((2, 3)))  # the grid's compiled kernels loaded before the clock starts
 
     soft, hard = resource.getrlimit(resource.RLIMIT_AS)
     resource.setrlimit(resource.RLIMIT_AS, (_status_kb("VmSize") * 1024 + ADDRESS_SPACE_SLACK, hard))
@@ -258,7 +354,7 @@ def run_fuzz(folder: Path, cases: int = CASES) -> tuple[dict, list, float, float
     seeds = [str(p) for p in make_seeds(folder)]
     ctx = mp.get_context("spawn")
     todo = [(w * cases // WORKERS, (w + 1) * cases // WORKERS) for w in range(WORKERS)]
-    outcomes, failures, slowest, largest = {}, [], 0.0, 0.0
+    outcomes, failures, slowest, largest, times = {}, [], 0.0, 0.0, {}
     running, heavy = [], []
 
     def launch(start: int, stop: int) -> None:
@@ -290,7 +386,8 @@ def run_fuzz(folder: Path, cases: int = CASES) -> tuple[dict, list, float, float
                 del heavy[8:]
                 key = outcome if not outcome.startswith("EXCEPTION") else "EXCEPTION"
                 outcomes[key] = outcomes.get(key, 0) + 1
-                if key == "EXCEPTION" or seconds > CASE_TIME_S or mb > CASE_MEMORY_MB:
+                times.setdefault(i % len(seeds), []).append((seconds, i, outcome))
+                if key == "EXCEPTION" or mb > CASE_MEMORY_MB:
                     failures.append((i, outcome, round(seconds, 3), round(mb, 1)))
             elif msg and msg[0] == "end":
                 w["proc"].join(5)
@@ -306,6 +403,9 @@ def run_fuzz(folder: Path, cases: int = CASES) -> tuple[dict, list, float, float
                 nxt = (i + 1) if i is not None else w["stop"]
                 if nxt < w["stop"]:
                     launch(nxt, w["stop"])
+    for per_seed in times.values():  # too slow: beyond CASE_TIME_S and TIME_FACTOR x its seed's median
+        bound = max(CASE_TIME_S, TIME_FACTOR * float(np.median([s for s, _, _ in per_seed])))
+        failures += [(i, outcome, round(s, 3), None) for s, i, outcome in per_seed if s > bound]
     run_fuzz.heavy = heavy  # the slowest cases, for a look from __main__
     return outcomes, failures, slowest, largest
 
@@ -315,8 +415,10 @@ def test_fuzz_sniffers_and_readers(tmp_path):
     outcomes, failures, slowest, largest = run_fuzz(tmp_path)
     took = time.monotonic() - t0
     total = sum(outcomes.values())
-    print(f"\nfuzz: {total} cases in {took:.1f} s; slowest {slowest * 1000:.0f} ms, largest peak +{largest:.0f} MB; "
-          f"outcomes {dict(sorted(outcomes.items(), key=lambda kv: -kv[1]))}")
+    print(
+        f"\nfuzz: {total} cases in {took:.1f} s; slowest {slowest * 1000:.0f} ms, largest peak +{largest:.0f} MB; "
+        f"outcomes {dict(sorted(outcomes.items(), key=lambda kv: -kv[1]))}"
+    )
     assert total == CASES
     assert not failures, f"{len(failures)} failing cases (index, outcome, s, MB): {failures[:20]}"
     assert len(outcomes) >= 4  # parsed and several kinds of refusal: the mutator reaches the readers

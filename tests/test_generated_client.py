@@ -17,7 +17,7 @@ import pytest
 from helpers import ROOT
 from service_helpers import KEYS, Server
 
-from analysis import synthetic as sy
+from analysis.simulate import synthetic as sy
 
 BIN = Path(sys.executable).parent
 PACKAGE = "hbim_generated_client"
@@ -33,8 +33,22 @@ def client_pkg(tmp_path_factory):
         pytest.fail("openapi-python-client is not installed: make setup installs requirements-client.txt")
     out = tmp_path_factory.mktemp("client")
     env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}"}  # its ruff post-hooks
-    res = subprocess.run([str(generator), "generate", "--path", str(ROOT / "openapi.yaml"), "--meta", "none",
-                          "--output-path", str(out / PACKAGE)], capture_output=True, text=True, env=env, timeout=300)
+    res = subprocess.run(
+        [
+            str(generator),
+            "generate",
+            "--path",
+            str(ROOT / "openapi.yaml"),
+            "--meta",
+            "none",
+            "--output-path",
+            str(out / PACKAGE),
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
     assert res.returncode == 0, res.stdout + res.stderr
     sys.path.insert(0, str(out))
     try:
@@ -58,11 +72,24 @@ def _mod(name: str):
 
 
 def test_operations_are_named_by_their_operation_ids(client_pkg):
-    names = {(tag, mod) for tag in ("jobs", "artifacts", "service")
-             for mod in (p.stem for p in (Path(client_pkg.__file__).parent / "api" / tag).glob("*.py"))}
-    assert {("jobs", "submit_job"), ("jobs", "get_job"), ("jobs", "list_jobs"), ("jobs", "delete_job"),
-            ("jobs", "get_job_events"), ("artifacts", "list_artifacts"), ("artifacts", "get_artifact"),
-            ("artifacts", "get_viewer"), ("service", "health"), ("service", "ready"), ("service", "metrics")} <= names
+    names = {
+        (tag, mod)
+        for tag in ("jobs", "artifacts", "service")
+        for mod in (p.stem for p in (Path(client_pkg.__file__).parent / "api" / tag).glob("*.py"))
+    }
+    assert {
+        ("jobs", "submit_job"),
+        ("jobs", "get_job"),
+        ("jobs", "list_jobs"),
+        ("jobs", "delete_job"),
+        ("jobs", "get_job_events"),
+        ("artifacts", "list_artifacts"),
+        ("artifacts", "get_artifact"),
+        ("artifacts", "get_viewer"),
+        ("service", "health"),
+        ("service", "ready"),
+        ("service", "metrics"),
+    } <= names
 
 
 def test_a_generated_client_submits_typed_params_and_downloads_an_artifact(client_pkg, server, tmp_path):
@@ -73,8 +100,14 @@ def test_a_generated_client_submits_typed_params_and_downloads_an_artifact(clien
     cloud = sy.write_cloud(sy.generate(spec, sy.Sampling.als(density=250.0)).points, tmp_path / "hexagon.laz")
 
     client = client_pkg.AuthenticatedClient(base_url=server.url, token=KEYS["alice"], raise_on_unexpected_status=True)
-    params = models.JobParams(n_sides=6, segment_bounds=[120.0, 126.0, 131.0], sensor="ALS", tower_id="hexagon-1",
-                              roi=models.RoiParams(z_min=100.0), uncertainty=models.JobParamsUncertainty.ON)
+    params = models.JobParams(
+        n_sides=6,
+        segment_bounds=[120.0, 126.0, 131.0],
+        sensor="ALS",
+        tower_id="hexagon-1",
+        roi=models.RoiParams(z_min=100.0),
+        uncertainty=models.JobParamsUncertainty.ON,
+    )
     with open(cloud, "rb") as fh:
         body = models.SubmitJobBody(file=types.File(payload=fh, file_name=cloud.name), params=params)
         job = submit_job.sync(client=client, body=body)
@@ -103,8 +136,9 @@ def test_a_bad_typed_param_comes_back_as_a_problem_naming_the_field(client_pkg, 
     path = tmp_path / "p.xyz"
     path.write_bytes(b"1 2 3\n" * 10)
     with open(path, "rb") as fh:
-        body = models.SubmitJobBody(file=types.File(payload=fh, file_name=path.name),
-                                    params=models.JobParams(n_sides=99))
+        body = models.SubmitJobBody(
+            file=types.File(payload=fh, file_name=path.name), params=models.JobParams(n_sides=99)
+        )
         resp = submit_job.sync_detailed(client=client, body=body)
     assert resp.status_code == 422 and isinstance(resp.parsed, models.ProblemOut)
     assert resp.parsed.field == "n_sides" and resp.parsed.detail.startswith("params.n_sides must be an integer")

@@ -1,4 +1,4 @@
-"""Placing and re-linking the IFC (spec 16, issue 10): true north from pyproj's meridian
+"""Placing and re-linking the IFC (spec 16): true north from pyproj's meridian
 convergence, the local origin at the tower's base giving back the input coordinates, the
 CRS taken from a LAS file, and GlobalIds that survive a re-scan (TLS vs ALS)."""
 
@@ -20,11 +20,14 @@ from analysis.errors import ParameterError
 from analysis.results import Report
 from service.cli import main
 from service.export import export_all
-from service.export.ifc import element_guid
-from service.params import ExportOptions
+from service.export.ifc.model import element_guid
+from service.export.options import ExportOptions
 
 ORIGIN_TOL_M = 1e-3  # spec: the base point's input coordinates back to 1 mm
 NORTH_TOL = 1e-9  # TrueNorth components against pyproj's convergence
+# the model files are what these tests read: no PDF
+NO_PDF = ExportOptions(datasheet_pdf="off")
+TLS_OPTS, ALS_OPTS = ExportOptions(sensor="TLS", datasheet_pdf="off"), ExportOptions(sensor="ALS", datasheet_pdf="off")
 
 
 def _ifc(path):
@@ -33,8 +36,9 @@ def _ifc(path):
 
 
 def _context(f):
-    return next(c for c in f.by_type("IfcGeometricRepresentationContext")
-                if not c.is_a("IfcGeometricRepresentationSubContext"))
+    return next(
+        c for c in f.by_type("IfcGeometricRepresentationContext") if not c.is_a("IfcGeometricRepresentationSubContext")
+    )
 
 
 def _building_props(f, pset_name="Pset_HBIMSymmetry"):
@@ -46,7 +50,7 @@ def _building_props(f, pset_name="Pset_HBIMSymmetry"):
 def octagon_crs(analysed, tmp_path_factory):
     syn, _, rep = analysed("gediminas", "tls")
     out = tmp_path_factory.mktemp("octagon-crs")
-    paths = export_all(Report.from_dict(rep), out, ExportOptions(crs="EPSG:3346"))
+    paths = export_all(Report.from_dict(rep), out, ExportOptions(crs="EPSG:3346", datasheet_pdf="off"))
     return rep, _ifc(paths["model.ifc"])
 
 
@@ -119,24 +123,31 @@ def test_tls_and_als_scans_keep_every_global_id(analysed, tmp_path):
     a, b = Report.from_dict(tls), Report.from_dict(als)
     assert np.abs(np.array(a.segments[0].axis.bottom) - als["segments"][0]["axis"]["bottom"]).max() < 0.5
     assert a.tower_id == b.tower_id  # the default
-    for name, (ra, rb) in {"default": (a, b),
-                           "given": (dataclasses.replace(a, tower_id="Hexagon tower, Vilnius"),
-                                     dataclasses.replace(b, tower_id="Hexagon tower, Vilnius"))}.items():
-        ia = _ids(export_all(ra, tmp_path / f"{name}-tls", ExportOptions(sensor="TLS"))["model.ifc"])
-        ib = _ids(export_all(rb, tmp_path / f"{name}-als", ExportOptions(sensor="ALS"))["model.ifc"])
-        elements = {k for k in ia if k[0] in ("IfcWall", "IfcBuildingElementProxy", "IfcBuildingStorey",
-                                              "IfcBuilding", "IfcSite", "IfcProject")}
+    for name, (ra, rb) in {
+        "default": (a, b),
+        "given": (
+            dataclasses.replace(a, tower_id="Hexagon tower, Vilnius"),
+            dataclasses.replace(b, tower_id="Hexagon tower, Vilnius"),
+        ),
+    }.items():
+        ia = _ids(export_all(ra, tmp_path / f"{name}-tls", TLS_OPTS)["model.ifc"])
+        ib = _ids(export_all(rb, tmp_path / f"{name}-als", ALS_OPTS)["model.ifc"])
+        elements = {
+            k
+            for k in ia
+            if k[0]
+            in ("IfcWall", "IfcBuildingElementProxy", "IfcBuildingStorey", "IfcBuilding", "IfcSite", "IfcProject")
+        }
         assert len(elements) == 2 * 7 + 2 + 3
         assert ia == ib, name
     # another tower gets other ids
-    ic = _ids(export_all(dataclasses.replace(a, tower_id="another"), tmp_path / "other", ExportOptions())["model.ifc"])
+    ic = _ids(export_all(dataclasses.replace(a, tower_id="another"), tmp_path / "other", NO_PDF)["model.ifc"])
     assert not set(ic.values()) & {v for k, v in ia.items() if k[0] == "IfcWall"}
 
 
 def test_las_with_a_crs_is_georeferenced_without_the_option(tower, tmp_path):
     """A LAS file whose header names EPSG:3346 (a WKT VLR) gives IfcMapConversion and
     IfcProjectedCRS without --crs; --tower-id reaches the GlobalIds."""
-
 
     syn, _ = tower("hexagon", "als")
     header = laspy.LasHeader(point_format=3, version="1.4")
@@ -147,8 +158,24 @@ def test_las_with_a_crs_is_georeferenced_without_the_option(tower, tmp_path):
     las.write(str(tmp_path / "scan.las"))
     bounds = ",".join(f"{z:.3f}" for z in syn.spec.bounds)
     out = tmp_path / "out"
-    assert main(["analyze", str(tmp_path / "scan.las"), "--out", str(out), "--n-sides", "6", "--segment-bounds", bounds,
-                 "--tower-id", "T-1", "-q"]) == 0
+    assert (
+        main(
+            [
+                "analyze",
+                str(tmp_path / "scan.las"),
+                "--out",
+                str(out),
+                "--n-sides",
+                "6",
+                "--segment-bounds",
+                bounds,
+                "--tower-id",
+                "T-1",
+                "-q",
+            ]
+        )
+        == 0
+    )
     f = _ifc(out / "model.ifc")
     (mc,) = f.by_type("IfcMapConversion")
     assert mc.TargetCRS.Name == "EPSG:3346" and mc.TargetCRS.GeodeticDatum.startswith("Lithuania 1994")
@@ -166,7 +193,7 @@ def test_an_unusable_crs_in_the_input_leaves_the_origin_only(analysed, tmp_path)
 
     _, _, rep = analysed("hexagon", "als")
     report = dataclasses.replace(Report.from_dict(rep), input={**rep["input"], "crs": "EPSG:999999"})
-    f = _ifc(export_all(report, tmp_path, ExportOptions())["model.ifc"])
+    f = _ifc(export_all(report, tmp_path, NO_PDF)["model.ifc"])
     assert not f.by_type("IfcMapConversion") and _context(f).TrueNorth.DirectionRatios == (0.0, 1.0)
     assert _building_props(f)["LocalOriginX"] == pytest.approx(rep["segments"][0]["axis"]["bottom"][0], abs=0.005)
     with pytest.raises(ParameterError):

@@ -22,10 +22,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from service_helpers import BIN, KEYS, Server, submit, wait
 
-from analysis import synthetic as sy
-from service.app import create_app
-from service.job_routes import validate_params
-from service.problems import Problem
+from analysis.simulate import synthetic as sy
+from service.api.app import create_app
+from service.api.problems import Problem
+from service.api.routes.jobs import validate_params
 from service.settings import Settings, SettingsError
 from service.store import Store
 
@@ -108,8 +108,9 @@ def read_response(s: socket.socket) -> bytes:
         while data := s.recv(65536):
             got += data
             head, sep, rest = got.partition(b"\r\n\r\n")
-            length = next((int(l.split(b":")[1]) for l in head.lower().split(b"\r\n")
-                           if l.startswith(b"content-length:")), None)
+            length = next(
+                (int(l.split(b":")[1]) for l in head.lower().split(b"\r\n") if l.startswith(b"content-length:")), None
+            )
             if sep and length is not None and len(rest) >= length:
                 break
     except (socket.timeout, ConnectionResetError):
@@ -119,8 +120,10 @@ def read_response(s: socket.socket) -> bytes:
 
 def multipart_head(port: int, boundary: str, length: int | None, extra: str = "") -> bytes:
     cl = f"Content-Length: {length}\r\n" if length is not None else "Transfer-Encoding: chunked\r\n"
-    return (f"POST /v1/jobs HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nAuthorization: Bearer {KEYS['alice']}\r\n"
-            f"Content-Type: multipart/form-data; boundary={boundary}\r\n{cl}{extra}\r\n").encode()
+    return (
+        f"POST /v1/jobs HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nAuthorization: Bearer {KEYS['alice']}\r\n"
+        f"Content-Type: multipart/form-data; boundary={boundary}\r\n{cl}{extra}\r\n"
+    ).encode()
 
 
 def part(boundary: str, name: str, data: bytes, filename: str | None = None) -> bytes:
@@ -140,8 +143,9 @@ def nothing_left(srv: Server) -> bool:
 @pytest.fixture(scope="module")
 def tower(tmp_path_factory) -> Path:
     spec, _ = sy.preset("hexagon")
-    return sy.write_cloud(sy.generate(spec, sy.Sampling.als(density=250.0)).points,
-                          tmp_path_factory.mktemp("tower") / "hexagon.laz")
+    return sy.write_cloud(
+        sy.generate(spec, sy.Sampling.als(density=250.0)).points, tmp_path_factory.mktemp("tower") / "hexagon.laz"
+    )
 
 
 @pytest.fixture(scope="module")
@@ -149,8 +153,9 @@ def slow_tower(tmp_path_factory) -> Path:
     """1.4M points: an analysis of ~10 s on this machine."""
 
     spec, sampling = sy.preset("gediminas")
-    return sy.write_cloud(sy.generate(spec, replace(sampling, density=3000.0)).points,
-                          tmp_path_factory.mktemp("slow") / "gediminas.laz")
+    return sy.write_cloud(
+        sy.generate(spec, replace(sampling, density=3000.0)).points, tmp_path_factory.mktemp("slow") / "gediminas.laz"
+    )
 
 
 @pytest.fixture(scope="module")
@@ -199,8 +204,10 @@ def test_backtracking_text_is_refused_at_once_and_health_stays_fast(srv, tmp_pat
     finally:
         stop.set()
         poller.join()
-    print(f"\nhealth during uploads: {len(latencies)} calls, max {max(latencies) * 1000:.1f} ms; "
-          f"60 MB upload {big_s:.2f} s")
+    print(
+        f"\nhealth during uploads: {len(latencies)} calls, max {max(latencies) * 1000:.1f} ms; "
+        f"60 MB upload {big_s:.2f} s"
+    )
     assert len(latencies) >= 20 and max(latencies) < 0.050, sorted(latencies)[-5:]
     wait(srv.client(), r.json()["id"], timeout=120)
 
@@ -230,7 +237,9 @@ def test_hostile_files_fail_with_a_code_and_bounded_worker_memory(srv, tmp_path)
             job = wait(c, r.json()["id"], timeout=60)
             assert job["status"] == "failed" and job["error"]["code"] == code, (path.name, job)
             assert words in job["error"]["message"], (path.name, job["error"])
-            took = (datetime.fromisoformat(job["finished_at"]) - datetime.fromisoformat(job["started_at"])).total_seconds()
+            took = (
+                datetime.fromisoformat(job["finished_at"]) - datetime.fromisoformat(job["started_at"])
+            ).total_seconds()
             report.append((path.name, path.stat().st_size, took, job["peak_rss_mb"]))
             assert job["peak_rss_mb"] - idle <= 128, (path.name, job["peak_rss_mb"], idle)
             assert took < 5, (path.name, took)
@@ -263,8 +272,10 @@ def test_memory_bomb_is_out_of_memory_for_that_job_alone(tmp_path, tower):
         assert "HBIM_JOB_MEMORY_MB = 1200" in bj["error"]["message"] and bj["attempts"] == 1
         assert oj["status"] == "succeeded", oj
         assert worker_pids(s, expect=2) == pids
-        print(f"\nbomb: {bomb.stat().st_size} B; gridded: too_few_points at {gridded['peak_rss_mb']} MB resident; "
-              f"voxel_size 0: out_of_memory at {bj['peak_rss_mb']} MB; normal job peak {oj['peak_rss_mb']} MB")
+        print(
+            f"\nbomb: {bomb.stat().st_size} B; gridded: too_few_points at {gridded['peak_rss_mb']} MB resident; "
+            f"voxel_size 0: out_of_memory at {bj['peak_rss_mb']} MB; normal job peak {oj['peak_rss_mb']} MB"
+        )
     finally:
         s.stop()
 
@@ -284,8 +295,10 @@ def test_kill_9_of_the_server_leaves_no_worker_and_a_restart_retries(tmp_path, s
         while time.time() < t0 + 5 and any(alive(p) for p in workers + analysis):
             time.sleep(0.01)
         left = [p for p in workers + analysis if alive(p)]
-        print(f"\nkill -9 of the server: its {len(workers)} workers and {len(analysis)} analysis process(es) gone "
-              f"{(time.time() - t0) * 1000:.0f} ms after it")
+        print(
+            f"\nkill -9 of the server: its {len(workers)} workers and {len(analysis)} analysis process(es) gone "
+            f"{(time.time() - t0) * 1000:.0f} ms after it"
+        )
         assert not left, f"processes outlived the server: {left}"
     finally:
         s.stop(signal.SIGKILL)
@@ -309,8 +322,9 @@ def test_a_restarted_server_kills_orphan_workers(tmp_path):
     gone.wait()
     orphan = subprocess.Popen([str(BIN / "python"), "-c", "import time; time.sleep(120)"], start_new_session=True)
     start = int(Path(f"/proc/{orphan.pid}/stat").read_text().rsplit(")", 1)[1].split()[19])
-    (data / "run" / f"worker-{socket.gethostname()}-{orphan.pid}.json").write_text(json.dumps(
-        {"pid": orphan.pid, "start": start, "supervisor": [gone.pid, 12345], "host": socket.gethostname()}))
+    (data / "run" / f"worker-{socket.gethostname()}-{orphan.pid}.json").write_text(
+        json.dumps({"pid": orphan.pid, "start": start, "supervisor": [gone.pid, 12345], "host": socket.gethostname()})
+    )
     s = Server(data, {"HBIM_WORKERS": "1"}).start()
     try:
         assert orphan.wait(timeout=10) == -signal.SIGKILL
@@ -341,7 +355,9 @@ def test_a_frozen_worker_is_fenced(tmp_path, slow_tower):
             child = children(a)
             os.kill(a, signal.SIGSTOP)
             try:
-                _wait_for(c, job["id"], lambda j: j["status"] == "running" and _worker_of(st, job["id"]) not in (a, None))
+                _wait_for(
+                    c, job["id"], lambda j: j["status"] == "running" and _worker_of(st, job["id"]) not in (a, None)
+                )
                 b = _worker_of(st, job["id"])
                 _wait_until(lambda: all(not alive(p) for p in child), 120)  # A's analysis has ended
             finally:
@@ -413,7 +429,8 @@ def test_uploads_complete_or_rejected(srv):
     resp = raw_http(srv.port, multipart_head(srv.port, b, len(good)), good)
     assert resp.startswith(b"HTTP/1.1 202"), resp[:300]
     job_id = json.loads(resp.split(b"\r\n\r\n", 1)[1])["id"]
-    assert sorted(p.name for p in (srv.data_dir / "uploads" / job_id).iterdir()) == ["input"]  # renamed from .part
+    # renamed from .part; "server" names the API process that received it (the sweep's orphan test)
+    assert sorted(p.name for p in (srv.data_dir / "uploads" / job_id).iterdir()) == ["input", "server"]
     assert nothing_left(srv)
 
 
@@ -478,10 +495,12 @@ def test_params_are_finite_and_bounded_at_the_edge(srv, tmp_path, raw, status, w
 def test_no_json_gives_a_500(tmp_path):
     """Any JSON value (hypothesis) given as params: 400/422 or accepted, never anything else."""
 
-
     scalars = st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=20)
-    values = st.recursive(scalars, lambda kids: st.lists(kids, max_size=4) | st.dictionaries(st.text(max_size=8), kids, max_size=4),
-                          max_leaves=20)
+    values = st.recursive(
+        scalars,
+        lambda kids: st.lists(kids, max_size=4) | st.dictionaries(st.text(max_size=8), kids, max_size=4),
+        max_leaves=20,
+    )
     keys = st.sampled_from(["n_sides", "segment_bounds", "seed", "voxel_size", "crs", "reference_radius", "x"])
 
     @settings(max_examples=300, deadline=None, derandomize=True)
@@ -525,7 +544,7 @@ def test_start_up_sweep_removes_orphans_and_keeps_live_jobs(tmp_path, tower):
     legacy = st.get(live)
     legacy.id, legacy.lease_gen, legacy.artifacts = "e" * 32, 0, ["report.json"]
     st.create(legacy)  # a job that succeeded before runs had generations: its files in jobs/<id>/
-    with st._tx() as cur:
+    with st.db.tx() as cur:
         cur.execute("UPDATE jobs SET status = 'succeeded', lease_gen = 0 WHERE id = ?", (legacy.id,))
     (data / "jobs" / legacy.id).mkdir()
     (data / "jobs" / legacy.id / "report.json").write_text("{}")
@@ -582,7 +601,10 @@ def test_security_headers_docs_redirects_and_queries(srv):
         assert r.status_code == 200 and "'sha256-" in csp and "default-src 'none'" in csp, csp
         assert "'unsafe-inline'" not in csp and r.headers["x-content-type-options"] == "nosniff"
         api = c.get("/v1/jobs")
-        assert api.headers["cache-control"] == "no-store" and "default-src 'none'" in api.headers["content-security-policy"]
+        assert (
+            api.headers["cache-control"] == "no-store"
+            and "default-src 'none'" in api.headers["content-security-policy"]
+        )
         r = c.get("/v1/jobs/", headers={"Host": "evil.example"})
         assert r.status_code == 404 and "location" not in r.headers  # no redirect built from the Host header
         r = c.get("/v1/jobs", params={"limt": 5})
@@ -607,12 +629,19 @@ def test_open_mode_is_loopback_only_in_the_app(tmp_path):
             assert r.status_code == 403 and "HBIM_CORS_ORIGINS" in r.json()["detail"]
             r = c.post("/v1/jobs", headers={"Origin": f"http://127.0.0.1:{s.port}"}, files={"file": ("x", b"1 2 3\n")})
             assert r.status_code == 202, r.text
-            assert "access-control-allow-origin" not in c.get("/v1/health", headers={"Origin": f"http://localhost:{s.port}"}).headers
+            assert (
+                "access-control-allow-origin"
+                not in c.get("/v1/health", headers={"Origin": f"http://localhost:{s.port}"}).headers
+            )
     finally:
         s.stop()
-    res = subprocess.run([str(BIN / "hbim-symmetry"), "serve", "--host", "0.0.0.0", "--data-dir", str(tmp_path / "o2")],
-                         env={k: v for k, v in os.environ.items() if k != "HBIM_API_KEYS"}, capture_output=True,
-                         text=True, timeout=60)
+    res = subprocess.run(
+        [str(BIN / "hbim-symmetry"), "serve", "--host", "0.0.0.0", "--data-dir", str(tmp_path / "o2")],
+        env={k: v for k, v in os.environ.items() if k != "HBIM_API_KEYS"},
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert res.returncode != 0 and "refusing to serve without HBIM_API_KEYS on 0.0.0.0" in res.stderr
 
     with pytest.raises(SettingsError, match="bind to 127.0.0.1"):
@@ -623,37 +652,61 @@ def test_cors_when_configured(tmp_path):
     s = Server(tmp_path / "cors", {"HBIM_WORKERS": "1", "HBIM_CORS_ORIGINS": "https://app.example"}).start()
     try:
         with s.client() as c:
-            pre = c.options("/v1/jobs", headers={"Origin": "https://app.example", "Access-Control-Request-Method": "POST",
-                                                 "Access-Control-Request-Headers": "authorization"})
+            pre = c.options(
+                "/v1/jobs",
+                headers={
+                    "Origin": "https://app.example",
+                    "Access-Control-Request-Method": "POST",
+                    "Access-Control-Request-Headers": "authorization",
+                },
+            )
             assert pre.status_code == 200 and pre.headers["access-control-allow-origin"] == "https://app.example"
             r = c.get("/v1/jobs", headers={"Origin": "https://app.example"})
             assert r.headers["access-control-allow-origin"] == "https://app.example"
             assert "Location" in r.headers["access-control-expose-headers"]
-            other = c.options("/v1/jobs", headers={"Origin": "https://evil.example", "Access-Control-Request-Method": "POST"})
+            other = c.options(
+                "/v1/jobs", headers={"Origin": "https://evil.example", "Access-Control-Request-Method": "POST"}
+            )
             assert "access-control-allow-origin" not in other.headers
     finally:
         s.stop()
 
 
-@pytest.mark.parametrize("keys,words", [
-    ("alice", "HBIM_API_KEYS item 1 ('alice') is not name:secret"),
-    ("alice:s1,:s2", "HBIM_API_KEYS item 2"),
-    ("alice:same,bob:same", "gives the names 'alice' and 'bob' the same secret"),
-])
+@pytest.mark.parametrize(
+    "keys,words",
+    [
+        ("alice", "HBIM_API_KEYS item 1 ('alice') is not name:secret"),
+        ("alice:s1,:s2", "HBIM_API_KEYS item 2"),
+        ("alice:same,bob:same", "gives the names 'alice' and 'bob' the same secret"),
+    ],
+)
 def test_bad_api_keys_stop_the_server_at_start(tmp_path, keys, words):
-    res = subprocess.run([str(BIN / "hbim-symmetry"), "serve", "--data-dir", str(tmp_path / "k")],
-                         env={**os.environ, "HBIM_API_KEYS": keys}, capture_output=True, text=True, timeout=60)
+    res = subprocess.run(
+        [str(BIN / "hbim-symmetry"), "serve", "--data-dir", str(tmp_path / "k")],
+        env={**os.environ, "HBIM_API_KEYS": keys},
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert res.returncode == 1 and words in res.stderr and "Traceback" not in res.stderr, res.stderr[-500:]
 
 
 def test_keys_are_compared_on_utf8_bytes(tmp_path):
-    s = Server(tmp_path / "utf8", {"HBIM_WORKERS": "1", "HBIM_API_KEYS": "zoe:clé-ü-秘密", "HBIM_PUBLIC_DOCS": "false"},
-               keys=False).start()
+    s = Server(
+        tmp_path / "utf8",
+        {"HBIM_WORKERS": "1", "HBIM_API_KEYS": "zoe:clé-ü-秘密", "HBIM_PUBLIC_DOCS": "false"},
+        keys=False,
+    ).start()
     try:
         with httpx.Client(base_url=s.url, timeout=10) as c:
             ok = {"Authorization": "Bearer clé-ü-秘密".encode()}
             assert c.get("/v1/jobs", headers=ok).status_code == 200
-            assert c.get("/v1/jobs", headers={"Authorization": "Bearer clé-ü-秘密".encode("latin-1", "replace")}).status_code == 401
+            assert (
+                c.get(
+                    "/v1/jobs", headers={"Authorization": "Bearer clé-ü-秘密".encode("latin-1", "replace")}
+                ).status_code
+                == 401
+            )
             assert c.get("/docs").status_code == 401 and c.get("/openapi.json").status_code == 401
             assert c.get("/openapi.json", headers=ok).status_code == 200
     finally:
@@ -662,8 +715,15 @@ def test_keys_are_compared_on_utf8_bytes(tmp_path):
 
 # --- 7. rate and concurrency limits per key, disk space ------------------------------------
 def test_limits_per_key_answer_429_with_retry_after(tmp_path, slow_tower, tower):
-    s = Server(tmp_path / "limits", {"HBIM_WORKERS": "1", "HBIM_MAX_ACTIVE_JOBS_PER_KEY": "2",
-                                     "HBIM_MAX_UPLOADS_PER_KEY": "1", "HBIM_REQUESTS_PER_MINUTE_PER_KEY": "300"}).start()
+    s = Server(
+        tmp_path / "limits",
+        {
+            "HBIM_WORKERS": "1",
+            "HBIM_MAX_ACTIVE_JOBS_PER_KEY": "2",
+            "HBIM_MAX_UPLOADS_PER_KEY": "1",
+            "HBIM_REQUESTS_PER_MINUTE_PER_KEY": "300",
+        },
+    ).start()
     try:
         with s.client("alice") as a, s.client("bob") as b:
             ids = [submit(a, slow_tower, SLOW_PARAMS).json()["id"] for _ in range(2)]
@@ -674,13 +734,19 @@ def test_limits_per_key_answer_429_with_retry_after(tmp_path, slow_tower, tower)
             assert submit(a, tower, PARAMS).status_code == 202  # one slot free again
             # an upload in flight (headers and half a body sent, then held) takes the key's one slot
             bnd = "HoLd"
-            body = part(bnd, "params", b"{}") + part(bnd, "file", b"1 2 3\n" * 1000, "c.xyz") + f"--{bnd}--\r\n".encode()
+            body = (
+                part(bnd, "params", b"{}") + part(bnd, "file", b"1 2 3\n" * 1000, "c.xyz") + f"--{bnd}--\r\n".encode()
+            )
             with socket.create_connection(("127.0.0.1", s.port), timeout=10) as held:
-                held.sendall(multipart_head(s.port, bnd, len(body)).replace(KEYS["alice"].encode(), KEYS["bob"].encode())
-                             + body[:100])
+                held.sendall(
+                    multipart_head(s.port, bnd, len(body)).replace(KEYS["alice"].encode(), KEYS["bob"].encode())
+                    + body[:100]
+                )
                 time.sleep(0.3)
                 r = submit(b, tower, PARAMS)
-                assert r.status_code == 429 and r.json()["code"] == "too_many_uploads" and r.headers["retry-after"] == "5"
+                assert (
+                    r.status_code == 429 and r.json()["code"] == "too_many_uploads" and r.headers["retry-after"] == "5"
+                )
                 held.sendall(body[100:])
                 assert held.recv(20).startswith(b"HTTP/1.1 202")
             codes = [a.get("/v1/jobs").status_code for _ in range(60)]
@@ -697,15 +763,18 @@ def test_nearly_full_disk_is_507_and_leaves_nothing(tmp_path, tower):
     try:
         with s.client() as c:
             r = submit(c, tower, PARAMS)
-            assert r.status_code == 507 and r.json()["code"] == "insufficient_storage" and "MB free" in r.json()["detail"]
+            assert (
+                r.status_code == 507 and r.json()["code"] == "insufficient_storage" and "MB free" in r.json()["detail"]
+            )
         assert nothing_left(s)
     finally:
         s.stop()
 
 
 def test_idle_uploads_and_event_streams_are_bounded(tmp_path, tower):
-    s = Server(tmp_path / "idle", {"HBIM_WORKERS": "1", "HBIM_UPLOAD_IDLE_S": "1",
-                                   "HBIM_MAX_EVENT_STREAMS_PER_KEY": "2"}).start()
+    s = Server(
+        tmp_path / "idle", {"HBIM_WORKERS": "1", "HBIM_UPLOAD_IDLE_S": "1", "HBIM_MAX_EVENT_STREAMS_PER_KEY": "2"}
+    ).start()
     try:
         b = "IdLe"
         body = part(b, "params", b"{}") + part(b, "file", b"1 2 3\n" * 100, "c.xyz") + f"--{b}--\r\n".encode()
@@ -717,8 +786,10 @@ def test_idle_uploads_and_event_streams_are_bounded(tmp_path, tower):
             job = submit(c, tower, PARAMS).json()
             url = f"{s.url}/v1/jobs/{job['id']}/events"
             headers = {"Authorization": f"Bearer {KEYS['alice']}"}
-            with httpx.stream("GET", url, headers=headers, timeout=30) as one, \
-                    httpx.stream("GET", url, headers=headers, timeout=30) as two:
+            with (
+                httpx.stream("GET", url, headers=headers, timeout=30) as one,
+                httpx.stream("GET", url, headers=headers, timeout=30) as two,
+            ):
                 assert one.status_code == two.status_code == 200
                 third = c.get(f"/v1/jobs/{job['id']}/events")
                 assert third.status_code == 429 and third.json()["code"] == "too_many_streams"
@@ -733,10 +804,20 @@ def test_bad_uploads_are_refused_after_their_first_kilobytes(srv):
     """An unsupported file or bad params are answered while the body still streams: the
     server does not wait for (or store) the other 50 MB the Content-Length announces."""
     b = "EaRlY"
-    for first, expect in ((part(b, "params", b"{}") + f"--{b}\r\nContent-Disposition: form-data; name=\"file\"; "
-                           f"filename=\"r.las\"\r\n\r\n".encode() + os.urandom(8192), b"unsupported_format"),
-                          (part(b, "params", b'{"n_sides": 99}') + f"--{b}\r\nContent-Disposition: form-data; "
-                           f"name=\"file\"; filename=\"c.xyz\"\r\n\r\n".encode() + b"1 2 3\n" * 2000, b"bad_params")):
+    for first, expect in (
+        (
+            part(b, "params", b"{}")
+            + f'--{b}\r\nContent-Disposition: form-data; name="file"; filename="r.las"\r\n\r\n'.encode()
+            + os.urandom(8192),
+            b"unsupported_format",
+        ),
+        (
+            part(b, "params", b'{"n_sides": 99}')
+            + f'--{b}\r\nContent-Disposition: form-data; name="file"; filename="c.xyz"\r\n\r\n'.encode()
+            + b"1 2 3\n" * 2000,
+            b"bad_params",
+        ),
+    ):
         t0 = time.perf_counter()
         with socket.create_connection(("127.0.0.1", srv.port), timeout=10) as s:
             s.sendall(multipart_head(srv.port, b, 50_000_000) + first)

@@ -1,4 +1,4 @@
-"""Incomplete walls (spec section 20, issue 5): coverage and status of every wall, imputed
+"""Incomplete walls (spec section 20): coverage and status of every wall, imputed
 planes from the regular polygon, the IFC and USD fields, and a clear failure when too few walls
 of a segment are seen to imply the rest."""
 
@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 from pxr import Usd
 
-from analysis import scansim as ss
+from analysis import simulate as ss
 from analysis.errors import HiddenWallsError
 from analysis.params import AnalysisParams
 from analysis.pipeline import analyze
 from analysis.results import Report
 from service.export import export_all
-from service.params import ExportOptions
+from service.export.options import ExportOptions
 
 
 def _run(walls, segment=1, partial=None):
@@ -51,7 +51,7 @@ def test_one_hidden_wall_is_imputed_and_flagged(one_hidden, tmp_path):
     warned = [x for x in rep.warnings if x.code == "wall_imputed"]
     assert [(x.segment, x.wall) for x in warned] == [(2, w.eta)] and w.label in warned[0].message
     # IFC and USD say so too
-    paths = export_all(rep, tmp_path, ExportOptions(), points=syn.points)
+    paths = export_all(rep, tmp_path, ExportOptions(datasheet_pdf="off"), points=syn.points)
 
     f = ifcopenshell.open(str(paths["model.ifc"]))
     statuses = {el.Name: ue.get_psets(el)["Pset_HBIMSymmetry"] for el in f.by_type("IfcWall")}

@@ -5,16 +5,30 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import angle_diff
 
 from analysis.params import AnalysisParams
 from analysis.pipeline import analyze
-from helpers import angle_diff
 
-COORD_KEYS = {"bottom", "top", "plane", "point", "bounds_m", "z_bottom_m", "z_top_m", "origin", "z_min_m", "z_max_m",
-              "step_heights_per_wall_m", "tower_id", "plane_sigma"}  # (the F0 offset d and its sigma move with the cloud)
+COORD_KEYS = {
+    "bottom",
+    "top",
+    "plane",
+    "point",
+    "bounds_m",
+    "z_bottom_m",
+    "z_top_m",
+    "origin",
+    "z_min_m",
+    "z_max_m",
+    "step_heights_per_wall_m",
+    "tower_id",
+    "plane_sigma",
+    "plane_point",
+}  # (the F0 offset d and its sigma move with the cloud)
 
 
-# The centred points are float32 (issue 8: 0.5 um per ulp at 5 m from the origin). Adding 1e6 m
+# The centred points are float32 (0.5 um per ulp at 5 m from the origin). Adding 1e6 m
 # re-rounds the float64 input at 1.2e-10 m, which flips about 1e-4 of the centroids by one
 # float32 ulp; measured on this tower the worst quantity moves by 4.2e-6 of itself (a sigma of
 # 2e-5 m by 9e-11 m). With float64 points the bound was 1e-6.
@@ -60,6 +74,8 @@ def test_shift_by_a_million_metres_changes_only_coordinates(small):
     # coordinates move by exactly the shift
     for sa, sb in zip(a["segments"], b["segments"]):
         assert np.allclose(np.array(sb["axis"]["bottom"]) - sa["axis"]["bottom"], shift, atol=1e-6)
+        for wa, wb in zip(sa["walls"], sb["walls"]):
+            assert np.allclose(np.array(wb["plane_point"]) - wa["plane_point"], shift, atol=1e-6)
 
 
 def test_turn_about_z_changes_only_the_cardinal_angle(small):

@@ -1,4 +1,4 @@
-"""The compiled passes (issue 8) against the numpy rules they replace.
+"""The compiled passes against the numpy rules they replace.
 
 The voxel grid against a group-by of the same cells, whatever the blocks, the integer or
 float input, the region of interest; streaming a file against reading it whole, for every
@@ -12,15 +12,15 @@ import numpy as np
 import pytest
 from test_readers import REAL
 
-from analysis import synthetic as sy
+from analysis.detect.patches import CELL_M, Patches, surface_cells
 from analysis.errors import SceneError
-from analysis.moments import MOMENT_KEYS
+from analysis.fit.moments import MOMENT_KEYS
+from analysis.fit.wall_planes import END_SLACK_M, _label, away_from_ends, surface_agrees, wedges
+from analysis.io import read_cloud, stream_cloud
 from analysis.params import Roi
-from analysis.preprocess import prepare, prepare_file
-from analysis.readers import read_cloud, stream_cloud
-from analysis.voxel import VoxelGrid
-from analysis.tower import CELL_M, Patches, surface_cells
-from analysis.wall_planes import END_SLACK_M, _label, away_from_ends, surface_agrees, wedges
+from analysis.prepare.preprocess import prepare, prepare_file
+from analysis.prepare.voxel import VoxelGrid
+from analysis.simulate import synthetic as sy
 
 F32_REL = 2e-7  # a float32 centroid holds ~7 digits of its distance from the origin
 
@@ -130,7 +130,7 @@ def test_origin_ignores_a_stray_return_and_empty_blocks(cloud):
 def test_reservation_is_bounded_by_cells_not_the_announced_count(cloud):
     """A header announcing 10^9 points reserves at most RESERVE_MAX cells of address space
     (a job's memory cap counts it)."""
-    from analysis.voxel import RESERVE_MAX
+    from analysis.prepare.voxel import RESERVE_MAX
 
     grid = VoxelGrid(0.02)
     grid.begin(10**9)
@@ -214,6 +214,10 @@ def test_wall_labels_equal_the_numpy_rules(segment, with_patches):
     assert 0 < ok.sum() < (ref_reach >= 0).sum() or not with_patches
     for j in range(len(d)):
         q = pts[labels == j] - shift
-        ref = [len(q), *q.sum(axis=0), *(q[:, a] @ q[:, b] for a, b in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)))]
+        ref = [
+            len(q),
+            *q.sum(axis=0),
+            *(q[:, a] @ q[:, b] for a, b in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))),
+        ]
         assert np.allclose(mom[j], ref, rtol=1e-9, atol=1e-9), j
     assert len(MOMENT_KEYS) == mom.shape[1] and END_SLACK_M >= 0

@@ -1,4 +1,4 @@
-"""One parameter model (issue 12): the CLI's options, the API's schema and the README's table
+"""One parameter model: the CLI's options, the API's schema and the documentation's table
 list the same parameters with the same defaults and ranges, and every edge of every range
 answers the same on the command line and in the API."""
 
@@ -13,23 +13,22 @@ import pytest
 import yaml
 from service_helpers import KEYS, Server, submit
 
-from analysis import synthetic as sy
 from analysis.params import ANALYSIS_PARAMETERS, AnalysisParams, InvalidParameter
+from analysis.simulate import synthetic as sy
+from service.api.problems import Problem
+from service.api.routes.jobs import validate_params
 from service.cli import build_parser
-from service.job_routes import validate_params
+from service.cli.options import cli_values
+from service.export.options import EXPORT_PARAMETERS, ExportOptions
 from service.params import (
-    EXPORT_PARAMETERS,
+    DOC_BEGIN,
+    DOC_END,
     PARAMETERS,
-    README_BEGIN,
-    README_END,
-    ExportOptions,
-    cli_values,
     default_words,
     job_params,
     markdown_table,
     options_from,
 )
-from service.problems import Problem
 
 BIN = Path(sys.executable).parent
 
@@ -44,8 +43,9 @@ def server(tmp_path_factory):
 @pytest.fixture(scope="module")
 def hexagon(tmp_path_factory) -> Path:
     spec, _ = sy.preset("hexagon")
-    return sy.write_cloud(sy.generate(spec, sy.Sampling.als(density=250.0)).points,
-                          tmp_path_factory.mktemp("hexagon") / "hexagon.laz")
+    return sy.write_cloud(
+        sy.generate(spec, sy.Sampling.als(density=250.0)).points, tmp_path_factory.mktemp("hexagon") / "hexagon.laz"
+    )
 
 
 def _rows():
@@ -72,9 +72,10 @@ def test_cli_api_readme_and_dataclasses_list_the_same_parameters(root):
             assert opts[row.name].help.endswith(f"; default {default_words(row)}"), row.name
     assert [f for f in AnalysisParams.__dataclass_fields__] == [p.name for p in ANALYSIS_PARAMETERS]
     assert [f for f in ExportOptions.__dataclass_fields__] == [p.name for p in EXPORT_PARAMETERS]
-    readme = (root / "README.md").read_text()
-    assert f"{README_BEGIN}\n{markdown_table()}\n{README_END}" in readme, (
-        "the README's parameter table is stale: regenerate with `python -m service.params README.md`")
+    doc = (root / "docs" / "parameters.md").read_text()
+    assert f"{DOC_BEGIN}\n{markdown_table()}\n{DOC_END}" in doc, (
+        "docs/parameters.md's table is stale: regenerate with `python -m service.params docs/parameters.md`"
+    )
 
 
 def test_schema_defaults_and_ranges_are_the_tables(root):
@@ -105,10 +106,12 @@ def _edges(p):
         if p.kind == "int":
             cases = [int(c) for c in cases] + [float((p.low or 0) + 1)]  # 4.0 is not an integer
         return [(repr(c), c) for c in cases]
-    return {"text": [("Pset_Façade", "Pset_Façade"), ("a" * 65, "a" * 65), (" x", " x"), ("x", "x")],
-            "choice": [("maybe", "maybe"), (p.choices[0], p.choices[0]) if p.choices else ("", "")],
-            "heights": [("5,4", [5, 4]), ("5", [5]), ("1,2", [1, 2]), ("auto", "auto")],
-            "xy": [("1,2", [1, 2]), ("1,2,3", [1, 2, 3])]}[p.kind]
+    return {
+        "text": [("Pset_Façade", "Pset_Façade"), ("a" * 65, "a" * 65), (" x", " x"), ("x", "x")],
+        "choice": [("maybe", "maybe"), (p.choices[0], p.choices[0]) if p.choices else ("", "")],
+        "heights": [("5,4", [5, 4]), ("5", [5]), ("1,2", [1, 2]), ("auto", "auto")],
+        "xy": [("1,2", [1, 2]), ("1,2,3", [1, 2, 3])],
+    }[p.kind]
 
 
 def _cli_answer(row, text: str, *more: str):
@@ -150,8 +153,20 @@ def test_every_edge_answers_the_same_in_cli_and_api(row):
 
 def test_pset_facade_is_refused_by_the_cli_with_the_apis_message(tmp_path):
     """The real command: exit 2 and the message the API answers (before any file is read)."""
-    res = subprocess.run([str(BIN / "hbim-symmetry"), "analyze", str(tmp_path / "none.laz"), "--out", str(tmp_path),
-                          "--pset-name", "Pset_Façade"], capture_output=True, text=True, timeout=120)
+    res = subprocess.run(
+        [
+            str(BIN / "hbim-symmetry"),
+            "analyze",
+            str(tmp_path / "none.laz"),
+            "--out",
+            str(tmp_path),
+            "--pset-name",
+            "Pset_Façade",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     with pytest.raises(Problem) as api:
         validate_params('{"pset_name": "Pset_Façade"}')
     assert res.returncode == 2, res.stderr
@@ -160,8 +175,22 @@ def test_pset_facade_is_refused_by_the_cli_with_the_apis_message(tmp_path):
 
 
 def test_segment_bounds_are_parsed_once_into_the_analysis_form():
-    args = build_parser().parse_args(["analyze", "c.laz", "--out", "o", "--segment-bounds", " 120, 126,131",
-                                      "--roi-z-min", "118", "--uncertainty", "off", "--tower-id", "T-1"])
+    args = build_parser().parse_args(
+        [
+            "analyze",
+            "c.laz",
+            "--out",
+            "o",
+            "--segment-bounds",
+            " 120, 126,131",
+            "--roi-z-min",
+            "118",
+            "--uncertainty",
+            "off",
+            "--tower-id",
+            "T-1",
+        ]
+    )
     values = cli_values(args)
     assert values["segment_bounds"] == [120.0, 126.0, 131.0] and values["roi"] == {"z_min": 118.0}
     ap, eo = options_from(values)
@@ -188,13 +217,30 @@ def test_unknown_and_malformed_parameters_name_the_field():
     assert validate_params('{"crs": "3346"}')["crs"] == "EPSG:3346"
 
 
+@pytest.mark.server
 def test_submit_sends_the_options_and_a_real_server_answers_as_the_cli(server, hexagon, tmp_path):
     """``hbim-symmetry submit`` with table-generated options runs a job and downloads it;
     Pset_Façade is refused by the CLI before any upload and by the server with the same words."""
     cmd = [str(BIN / "hbim-symmetry"), "submit", str(hexagon), "--server", server.url, "--api-key", KEYS["alice"], "-q"]
-    res = subprocess.run([*cmd, "--n-sides", "6", "--segment-bounds", "120,126,131", "--roi-z-min", "100",
-                          "--tower-id", "cli-hexagon", "--wait", "--out", str(tmp_path / "out")],
-                         capture_output=True, text=True, timeout=300)
+    res = subprocess.run(
+        [
+            *cmd,
+            "--n-sides",
+            "6",
+            "--segment-bounds",
+            "120,126,131",
+            "--roi-z-min",
+            "100",
+            "--tower-id",
+            "cli-hexagon",
+            "--wait",
+            "--out",
+            str(tmp_path / "out"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert res.returncode == 0, res.stderr
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert report["tower_id"] == "cli-hexagon" and report["parameters"]["roi"]["z_min"] == 100.0

@@ -10,11 +10,12 @@ import math
 
 import numpy as np
 import pytest
+from helpers import angle_diff
 
-from analysis import synthetic as sy
 from analysis.params import AnalysisParams
 from analysis.pipeline import analyze
-from helpers import angle_diff
+from analysis.simulate import synthetic as sy
+from analysis.simulate.truth import truth as truth_of
 
 ROT, TILT, TILT_AZ, TAPER, OFFSET = 10.0, 0.3, 40.0, 0.8, (0.02, -0.03)
 
@@ -22,12 +23,16 @@ ROT, TILT, TILT_AZ, TAPER, OFFSET = 10.0, 0.3, 40.0, 0.8, (0.02, -0.03)
 @pytest.fixture(scope="module")
 def planted():
     spec = sy.TowerSpec(
-        n_sides=8, rotation_deg=ROT,
-        segments=(sy.SegmentSpec(5.0, 5.2, TAPER, TILT, TILT_AZ), sy.SegmentSpec(4.0, 4.8, TAPER, TILT, TILT_AZ, OFFSET)),
+        n_sides=8,
+        rotation_deg=ROT,
+        segments=(
+            sy.SegmentSpec(5.0, 5.2, TAPER, TILT, TILT_AZ),
+            sy.SegmentSpec(4.0, 4.8, TAPER, TILT, TILT_AZ, OFFSET),
+        ),
     )
     syn = sy.generate(spec, sy.Sampling.tls(seed=3))
     rep = analyze(syn.points, AnalysisParams(segment_bounds=tuple(spec.bounds))).to_dict()
-    return syn, rep, sy.truth(syn)
+    return syn, rep, truth_of(syn)
 
 
 def test_orientation_and_axis(planted):

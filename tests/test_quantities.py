@@ -10,30 +10,102 @@ import pytest
 
 from analysis.quantities import LEVELS, QUANTITIES, at
 from analysis.results import AxisResult, Report, TransitionResult, WallResult
-from service.pset import props, sigma_props
+from service.export.ifc.pset import props, sigma_props
 
 # spec section 18: the fixed report field names of each level
 SPEC_FIELDS = {
-    "tower": {"n_sides", "reference_radius_m", "side_length_m", "apothem_m", "cardinal_angle_deg", "cardinal_shift",
-              "point_count"},
-    "axis": {"bottom", "top", "direction", "hz_deg", "dv_deg", "dl_mm_per_m", "rms_m", "sections_rms_m",
-             "sections_angle_deg"},
-    "wall": {"eta", "label", "plane", "rms_m", "inliers", "rms_pcse_m", "dn_deg", "ds_deg", "dl_bot_m", "dl_top_m",
-             "dl_bot_pct", "dl_top_pct", "dm_bot_m", "dm_top_m", "delta_bot_deg", "delta_top_deg", "dz_bot_left_m",
-             "dz_bot_right_m", "dz_top_left_m", "dz_top_right_m"},
+    "tower": {
+        "n_sides",
+        "reference_radius_m",
+        "side_length_m",
+        "apothem_m",
+        "cardinal_angle_deg",
+        "cardinal_shift",
+        "point_count",
+    },
+    "axis": {
+        "bottom",
+        "top",
+        "direction",
+        "hz_deg",
+        "dv_deg",
+        "dl_mm_per_m",
+        "rms_m",
+        "sections_rms_m",
+        "sections_angle_deg",
+    },
+    "wall": {
+        "eta",
+        "label",
+        "plane",
+        "rms_m",
+        "inliers",
+        "rms_pcse_m",
+        "dn_deg",
+        "ds_deg",
+        "dl_bot_m",
+        "dl_top_m",
+        "dl_bot_pct",
+        "dl_top_pct",
+        "dm_bot_m",
+        "dm_top_m",
+        "delta_bot_deg",
+        "delta_top_deg",
+        "dz_bot_left_m",
+        "dz_bot_right_m",
+        "dz_top_left_m",
+        "dz_top_right_m",
+    },
     "transition": {"t_mm"},
 }
 # spec section 16: the fixed IFC property names of each element
 SPEC_PROPS = {
-    "building": {"SidesCount", "SegmentsCount", "ReferenceRadius", "ReferenceSideLength", "ReferenceApothem",
-                 "CardinalOrientationAngle", "CardinalShift", "PointCount", "Sensor", "SoftwareVersion"},
-    "axis": {"SegmentIndex", "AxisAzimuth", "AxisDeviationFromVertical", "AxisDisplacementPerMetre", "AxisFitRMS",
-             "SectionsAxisFitRMS", "SectionsAxisAngle", "TransitionDx", "TransitionDy", "TransitionDz"},
-    "wall": {"SegmentIndex", "WallIndex", "WallLabel", "PlaneFitRMS", "InlierCount", "PCSEPlaneFitRMS",
-             "NormalDeviation", "SlopeDirection", "EdgeLengthDeviationBottom", "EdgeLengthDeviationTop",
-             "EdgeLengthDeviationRelativeBottom", "EdgeLengthDeviationRelativeTop", "WallAxisOffsetBottom",
-             "WallAxisOffsetTop", "WallAxisAngleBottom", "WallAxisAngleTop", "EdgeDepthDeviationBottomLeft",
-             "EdgeDepthDeviationBottomRight", "EdgeDepthDeviationTopLeft", "EdgeDepthDeviationTopRight"},
+    "building": {
+        "SidesCount",
+        "SegmentsCount",
+        "ReferenceRadius",
+        "ReferenceSideLength",
+        "ReferenceApothem",
+        "CardinalOrientationAngle",
+        "CardinalShift",
+        "PointCount",
+        "Sensor",
+        "SoftwareVersion",
+    },
+    "axis": {
+        "SegmentIndex",
+        "AxisAzimuth",
+        "AxisDeviationFromVertical",
+        "AxisDisplacementPerMetre",
+        "AxisFitRMS",
+        "SectionsAxisFitRMS",
+        "SectionsAxisAngle",
+        "TransitionDx",
+        "TransitionDy",
+        "TransitionDz",
+    },
+    "wall": {
+        "SegmentIndex",
+        "WallIndex",
+        "WallLabel",
+        "PlaneFitRMS",
+        "InlierCount",
+        "PCSEPlaneFitRMS",
+        "NormalDeviation",
+        "SlopeDirection",
+        "EdgeLengthDeviationBottom",
+        "EdgeLengthDeviationTop",
+        "EdgeLengthDeviationRelativeBottom",
+        "EdgeLengthDeviationRelativeTop",
+        "WallAxisOffsetBottom",
+        "WallAxisOffsetTop",
+        "WallAxisAngleBottom",
+        "WallAxisAngleTop",
+        "EdgeDepthDeviationBottomLeft",
+        "EdgeDepthDeviationBottomRight",
+        "EdgeDepthDeviationTopLeft",
+        "EdgeDepthDeviationTopRight",
+    },
 }
 CLASSES = {"tower": Report, "axis": AxisResult, "wall": WallResult, "transition": TransitionResult}
 
@@ -71,7 +143,9 @@ def test_keys_are_unique_per_level_and_units_named():
     for q in QUANTITIES:
         if q.kind == "float" and q.size == 1 and q.unit not in ("1", "fraction"):
             # units are in the field names (house style)
-            assert q.key.endswith({"m": "_m", "deg": "_deg", "mm": "_mm", "mm/m": "_mm_per_m", "%": "_pct"}[q.unit]), q.key
+            assert q.key.endswith({"m": "_m", "deg": "_deg", "mm": "_mm", "mm/m": "_mm_per_m", "%": "_pct"}[q.unit]), (
+                q.key
+            )
 
 
 def test_truth_has_exactly_the_table_truth_quantities(tower):

@@ -13,11 +13,11 @@ import pye57
 import pytest
 
 from analysis.errors import CorruptFileError, EmptyCloudError, InputError, TooManyPointsError, UnsupportedFormatError
+from analysis.io import ArraySink, _e57, read_cloud, sniff_format
+from analysis.io import _pcd as pcd_reader
+from analysis.io._ascii import parse_numeric_lines
 from analysis.pipeline import analyze
-from analysis.readers import _e57, read_cloud, sniff_format
-from analysis.readers import _pcd as pcd_reader
-from analysis.readers._ascii import parse_numeric_lines
-from analysis.synthetic import write_cloud
+from analysis.simulate.synthetic import write_cloud
 
 # file -> (format, points returned, points in the file)
 REAL = {
@@ -64,10 +64,13 @@ def test_spherical_e57_is_converted(real_clouds):
     assert np.allclose(np.linalg.norm(c.points, axis=1), 1.0)
 
 
-@pytest.mark.parametrize("name,error,words", [
-    ("pdal_no-points.las", EmptyCloudError, "0 points"),
-    ("libe57td_bad-crc.e57", CorruptFileError, "checksum"),
-])
+@pytest.mark.parametrize(
+    "name,error,words",
+    [
+        ("pdal_no-points.las", EmptyCloudError, "0 points"),
+        ("libe57td_bad-crc.e57", CorruptFileError, "checksum"),
+    ],
+)
 def test_real_bad_files(real_clouds, name, error, words):
     with pytest.raises(error, match=words) as exc:
         read_cloud(real_clouds / name)
@@ -94,7 +97,11 @@ def test_roundtrip(tmp_path, pts, suffix):
 
 
 def _ply(tmp_path, fmt, body: bytes, props=("double x", "double y", "double z"), n=4, extra_header=""):
-    head = f"ply \nformat {fmt} 1.0\n{extra_header}element vertex {n}\n" + "".join(f"property {p}\n" for p in props) + "end_header\n"
+    head = (
+        f"ply \nformat {fmt} 1.0\n{extra_header}element vertex {n}\n"
+        + "".join(f"property {p}\n" for p in props)
+        + "end_header\n"
+    )
     path = tmp_path / "t.ply"
     path.write_bytes(head.encode() + body)
     return path
@@ -111,7 +118,9 @@ def test_ply_types_and_endianness(tmp_path):
 def test_ply_ascii_with_faces(tmp_path):
     body = b"0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 1 2\n"
     path = _ply(tmp_path, "ascii", body, extra_header="comment made by hand \n")
-    path.write_bytes(path.read_bytes().replace(b"end_header", b"element face 1\nproperty list uchar int vertex_indices\nend_header"))
+    path.write_bytes(
+        path.read_bytes().replace(b"end_header", b"element face 1\nproperty list uchar int vertex_indices\nend_header")
+    )
     assert len(read_cloud(path).points) == 4
 
 
@@ -141,8 +150,10 @@ def test_ply_without_xyz(tmp_path):
 
 def _pcd(tmp_path, data: str, body: bytes, n: int, organised=False):
     w, h = (n // 2, 2) if organised else (n, 1)
-    head = (f"# .PCD v0.7\nVERSION 0.7\nFIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F U\nCOUNT 1 1 1 1\n"
-            f"WIDTH {w}\nHEIGHT {h}\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA {data}\n")
+    head = (
+        f"# .PCD v0.7\nVERSION 0.7\nFIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F U\nCOUNT 1 1 1 1\n"
+        f"WIDTH {w}\nHEIGHT {h}\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA {data}\n"
+    )
     path = tmp_path / "t.pcd"
     path.write_bytes(head.encode() + body)
     return path
@@ -165,12 +176,15 @@ def test_pcd_compressed_corrupt(tmp_path):
         read_cloud(p)
 
 
-@pytest.mark.parametrize("text,n", [
-    ("x,y,z,intensity\n1,2,3,4\n4,5,6,7\n", 2),
-    ("3\n1 2 3 10 20 30 40\n4 5 6 1 2 3 4\n7 8 9 1 2 3 4\n", 3),
-    ("1;2;3\n4;5;6\n", 2),
-    ("# comment\n1\t2\t3\n4\t5\t6\n", 2),
-])
+@pytest.mark.parametrize(
+    "text,n",
+    [
+        ("x,y,z,intensity\n1,2,3,4\n4,5,6,7\n", 2),
+        ("3\n1 2 3 10 20 30 40\n4 5 6 1 2 3 4\n7 8 9 1 2 3 4\n", 3),
+        ("1;2;3\n4;5;6\n", 2),
+        ("# comment\n1\t2\t3\n4\t5\t6\n", 2),
+    ],
+)
 def test_text_dialects(tmp_path, text, n):
     p = tmp_path / "c.txt"
     p.write_text(text)
@@ -236,7 +250,7 @@ def test_compressed_pcd_fast_path_equals_reference_decoder(real_clouds, name):
     path = real_clouds / name
     hdr, start = pcd_reader._header(path)
     fields = hdr["FIELDS"]
-    dtypes = [np.dtype(f"<{ {'F': 'f', 'I': 'i', 'U': 'u'}[t]}{s}") for t, s in zip(hdr["TYPE"], hdr["SIZE"])]
+    dtypes = [np.dtype(f"<{ {'F': 'f', 'I': 'i', 'U': 'u'}[t] }{s}") for t, s in zip(hdr["TYPE"], hdr["SIZE"])]
     counts = [int(c) for c in hdr["COUNT"]]
     n = int(hdr["POINTS"][0])
     fast = pcd_reader._open3d_xyz(path, n)
@@ -255,7 +269,7 @@ def test_compressed_pcd_fast_path_equals_reference_decoder(real_clouds, name):
     assert np.array_equal(fast[np.isfinite(fast)], ref[np.isfinite(ref)])
 
 
-# --- hostile files (issue 9): refused in bounded time and memory, the lying field named ----
+# --- hostile files: refused in bounded time and memory, the lying field named ----
 def _peak_mb_of(fn) -> tuple[float, BaseException | None]:
     """Run ``fn``; (growth of this process's VmHWM in MB, its exception)."""
 
@@ -272,9 +286,9 @@ def _peak_mb_of(fn) -> tuple[float, BaseException | None]:
     return (field("VmHWM:") - rest) / 1024, err
 
 
+@pytest.mark.serial
 @pytest.mark.parametrize("tokens", [24, 34, 200])
 def test_backtracking_text_is_linear(tmp_path, tokens):
-
 
     path = hf.backtracking_text(tmp_path, tokens)
     t0 = time.perf_counter()
@@ -283,15 +297,22 @@ def test_backtracking_text_is_linear(tmp_path, tokens):
     assert time.perf_counter() - t0 < 0.05
 
 
-@pytest.mark.parametrize("make,error,words", [
-    ("long_line", CorruptFileError, r"line 1 is 54 MB long; a point row has 3 to 30 numbers"),
-    ("wide_csv", CorruptFileError, r"line 1 is 2\.0 MB long; a point row has 3 to 30 numbers"),
-    ("lying_pcd", CorruptFileError, r"compressed size field says 600,000,000 bytes"),
-    ("laz_claiming", CorruptFileError, r"number_of_point_records says 4,000,000,000 points"),
-    ("las14_claiming", CorruptFileError, r"number_of_point_records \(64-bit, LAS 1\.4\) says 4,611,686,018,427,387,904"),
-])
+@pytest.mark.serial
+@pytest.mark.parametrize(
+    "make,error,words",
+    [
+        ("long_line", CorruptFileError, r"line 1 is 54 MB long; a point row has 3 to 30 numbers"),
+        ("wide_csv", CorruptFileError, r"line 1 is 2\.0 MB long; a point row has 3 to 30 numbers"),
+        ("lying_pcd", CorruptFileError, r"compressed size field says 600,000,000 bytes"),
+        ("laz_claiming", CorruptFileError, r"number_of_point_records says 4,000,000,000 points"),
+        (
+            "las14_claiming",
+            CorruptFileError,
+            r"number_of_point_records \(64-bit, LAS 1\.4\) says 4,611,686,018,427,387,904",
+        ),
+    ],
+)
 def test_hostile_files_fail_at_once_with_the_field_named(tmp_path, make, error, words):
-
 
     path = getattr(hf, make)(tmp_path)
     t0 = time.perf_counter()
@@ -326,19 +347,30 @@ def test_text_blocks_equal_one_parse(tmp_path):
     text = "\r\n".join(rows[:200]) + "\n\n# a comment\n" + "\n".join(rows[200:]) + "\n"
     p = tmp_path / "c.xyz"
     p.write_text(text)
+    sink = ArraySink()
     with open(p, "rb") as fh:
-        small = parse_numeric_lines(fh, None, (0, 1, 2), name="c", block_bytes=97)
+        parse_numeric_lines(fh, None, (0, 1, 2), name="c", block_bytes=97, sink=sink)
+    small = sink.array()
     assert np.array_equal(small, read_cloud(p).points)
     assert np.allclose(small, [[float(v) for v in r.split()] for r in rows], atol=1e-4)
 
 
 HEADER_LIMITS = {
-    "ply-2000-properties": ("h.ply", b"ply\nformat ascii 1.0\nelement vertex 1\n" + b"property float a\n" * 2000
-                            + b"end_header\n", "more than 1024 properties"),
-    "ply-40-digit-count": ("h.ply", b"ply\nformat ascii 1.0\nelement vertex " + b"9" * 40 + b"\nend_header\n",
-                           "malformed PLY element"),
-    "pcd-superscript-width": ("h.pcd", b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH \xb2\nPOINTS 1\n"
-                              b"DATA ascii\n1 2 3\n", "WIDTH must be whole numbers"),
+    "ply-2000-properties": (
+        "h.ply",
+        b"ply\nformat ascii 1.0\nelement vertex 1\n" + b"property float a\n" * 2000 + b"end_header\n",
+        "more than 1024 properties",
+    ),
+    "ply-40-digit-count": (
+        "h.ply",
+        b"ply\nformat ascii 1.0\nelement vertex " + b"9" * 40 + b"\nend_header\n",
+        "malformed PLY element",
+    ),
+    "pcd-superscript-width": (
+        "h.pcd",
+        b"FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH \xb2\nPOINTS 1\nDATA ascii\n1 2 3\n",
+        "WIDTH must be whole numbers",
+    ),
 }
 
 
@@ -351,7 +383,6 @@ def test_ply_and_pcd_header_limits(tmp_path, case):
 
 
 def test_e57_lying_record_count_and_dtd(tmp_path):
-
 
     path = tmp_path / "s.e57"
     e57 = pye57.E57(str(path), mode="w")
@@ -366,6 +397,8 @@ def test_e57_lying_record_count_and_dtd(tmp_path):
     path.write_bytes(lying)
     with pytest.raises(CorruptFileError, match="recordCount of scan 0 says 900,000,000 points"):
         _e57.check_scans(path, 10**9)
-    path.write_bytes(data.replace(b'<?xml version="1.0" encoding="UTF-8"?>', b'<!DOCTYPE e [<!ENTITY a "x">]>'.ljust(38)))
+    path.write_bytes(
+        data.replace(b'<?xml version="1.0" encoding="UTF-8"?>', b'<!DOCTYPE e [<!ENTITY a "x">]>'.ljust(38))
+    )
     with pytest.raises(CorruptFileError, match="DTD"):
         read_cloud(path)

@@ -1,26 +1,26 @@
-"""Realistic scans (issue 5): TLS from a few ground stations (ledge shadows, oblique tops, range
+"""Realistic scans: TLS from a few ground stations (ledge shadows, oblique tops, range
 and incidence noise), occluded patches, a neighbouring building, bushes and trees, damaged
 corners and bulging walls, UAV LiDAR drowning the walls in ground and roofs
-(``analysis.scansim.scenarios``), each analysed with ``auto`` and with the true bounds.
+(``analysis.simulate.scenarios``), each analysed with ``auto`` and with the true bounds.
 
-Every quantity must be within the tolerance table of issue 2 (tests/tolerances.py), except
+Every quantity must be within the tolerance table (tests/tolerances.py), except
 where the scenario's own reference limit exceeds half the tolerance: then within twice that
 limit. The limit is computed here: an ideal analysis of the same scan, least squares on each
 wall's true (noise-free, deformed) points with unseen walls imputed as the analysis imputes
-them (``analysis.synthetic.reference_estimate``). It is zero for plane walls seen whole; a
+them (``analysis.simulate.synthetic.reference_estimate``). It is zero for plane walls seen whole; a
 3 mm bulge or a wall hidden behind a neighbour raises it (printed on failure: the limits).
 """
 
 from __future__ import annotations
 
 import pytest
-
-from analysis import scansim as ss
 from tolerances import TOL, allowed, errors
+
+from analysis import simulate as ss
 
 SCENARIOS = sorted(ss.scenarios())
 NEIGHBOURS = [n for n, (_, scene, _) in ss.scenarios().items() if scene.neighbour is not None]
-BOUND_TOL_M = 0.05  # issue 5: interior bounds within 5 cm, and the right count
+BOUND_TOL_M = 0.05  # interior bounds within 5 cm of the truth, and the right count
 
 
 def _col(name: str) -> int:
@@ -36,8 +36,10 @@ def test_every_quantity_within_tolerance(scans, name, auto):
     rep = scans.report(name, auto)
     worst = errors(rep, truth)
     failed = {k: (round(v, 6), round(ok[k], 6)) for k, v in worst.items() if v > ok[k]}
-    assert not failed, (f"{name} ({'auto' if auto else 'manual'}): error > allowed {failed}; "
-                        f"reference limits {dict((k, round(v, 6)) for k, v in limits.items())}")
+    assert not failed, (
+        f"{name} ({'auto' if auto else 'manual'}): error > allowed {failed}; "
+        f"reference limits {dict((k, round(v, 6)) for k, v in limits.items())}"
+    )
     assert set(worst) >= set(TOL) - {"hz_deg", "ds_deg"}  # (those two only where dv, dn are large enough)
 
 

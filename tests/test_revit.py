@@ -1,4 +1,4 @@
-"""The Revit shared parameter file and IFC-import mapping table (issue 10), read by a parser
+"""The Revit shared parameter file and IFC-import mapping table, read by a parser
 that follows the format's rules (not by the code that wrote them)."""
 
 from __future__ import annotations
@@ -9,13 +9,23 @@ import uuid
 import pytest
 
 from service.cli import main
-from service.ifc_templates import TEMPLATE_DIR
-from service.pset import PROPS, sigma_props
+from service.export.ifc.pset import PROPS, sigma_props
+from service.export.ifc.templates import TEMPLATE_DIR
 
 REVIT_TYPES = {"LENGTH", "ANGLE", "NUMBER", "INTEGER", "TEXT"}
-MEASURE_TYPE = {"IfcLengthMeasure": "LENGTH", "IfcPositiveLengthMeasure": "LENGTH", "IfcPlaneAngleMeasure": "ANGLE",
-                "IfcRatioMeasure": "NUMBER", "IfcNormalisedRatioMeasure": "NUMBER", "IfcCountMeasure": "INTEGER",
-                "IfcInteger": "INTEGER", "IfcLabel": "TEXT", "IfcIdentifier": "TEXT", "IfcText": "TEXT"}
+# what Revit's data type of each IFC measure must be (by family: lengths, angles, ratios, counts, texts)
+FAMILIES = {
+    "LENGTH": ("Length", "PositiveLength"),
+    "ANGLE": ("PlaneAngle",),
+    "NUMBER": ("Ratio", "NormalisedRatio"),
+    "INTEGER": ("Count", "Integer"),
+    "TEXT": ("Label", "Identifier", "Text"),
+}
+MEASURE_TYPE = {
+    f"Ifc{m}{'' if m in ('Integer', 'Label', 'Identifier', 'Text') else 'Measure'}": revit
+    for revit, measures in FAMILIES.items()
+    for m in measures
+}
 GUID = re.compile(r"^[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}$")
 
 

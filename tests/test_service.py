@@ -18,7 +18,8 @@ import psutil
 import pytest
 from service_helpers import CeleryWorker, Server, celery_env, postgres_database, submit, wait
 
-from analysis import synthetic as sy
+from analysis.simulate import synthetic as sy
+from analysis.simulate.truth import truth as truth_of
 from service.params import job_params
 from service.store import Store
 
@@ -85,7 +86,7 @@ def test_upload_analyse_download(server, tower_file, tmp_path):
         assert viewer_file.headers["content-security-policy"].startswith("default-src 'none'")
         report = rep.json()
         assert report["n_sides"] == 6 and len(report["segments"]) == 2
-        truth = sy.truth(sy.generate(sy.preset("hexagon")[0], sy.Sampling.als(density=250.0)))
+        truth = truth_of(sy.generate(sy.preset("hexagon")[0], sy.Sampling.als(density=250.0)))
         assert abs(report["cardinal_angle_deg"] - truth["cardinal_angle_deg"]) < 0.05
         ifc = c.get(f"/v1/jobs/{job['id']}/artifacts/model.ifc")
         (tmp_path / "model.ifc").write_bytes(ifc.content)
@@ -155,14 +156,21 @@ def _write(tmp: Path, name: str, data: bytes) -> Path:
 def test_bad_input_never_wedges_the_service(server, tmp_path):
     rng = np.random.default_rng(0)
     flat = np.column_stack([rng.uniform(0, 10, (3000, 2)), np.zeros(3000)])
-    ply_head = b"ply\nformat binary_little_endian 1.0\nelement vertex %d\nproperty double x\nproperty double y\nproperty double z\nend_header\n"
+    ply_head = (
+        b"ply\nformat binary_little_endian 1.0\nelement vertex %d\n"
+        b"property double x\nproperty double y\nproperty double z\nend_header\n"
+    )
     cases = {
         "empty": (_write(tmp_path, "empty.las", b""), {}, (422, "empty_cloud")),
         "random": (_write(tmp_path, "random.las", rng.bytes(10000)), {}, (415, "unsupported_format")),
         "truncated-ply": (_write(tmp_path, "t.ply", ply_head % 1000 + b"\0" * 800), {}, "corrupt_file"),
         "huge-ply": (_write(tmp_path, "h.ply", ply_head % 10**12 + b"\0" * 240), {}, "corrupt_file"),
         "nan": (_write(tmp_path, "nan.xyz", b"nan nan nan\n" * 500), {}, "empty_cloud"),
-        "plane": (_write(tmp_path, "plane.xyz", "\n".join(" ".join(map(str, p)) for p in flat).encode()), {}, "not_a_tower"),
+        "plane": (
+            _write(tmp_path, "plane.xyz", "\n".join(" ".join(map(str, p)) for p in flat).encode()),
+            {},
+            "not_a_tower",
+        ),
         "bad-json": (_write(tmp_path, "p.xyz", b"1 2 3\n"), "{not json", (400, "bad_params")),
         "bad-n": (_write(tmp_path, "p2.xyz", b"1 2 3\n"), {"n_sides": 99}, (422, "bad_params")),
         "bad-key": (_write(tmp_path, "p3.xyz", b"1 2 3\n"), {"colour": "red"}, (422, "bad_params")),
@@ -179,7 +187,10 @@ def test_bad_input_never_wedges_the_service(server, tmp_path):
             if isinstance(expect, tuple):
                 assert r.status_code == expect[0], (name, r.status_code, r.text)
                 body = r.json()
-                assert r.headers["content-type"] == "application/problem+json" and body["code"] == expect[1], (name, body)
+                assert r.headers["content-type"] == "application/problem+json" and body["code"] == expect[1], (
+                    name,
+                    body,
+                )
                 assert body["detail"] and body["status"] == expect[0]
             else:
                 assert r.status_code == 202, (name, r.text)

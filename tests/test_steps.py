@@ -9,19 +9,19 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from analysis._geometry import polygon_centroids, rotation_to_z, rz, wrap_deg
-from analysis._ransac import ransac_plane
-from analysis.edges import edges
-from analysis.factors import axial_factor, edge_factors, panel_angles, RefLine
-from analysis.orient import cardinal_angle, wall_labels
-from analysis.partition import partition
-from analysis.pcse import pcse, reference_prism
-from analysis.preprocess import remove_gross_outliers
-from analysis.voxel import VoxelGrid
+from analysis.core.geometry import polygon_centroids, rotation_to_z, rz, wrap_deg
+from analysis.core.ransac import ransac_plane
+from analysis.derive.orient import cardinal_angle, wall_labels
+from analysis.derive.pcse import pcse, reference_prism
+from analysis.prepare.preprocess import remove_gross_outliers
+from analysis.prepare.voxel import VoxelGrid
+from analysis.reference.edges import edges
+from analysis.reference.factors import RefLine, axial_factor, edge_factors, panel_angles
+from analysis.reference.partition import partition
 
 
 def test_voxel_centroids_match_a_dictionary_reference():
-    """The voxel grid (analysis.voxel) against a dictionary of the cells about its origin."""
+    """The voxel grid (analysis.prepare.voxel) against a dictionary of the cells about its origin."""
     rng = np.random.default_rng(0)
     p = rng.uniform(0, 0.5, (5000, 3)) + 582000.0
     grid = VoxelGrid(0.05, origin=np.array([582000.0, 582000.0, 582000.0]))
@@ -50,7 +50,8 @@ def test_ransac_recovers_a_planted_plane_among_outliers():
     n_true = np.array([0.3, -0.2, 0.93])
     n_true /= np.linalg.norm(n_true)
     base = rng.uniform(-3, 3, (3000, 2))
-    t1 = np.cross(n_true, [1, 0, 0]); t1 /= np.linalg.norm(t1)
+    t1 = np.cross(n_true, [1, 0, 0])
+    t1 /= np.linalg.norm(t1)
     t2 = np.cross(n_true, t1)
     on = base[:, :1] * t1 + base[:, 1:] * t2 + 2.0 * n_true + rng.normal(0, 0.002, (3000, 1)) * n_true
     out = rng.uniform(-3, 3, (2000, 3))

@@ -29,8 +29,17 @@ def W(tag: str) -> WorkerId:
 
 
 def _job(owner="alice") -> Job:
-    return Job(id=JobId.new(), owner=owner, status="queued", params={}, filename="a.laz", input_path="/nowhere",
-               input_size=1, input_sha256="0" * 64, input_format="las")
+    return Job(
+        id=JobId.new(),
+        owner=owner,
+        status="queued",
+        params={},
+        filename="a.laz",
+        input_path="/nowhere",
+        input_size=1,
+        input_sha256="0" * 64,
+        input_format="las",
+    )
 
 
 def test_claim_is_exclusive(store):
@@ -127,12 +136,14 @@ def test_an_old_store_gains_the_new_columns(tmp_path):
 
     path = tmp_path / "old.db"
     conn = sqlite3.connect(path)
-    conn.execute("CREATE TABLE jobs (id TEXT PRIMARY KEY, owner TEXT NOT NULL, status TEXT NOT NULL, progress "
-                 "DOUBLE PRECISION NOT NULL DEFAULT 0, stage TEXT, params TEXT NOT NULL, filename TEXT NOT NULL, "
-                 "input_path TEXT NOT NULL, input_size BIGINT NOT NULL, input_sha256 TEXT NOT NULL, input_format TEXT "
-                 "NOT NULL, attempts INTEGER NOT NULL DEFAULT 0, worker TEXT, lease_until DOUBLE PRECISION, error_code "
-                 "TEXT, error_message TEXT, artifacts TEXT NOT NULL DEFAULT '[]', created_at DOUBLE PRECISION NOT NULL, "
-                 "started_at DOUBLE PRECISION, finished_at DOUBLE PRECISION, updated_at DOUBLE PRECISION NOT NULL)")
+    conn.execute(
+        "CREATE TABLE jobs (id TEXT PRIMARY KEY, owner TEXT NOT NULL, status TEXT NOT NULL, progress "
+        "DOUBLE PRECISION NOT NULL DEFAULT 0, stage TEXT, params TEXT NOT NULL, filename TEXT NOT NULL, "
+        "input_path TEXT NOT NULL, input_size BIGINT NOT NULL, input_sha256 TEXT NOT NULL, input_format TEXT "
+        "NOT NULL, attempts INTEGER NOT NULL DEFAULT 0, worker TEXT, lease_until DOUBLE PRECISION, error_code "
+        "TEXT, error_message TEXT, artifacts TEXT NOT NULL DEFAULT '[]', created_at DOUBLE PRECISION NOT NULL, "
+        "started_at DOUBLE PRECISION, finished_at DOUBLE PRECISION, updated_at DOUBLE PRECISION NOT NULL)"
+    )
     conn.commit()
     conn.close()
     st = Store(f"sqlite:///{path}")
@@ -161,7 +172,7 @@ def test_job_ids_are_typed():
 
 
 def test_a_comparison_waits_for_its_analyses_and_keeps_them(store):
-    """A comparison (issue 11) is claimed only once both its analyses have ended; neither can
+    """A comparison is claimed only once both its analyses have ended; neither can
     be deleted while it exists; a succeeded analysis records its tower_id for the history."""
     from dataclasses import replace
 
@@ -180,3 +191,43 @@ def test_a_comparison_waits_for_its_analyses_and_keeps_them(store):
     assert store.get(cmp.id, "alice", kind="analysis") is None
     store.finish(store.get(cmp.id).lease, "succeeded", artifacts=[])
     assert store.delete(cmp.id, "alice") and store.delete(a.id, "alice")
+
+
+class _Queue:
+    """A queue that records whom it was asked to stop."""
+
+    def __init__(self):
+        self.stopped = []
+
+    def stop(self, worker):
+        self.stopped.append(worker)
+
+
+def test_a_delete_stops_the_worker_holding_the_job_now(store, tmp_path):
+    """The delete race (issue 19), interleaved by hand: the route read the job running on
+    worker 1; before its DELETE acts, the lease expires, the job is requeued and worker 2
+    claims it, and worker 1 takes another job. The stop goes to worker 2 (which holds it now),
+    never to worker 1 (whose new job is not the client's to stop)."""
+    from service.api.routes.jobs import delete_job
+    from service.settings import Settings
+
+    settings = Settings(DATA_DIR=tmp_path / "data")
+    job = store.create(_job())
+    w1, w2 = WorkerId("host-1", 1001, "a"), WorkerId("host-1", 1002, "b")
+    assert store.claim(w1, 0.05).id == job.id
+    stale = store.get(job.id)  # what the route's dependency read
+    time.sleep(0.1)
+    assert store.reap(max_attempts=3)[0] == [job.id]
+    other = store.create(_job())
+    assert store.claim(w2, 30).id == job.id and store.claim(w1, 30).id == other.id
+    queue = _Queue()
+    assert delete_job(stale, "alice", store, queue, settings).status_code == 204
+    assert queue.stopped == [w2] and store.get(job.id) is None
+    assert store.get(other.id).status == "running"
+    # a job that ended meanwhile stops nobody
+    done = store.create(_job())
+    lease = store.claim(w2, 30)
+    stale = store.get(done.id)
+    store.finish(Lease(lease.id, w2, lease.lease_gen), "succeeded")
+    queue = _Queue()
+    assert delete_job(stale, "alice", store, queue, settings).status_code == 204 and queue.stopped == []

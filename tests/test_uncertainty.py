@@ -1,4 +1,4 @@
-"""The uncertainty of every number (spec section 19, issue 5).
+"""The uncertainty of every number (spec section 19).
 
 Honest: over every quantity of a tower, z = (estimate - truth) / sigma has an RMS within
 0.6-1.6 and fewer than 1 % beyond |z| = 4, on realistic TLS and ALS scans of N = 6, 8 and 12
@@ -12,13 +12,14 @@ import dataclasses
 
 import numpy as np
 import pytest
+from tolerances import calibration
 
-from analysis import scansim as ss
-from analysis import synthetic as sy
+from analysis import simulate as ss
 from analysis.params import AnalysisParams
 from analysis.pipeline import analyze
 from analysis.quantities import at
-from tolerances import calibration
+from analysis.simulate import synthetic as sy
+from analysis.simulate.truth import truth as truth_of
 
 CALIBRATION = ["tls-stations", "hexagon-combined", "dodecagon-combined", "als-dense", "hexagon-als", "dodecagon-als"]
 Z_RMS = (0.6, 1.6)
@@ -40,7 +41,7 @@ def test_sigmas_are_honest_on_the_presets():
         spec, _ = sy.preset(preset)
         syn = sy.generate(spec, (sy.Sampling.als if sensor == "als" else sy.Sampling.tls)())
         rep = analyze(syn.points, AnalysisParams(n_sides=spec.n_sides, segment_bounds=tuple(spec.bounds))).to_dict()
-        rms, beyond, per_key = calibration(rep, sy.truth(syn))
+        rms, beyond, per_key = calibration(rep, truth_of(syn))
         assert Z_RMS[0] <= rms <= Z_RMS[1] and beyond < Z_BEYOND_4, (preset, sensor, rms, beyond, per_key)
 
 
@@ -67,8 +68,10 @@ def rescans():
     spec, _ = sy.preset("hexagon")
     scene, sensor = ss.Scene(ground_radius_m=6.0), ss.TLS(stations=5, density_10m=800.0)
     params = AnalysisParams(n_sides=6, segment_bounds=tuple(spec.bounds))
-    return [_estimates(analyze(ss.simulate(spec, dataclasses.replace(scene, draw=k), sensor).points, params).to_dict())
-            for k in range(RESCANS)]
+    return [
+        _estimates(analyze(ss.simulate(spec, dataclasses.replace(scene, draw=k), sensor).points, params).to_dict())
+        for k in range(RESCANS)
+    ]
 
 
 def test_sigma_is_the_spread_of_a_rescan(rescans):
@@ -94,7 +97,7 @@ def test_every_estimate_has_a_positive_sigma_and_the_report_is_reproducible():
     assert a.to_json() == analyze(syn.points.copy(), params).to_json()
     rep = a.to_dict()
     assert rep["uncertainty_method"] and "bootstrap" in rep["uncertainty_method"]
-    for (tag, key, _), (value, sigma) in _estimates(rep).items():
+    for (tag, key, _), (_value, sigma) in _estimates(rep).items():
         assert sigma > 0, (tag, key)
     for s in rep["segments"]:
         for w in s["walls"]:

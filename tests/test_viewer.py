@@ -1,4 +1,4 @@
-"""The viewer page (issue 10) in a real headless Chromium (Debian's, driven by Playwright) with
+"""The viewer page in a real headless Chromium (Debian's, driven by Playwright) with
 every request outside the page's own origin aborted: it loads, draws the tower in the walls'
 colours, a click on a wall shows its properties (with sigmas when the report has them), and
 nothing is logged as an error. Both the viewer.html beside the CLI outputs and
@@ -18,12 +18,12 @@ from helpers import ROOT, offline_page
 from PIL import Image
 from service_helpers import KEYS, Server, submit, wait
 
-from analysis import synthetic as sy
 from analysis.results import Report
-from service.export import colours
-from service.export import export_all
-from service.export.ifc import element_guid
-from service.params import ExportOptions
+from analysis.simulate import synthetic as sy
+from service.export import colours, export_all
+from service.export.ifc.model import element_guid
+from service.export.options import ExportOptions
+from service.export.viewer import write_viewer
 
 VIEWPORT = {"width": 1200, "height": 800}
 SIDE_PX = 400  # the side panel's width: the 3D view is the rest
@@ -34,11 +34,12 @@ HUE_MARGIN = 40
 SIGMA_DN_DEG = 0.0123  # a planted sigma, to see it in the page
 
 
-
 def _with_sigmas(report: Report) -> Report:
     """The report with a dn_deg sigma on every wall (the lead's uncertainty step fills them)."""
-    segs = [dataclasses.replace(s, walls=[dataclasses.replace(w, dn_deg_sigma=SIGMA_DN_DEG) for w in s.walls])
-            for s in report.segments]
+    segs = [
+        dataclasses.replace(s, walls=[dataclasses.replace(w, dn_deg_sigma=SIGMA_DN_DEG) for w in s.walls])
+        for s in report.segments
+    ]
     return dataclasses.replace(report, segments=segs)
 
 
@@ -46,7 +47,7 @@ def _with_sigmas(report: Report) -> Report:
 def page_file(analysed, tmp_path_factory):
     _, _, rep = analysed("gediminas", "tls")
     report = _with_sigmas(Report.from_dict(rep))
-    paths = export_all(report, tmp_path_factory.mktemp("viewer"), ExportOptions(sensor="TLS"))
+    paths = export_all(report, tmp_path_factory.mktemp("viewer"), ExportOptions(sensor="TLS", datasheet_pdf="off"))
     return report, paths["viewer.html"]
 
 
@@ -109,6 +110,19 @@ def test_viewer_html_offline(browser, page_file):
     page.context.close()
 
 
+def test_viewer_starts_with_the_colour_parameter(browser, page_file, tmp_path):
+    """The page opens with the walls coloured by the export's colour_parameter (the IFC's own
+    surface colours), not always by the default; the legend is in that property's unit."""
+    report, path = page_file
+    other = write_viewer(path.with_name("model.ifc"), tmp_path / "viewer.html", "Pset_HBIMSymmetry", "rms_m")
+    page, problems, blocked = _open(browser, other.as_uri())
+    assert page.evaluate("() => window.hbimViewer.parameter()") == "PlaneFitRMS"
+    assert page.eval_on_selector("#parameter", "s => s.value") == "PlaneFitRMS"
+    assert page.inner_text("#legend-max").endswith(" m")
+    assert not problems and not blocked, (problems, blocked)
+    page.context.close()
+
+
 def test_viewer_page_is_self_contained(page_file):
     _, path = page_file
     text = path.read_text()
@@ -126,7 +140,9 @@ def test_job_viewer_route(browser, tmp_path):
     srv = Server(tmp_path / "data").start()
     try:
         with srv.client("alice") as c:
-            r = submit(c, cloud, {"n_sides": 6, "segment_bounds": [float(z) for z in spec.bounds], "tower_id": "route-test"})
+            r = submit(
+                c, cloud, {"n_sides": 6, "segment_bounds": [float(z) for z in spec.bounds], "tower_id": "route-test"}
+            )
             assert r.status_code == 202, r.text
             job = wait(c, r.json()["id"])
             assert job["status"] == "succeeded", job
@@ -157,14 +173,20 @@ def test_job_viewer_route(browser, tmp_path):
 
 
 def test_bundle_is_current(tmp_path):
-    """service/viewer_assets/viewer.js is what `npm run build` in viewer/ makes from the lock
+    """service/export/viewer_assets/viewer.js is what `npm run build` in viewer/ makes from the lock
     file (committed so that a fresh clone, the Docker image and the worker have it)."""
 
     viewer = ROOT / "viewer"
     if shutil.which("node") is None or not (viewer / "node_modules" / "esbuild").is_dir():
         pytest.fail("the viewer's npm packages are not installed: run `make setup` (npm ci in viewer/)")
-    committed = (ROOT / "service" / "viewer_assets" / "viewer.js").read_bytes()
-    res = subprocess.run(["npm", "run", "--silent", "build"], cwd=viewer, capture_output=True, text=True, timeout=300,
-                         env={**os.environ, "VIEWER_OUT": str(tmp_path) + "/"})
+    committed = (ROOT / "service" / "export" / "viewer_assets" / "viewer.js").read_bytes()
+    res = subprocess.run(
+        ["npm", "run", "--silent", "build"],
+        cwd=viewer,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "VIEWER_OUT": str(tmp_path) + "/"},
+    )
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "viewer.js").read_bytes() == committed

@@ -1,5 +1,5 @@
-"""The accuracy contract shared by the accuracy tests (issue 2) and the realistic-scan tests
-(issue 5): the tolerance table, and the largest error of every toleranced quantity of a
+"""The accuracy contract shared by the accuracy tests and the realistic-scan tests:
+the tolerance table, and the largest error of every toleranced quantity of a
 report against a truth (both dicts in the report.json layout)."""
 
 from __future__ import annotations
@@ -30,8 +30,7 @@ TOL = {
 }
 
 
-
-# a tolerance applies only where the quantity is defined well enough to be measured (issue 2)
+# a tolerance applies only where the quantity is defined well enough to be measured
 ONLY_IF = {"hz_deg": ("dv_deg", 0.05), "ds_deg": ("dn_deg", 0.2)}
 
 
@@ -74,8 +73,6 @@ def errors(rep: dict, tr: dict) -> dict[str, float]:
     return worst
 
 
-
-
 def allowed(tol_col: int, limits: dict[str, float]) -> dict[str, float]:
     """Issue 5's rule: the tolerance, or twice the scenario's own reference limit (least
     squares on each wall's true points) where that limit exceeds half the tolerance."""
@@ -114,5 +111,8 @@ def calibration(rep: dict, truth: dict) -> tuple[float, float, dict[str, float]]
     """(RMS of all z, share of |z| > 4, RMS per key) of a report against its truth."""
     z = zscores(rep, truth)
     allz = np.concatenate([np.asarray(v) for v in z.values()])
-    return (float(np.sqrt(np.mean(allz**2))), float(np.mean(np.abs(allz) > 4)),
-            {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in z.items()})
+    return (
+        float(np.sqrt(np.mean(allz**2))),
+        float(np.mean(np.abs(allz) > 4)),
+        {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in z.items()},
+    )

@@ -1,11 +1,11 @@
 // Bundles src/main.js (three.js, web-ifc and its wasm inlined) into one IIFE script that the
-// viewer page inlines: ../service/viewer_assets/viewer.js. Deterministic: same lock file,
+// viewer page inlines: ../service/export/viewer_assets/viewer.js. Deterministic: same lock file,
 // same bytes. Licence texts of the bundled packages are kept at the end (legalComments).
 import * as esbuild from "esbuild";
 import { readFileSync, writeFileSync, mkdirSync } from "node:fs";
 
 // VIEWER_OUT (a directory ending in /) writes elsewhere: the test that the committed bundle is current
-const out = process.env.VIEWER_OUT ? new URL(`file://${process.env.VIEWER_OUT}`) : new URL("../service/viewer_assets/", import.meta.url);
+const out = process.env.VIEWER_OUT ? new URL(`file://${process.env.VIEWER_OUT}`) : new URL("../service/export/viewer_assets/", import.meta.url);
 mkdirSync(out, { recursive: true });
 const result = await esbuild.build({
   entryPoints: ["src/main.js"],

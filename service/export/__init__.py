@@ -1,11 +1,11 @@
 """The exporters, one module per format, all taking the typed results
-(:class:`analysis.results.Report`, :class:`analysis.compare.Comparison`):
+(:class:`analysis.results.Report`, :class:`analysis.compare.differences.Comparison`):
 
-- :mod:`service.export.ifc` (model.ifc) with :mod:`service.export.wall_solids` (the walls' solids);
+- :mod:`service.export.ifc.model` (model.ifc) with :mod:`service.export.ifc.solids` (the walls' solids);
 - :mod:`service.export.usd` (scene.usda, scene.usdz);
 - :mod:`service.export.viewer` (viewer.html: model.ifc in an offline web viewer);
-- :mod:`service.export.datasheet` (datasheet.html, its figures as SVG, datasheet.pdf) with its
-  figures (:mod:`service.export.figures`) and the printable page (:mod:`service.export.page`);
+- :mod:`service.export.pages.datasheet` (datasheet.html, its figures as SVG, datasheet.pdf) with its
+  figures (:mod:`service.export.pages.figures`) and the printable page (:mod:`service.export.pages.page`);
 - :mod:`service.export.colours`, the one colour map they all share.
 
 :func:`export_all` writes every output of one analysis, as the CLI and the worker do. This
@@ -26,26 +26,27 @@ EXPORT_SEED = 0
 
 
 def export_points(prep) -> np.ndarray:
-    """The points the exporters get from an :class:`analysis.preprocess.Prepared`: at most
+    """The points the exporters get from an :class:`analysis.prepare.preprocess.Prepared`: at most
     :data:`EXPORT_POINTS` of its (voxelized) points, in F0."""
     return prep.sample_f0(EXPORT_POINTS, EXPORT_SEED)
 
 
 def warm_browser(opts):
     """A Chromium for the datasheet's PDF, started now so that its start overlaps the analysis
-    (:mod:`service.export.devtools`); None when the options print no PDF or there is none. The
+    (:mod:`service.export.pages.devtools`); None when the options print no PDF or there is none. The
     caller closes it."""
-    from service.params import ExportOptions
+    from service.export.options import ExportOptions
 
     if opts is False or (opts or ExportOptions()).datasheet_pdf != "on":
         return None
-    from service.export.devtools import Browser
+    from service.export.pages.devtools import Browser
 
     return Browser.start()
 
 
-def export_all(report, out_dir: str | Path, opts=None, *, points: np.ndarray | None = None,
-               timings=None, browser=None) -> dict[str, Path]:
+def export_all(
+    report, out_dir: str | Path, opts=None, *, points: np.ndarray | None = None, timings=None, browser=None
+) -> dict[str, Path]:
     """Write report.json, model.ifc, NAME.ids, scene.usda, scene.usdz, viewer.html (the
     offline viewer page of model.ifc), datasheet.html with its figures (datasheet-*.svg) and
     datasheet.pdf (with ``datasheet_pdf`` on and a Chromium on the machine) into ``out_dir``.
@@ -56,13 +57,13 @@ def export_all(report, out_dir: str | Path, opts=None, *, points: np.ndarray | N
     ``timings`` (:class:`analysis.pipeline.Timings`), when given, gets the stages ``export``
     (the model files) and ``datasheet`` (its page, figures and PDF); ``browser`` (from
     :func:`warm_browser`) prints the PDF, else a Chromium of its own."""
-    from service.export.datasheet import start_datasheet
-    from service.export.page import finish_print
-    from service.export.ids import write_ids
-    from service.export.ifc import write_ifc
+    from service.export.ifc.ids import write_ids
+    from service.export.ifc.model import write_ifc
+    from service.export.options import ExportOptions
+    from service.export.pages.datasheet import start_datasheet
+    from service.export.pages.page import finish_print
     from service.export.usd import write_usd
     from service.export.viewer import write_viewer
-    from service.params import ExportOptions
 
     opts = opts or ExportOptions()
     out = Path(out_dir)
@@ -70,18 +71,21 @@ def export_all(report, out_dir: str | Path, opts=None, *, points: np.ndarray | N
     paths = {"report.json": out / "report.json"}
     paths["report.json"].write_text(report.to_json())
     # the datasheet first: Chromium prints its PDF in its own process while the model files are written
-    sheet, printing = start_datasheet(report, out, points, pdf=opts.datasheet_pdf == "on", survey_date=opts.survey_date,
-                                      browser=browser)
+    sheet, printing = start_datasheet(
+        report, out, points, pdf=opts.datasheet_pdf == "on", survey_date=opts.survey_date, browser=browser
+    )
     if timings is not None:
         timings.mark("datasheet")
     try:
         paths["model.ifc"] = write_ifc(report, out / "model.ifc", opts)
         paths[f"{opts.pset_name}.ids"] = write_ids(opts.pset_name, out / f"{opts.pset_name}.ids")
-        usda, usdz = write_usd(report, out / "scene.usda", points=points, crs=opts.crs,
-                               color_parameter=opts.colour_parameter)
+        usda, usdz = write_usd(
+            report, out / "scene.usda", points=points, crs=opts.crs, color_parameter=opts.colour_parameter
+        )
         paths["scene.usda"], paths["scene.usdz"] = usda, usdz
-        paths["viewer.html"] = write_viewer(paths["model.ifc"], out / "viewer.html", opts.pset_name,
-                                            opts.colour_parameter)
+        paths["viewer.html"] = write_viewer(
+            paths["model.ifc"], out / "viewer.html", opts.pset_name, opts.colour_parameter
+        )
     except BaseException:
         if printing is not None:
             printing.cancel()

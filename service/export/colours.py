@@ -17,12 +17,18 @@ from analysis.quantities import at
 # sRGB (0-255) end points and centre of the map: Moreland (2009) "cool to warm"
 _COOL, _CENTRE, _WARM = (59, 76, 192), (221, 221, 221), (180, 4, 38)
 DEFAULT_PARAMETER = "dz_mean_m"
+# the IFC property name of the default parameter (the viewer computes it from the four edge depths)
+DEFAULT_PROPERTY = "EdgeDepthDeviationMean"
+# walls imputed without data (spec 20) are drawn translucent, with this opacity, in the IFC (its
+# surface style's Transparency is 1 - this), the USD (the material's opacity) and the viewer page
+IMPUTED_OPACITY = 0.4
 DZ_KEYS = ("dz_bot_left_m", "dz_bot_right_m", "dz_top_left_m", "dz_top_right_m")
 # parameters a wall can be coloured by: the mean edge depth deviation and every scalar float
 # wall quantity; the IFC legend (ColourMin/Max) is a length, so the IFC takes the lengths only
 PARAMETERS = (DEFAULT_PARAMETER,) + tuple(q.key for q in at("wall") if q.kind == "float" and q.size == 1)
 LENGTH_PARAMETERS = (DEFAULT_PARAMETER,) + tuple(
-    q.key for q in at("wall") if q.kind == "float" and q.size == 1 and q.measure == "IfcLengthMeasure")
+    q.key for q in at("wall") if q.kind == "float" and q.size == 1 and q.measure == "IfcLengthMeasure"
+)
 # a colour-legend range is never narrower than this (a perfect tower would divide by zero)
 MIN_RANGE = 1e-9
 # CIE D65 white
@@ -49,7 +55,7 @@ def _lab(rgb255):
 def _srgb(lab):
     fy = (lab[0] + 16) / 116
     f = np.array([fy + lab[1] / 500, fy, fy - lab[2] / 200])
-    xyz = np.where(f > 6 / 29, f ** 3, 3 * (6 / 29) ** 2 * (f - 4 / 29)) * _WHITE
+    xyz = np.where(f > 6 / 29, f**3, 3 * (6 / 29) ** 2 * (f - 4 / 29)) * _WHITE
     return _gamma(np.linalg.solve(_M, xyz))
 
 
@@ -98,3 +104,8 @@ def wall_t(w, key: str, rng: tuple[float, float]) -> float:
     """The wall's position in the legend, -1..1 (0 when the value is null)."""
     v = wall_value(w, key)
     return 0.0 if v is None else v / rng[1]
+
+
+def property_name(key: str) -> str:
+    """The IFC property (of the HBIM set) that shows the wall quantity ``key``."""
+    return DEFAULT_PROPERTY if key == DEFAULT_PARAMETER else next(q.ifc for q in at("wall") if q.key == key)

@@ -5,7 +5,7 @@ metersPerUnit 1, upAxis Z, defaultPrim /Tower. Fixed prim paths: /Tower/Segment_
 /Tower/Transitions/T_<i>_<i+1> (BasisCurves), /Tower/ReferencePrism (translucent Mesh) and
 /Tower/Cloud (Points, a capped subsample); materials under /Tower/Looks.
 
-Geometry is in the IFC's local frame (:mod:`service.georef`: origin at the tower's base,
+Geometry is in the IFC's local frame (:mod:`service.export.georef`: origin at the tower's base,
 axes the grid's); /Tower carries the origin's input coordinates ``hbim:local_origin`` and the
 CRS ``hbim:crs`` when known, and every wall and axis prim ``hbim:ifc_global_id``, the GlobalId
 of the same element in model.ifc. Every quantity of the table (:mod:`analysis.quantities`) is
@@ -32,14 +32,15 @@ from pxr import Gf, Kind, Sdf, Usd, UsdGeom, UsdShade, UsdValidation, Vt
 from analysis.quantities import at
 from analysis.results import Report
 from service.export import colours
-from service.export.ifc import element_guid
-from service.export.wall_solids import outer_faces
-from service.georef import LocalFrame, local_frame
+from service.export.georef import LocalFrame, local_frame
+from service.export.ifc.model import element_guid
+from service.export.ifc.solids import outer_faces
 
 MAX_CLOUD_POINTS = 100_000
 AXIS_WIDTH_M, TRANSITION_WIDTH_M, POINT_WIDTH_M = 0.1, 0.05, 0.01
-# opacity of the translucent things: the reference prism, and walls imputed without data
-PRISM_OPACITY, IMPUTED_OPACITY = 0.25, 0.4
+# opacity of the translucent things: the reference prism, and walls imputed without data (colours')
+PRISM_OPACITY = 0.25
+IMPUTED_OPACITY = colours.IMPUTED_OPACITY
 AXIS_RGB, TRANSITION_RGB, PRISM_RGB = (0.95, 0.75, 0.10), (0.1, 0.1, 0.1), (0.6, 0.6, 0.6)
 # usdz: every file's data starts at a multiple of this (the USDZ specification), padded with
 # an extra field of this id (what USD's own zip writer uses); a fixed time for reproducibility
@@ -193,7 +194,11 @@ def _transitions(stage, report: Report, frame: LocalFrame) -> None:
 
 def _cloud(stage, points: np.ndarray, frame: LocalFrame) -> None:
     rng = np.random.default_rng(CLOUD_SEED)
-    sub = points if len(points) <= MAX_CLOUD_POINTS else points[np.sort(rng.choice(len(points), MAX_CLOUD_POINTS, replace=False))]
+    sub = (
+        points
+        if len(points) <= MAX_CLOUD_POINTS
+        else points[np.sort(rng.choice(len(points), MAX_CLOUD_POINTS, replace=False))]
+    )
     cloud = UsdGeom.Points.Define(stage, "/Tower/Cloud")
     cloud.CreatePointsAttr(_vec3f(frame.local(sub)))
     cloud.CreateWidthsAttr(Vt.FloatArray([POINT_WIDTH_M]))
@@ -202,8 +207,14 @@ def _cloud(stage, points: np.ndarray, frame: LocalFrame) -> None:
     _set(cloud.GetPrim(), "subsample_of", int(len(points)))
 
 
-def write_usd(report: Report, usda_path: str | Path, *, points: np.ndarray | None = None, crs: str | None = None,
-              color_parameter: str = colours.DEFAULT_PARAMETER) -> list[Path]:
+def write_usd(
+    report: Report,
+    usda_path: str | Path,
+    *,
+    points: np.ndarray | None = None,
+    crs: str | None = None,
+    color_parameter: str = colours.DEFAULT_PARAMETER,
+) -> list[Path]:
     """Write ``scene.usda`` and ``scene.usdz`` beside it for ``report``; ``points`` (M, 3) F0
     is the cloud, of which at most MAX_CLOUD_POINTS go into /Tower/Cloud; ``crs`` the CRS
     option of the export (else the input file's); ``color_parameter`` one of

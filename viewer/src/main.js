@@ -8,14 +8,15 @@ import { OrbitControls } from "three/addons/controls/OrbitControls.js";
 import * as WebIFC from "web-ifc";
 import wasmBytes from "web-ifc/web-ifc.wasm";
 
-const DERIVED = "EdgeDepthDeviationMean"; // mean of the four edge depth deviations (dz_mean_m)
 const DZ = ["EdgeDepthDeviationBottomLeft", "EdgeDepthDeviationBottomRight", "EdgeDepthDeviationTopLeft",
   "EdgeDepthDeviationTopRight"];
 const UNIT = { IFCLENGTHMEASURE: "m", IFCPOSITIVELENGTHMEASURE: "m", IFCPLANEANGLEMEASURE: "\u00b0",
   IFCRATIOMEASURE: "", IFCNORMALISEDRATIOMEASURE: "" };
-const IMPUTED_OPACITY = 0.4;
-
 const config = JSON.parse(document.getElementById("hbim-config").textContent);
+// the page's writer (service/export/viewer.py) says which property the walls start coloured
+// by, and how translucent an imputed wall is: the IFC and the USD use the same
+const DERIVED = config.derived_property; // mean of the four edge depth deviations (dz_mean_m)
+const IMPUTED_OPACITY = config.imputed_opacity;
 const state = { elements: new Map(), meshes: [], byGuid: new Map(), parameter: DERIVED, range: [-1, 1] };
 
 function b64bytes(text) {
@@ -158,7 +159,7 @@ function parameterChoices() {
     o.value = o.textContent = k;
     select.appendChild(o);
   }
-  select.value = DERIVED;
+  select.value = [...select.options].some((o) => o.value === config.default_property) ? config.default_property : DERIVED;
   select.addEventListener("change", () => setParameter(select.value));
 }
 
@@ -222,7 +223,7 @@ async function main() {
   controls.target.copy(centre);
   controls.update();
   parameterChoices();
-  setParameter(DERIVED);
+  setParameter(document.getElementById("parameter").value);
   const render = () => renderer.render(scene, camera);
   state.render = render;
   controls.addEventListener("change", render);

@@ -1,0 +1,52 @@
+"""numba for the few passes over every point (internal).
+
+The analysis fits on bounded samples; what must touch every point (the voxel grid while
+reading, the final assignment of the points to walls and cells) is a compiled loop that
+releases the GIL, run on both cores by threads over row ranges. Threads, not numba's
+``parallel=True``: the service forks the analysis into a child process, and a thread pool
+started in a parent does not survive a fork; a ``ThreadPoolExecutor`` started in the child
+does. Compiled code is cached next to the sources (or in ``NUMBA_CACHE_DIR``), so only the
+first run on a machine compiles (``make setup`` warms the cache: ``python -m analysis.warm``).
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+
+import numba
+
+# Worker threads of a pass: the cores the process may use, at most this many (the product's
+# reference machine has 2; beyond 4 the passes are memory-bound).
+MAX_THREADS = 4
+# A range shorter than this is not split (thread start-up is ~50 us; a point costs ~20-50 ns).
+MIN_RANGE = 200_000
+
+
+def jit(fn):
+    """Compile ``fn`` in nopython mode, GIL released, cached on disk."""
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
+
+
+def threads() -> int:
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(MAX_THREADS, cores))
+
+
+def ranges(m: int, parts: int | None = None) -> list[tuple[int, int]]:
+    """[start, stop) ranges covering 0..m, one per thread (one for a short range)."""
+    parts = threads() if parts is None else parts
+    parts = max(1, min(parts, m // MIN_RANGE))
+    step = -(-m // parts) if m else 0
+    return [(s, min(s + step, m)) for s in range(0, m, step)] if m else [(0, 0)]
+
+
+def run(fn, spans: list[tuple[int, int]]) -> list:
+    """``fn(start, stop)`` for every span, on threads when there are several; results in order."""
+    if len(spans) == 1:
+        return [fn(*spans[0])]
+    with ThreadPoolExecutor(max_workers=len(spans)) as pool:
+        return list(pool.map(lambda s: fn(*s), spans))

@@ -1,0 +1,143 @@
+"""Local surface patches (spec 2, 20): the cloud cut into cubic cells, each cell's points a
+PCA plane. A patch that is plane (thin against its width) and near vertical is wall-like;
+vegetation (not plane), the ground and roofs (not vertical) are not. The tower is found on
+them (:mod:`analysis.detect.tower`), and the wall inliers' surface rule reads them
+(:class:`Patches`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from analysis.core.cells import bounds, cell_keys, sorted_groups
+
+CELL_M = 0.25  # patch size: small against a wall (>= 1 m wide), large against TLS/ALS spacing (1-5 cm)
+CELL_M_SPARSE = 0.5  # for sparse clouds (ALS walls: 50-200 pts/m^2), so that a patch holds enough points
+SPARSE_MEDIAN_POINTS = 12  # below this median count of wall points per small cell, use the larger cells
+MIN_CELL_POINTS = 5  # a plane needs a few points more than three to say it is plane
+MAX_FLATNESS = 0.12  # smallest / middle PCA eigenvalue of a plane patch (2 cm ALS noise on 0.25 m: ~0.08)
+MAX_WALL_TILT = np.sin(np.radians(35.0))  # |n_z| of a wall-like patch (tapers of historic towers: < 5 deg)
+
+
+def grid_lookup(points: np.ndarray, lo, size: float, dims, keys: np.ndarray) -> np.ndarray:
+    """Index (M,) into the sorted cell ``keys`` of each point's cubic cell (corner ``lo``, edge
+    ``size``, ``dims`` cells), -1 for a cell not among them."""
+    ijk = np.floor((points - lo) / size).astype(np.int64)
+    inside = ((ijk >= 0) & (ijk < dims)).all(axis=1)
+    key = (ijk[:, 2] * dims[1] + ijk[:, 1]) * dims[0] + ijk[:, 0]
+    pos = np.clip(np.searchsorted(keys, key), 0, len(keys) - 1)
+    return np.where(inside & (keys[pos] == key), pos, -1)
+
+
+@dataclass(frozen=True)
+class Cells:
+    """Surface patches of a cubic grid (corner ``lo`` (3,), edge ``size`` m, ``dims`` (3,)
+    cells): the sorted keys (C,) of the occupied cells, and per cell its point count, mean
+    (C, 3), unit PCA normal (C, 3) (sign arbitrary), flatness (smallest / middle eigenvalue)
+    and thickness (m, the RMS distance of its points from their PCA plane)."""
+
+    keys: np.ndarray
+    count: np.ndarray
+    mean: np.ndarray
+    normal: np.ndarray
+    flatness: np.ndarray
+    thickness: np.ndarray
+    size: float
+    lo: np.ndarray
+    dims: np.ndarray
+
+    def wall_like(self) -> np.ndarray:
+        return (
+            (self.count >= MIN_CELL_POINTS)
+            & (self.flatness < MAX_FLATNESS)
+            & (np.abs(self.normal[:, 2]) < MAX_WALL_TILT)
+        )
+
+    def lookup(self, points: np.ndarray) -> np.ndarray:
+        """Cell index (M,) of each point, -1 for a point in a cell that held no point here."""
+        return grid_lookup(points, self.lo, self.size, self.dims, self.keys)
+
+
+@dataclass(frozen=True)
+class Patches:
+    """The surface patches as the wall inliers' rule reads them (:func:`analysis.fit.kernels.surface_ok`):
+    the grid of :class:`Cells` and per cell a float32 unit normal, NaN where the patch cannot
+    tell which way it faces (fewer than MIN_CELL_POINTS points, or not flat: flatness at least
+    MAX_FLATNESS), and the thickness of a patch that is not flat (m; 0 for the others).
+
+    Not flat is not the same as not plane. A fixed grid cuts a wall into full cells and
+    slivers; a sliver's points are a strip of the noise band (2 cm ALS noise makes every strip
+    under about 20 cm "not flat" by the eigenvalue ratio), and which points fall into a sliver
+    depends on their noise across the wall. Rejecting every patch that is not flat biased the
+    ALS wall planes by half a sigma per wall, the same in every scan of a tower. A
+    patch that is not flat is not plane when it is also thick, its points farther from one
+    plane than the wall's inlier distance (a corner, a ledge's edge, a window's reveal,
+    foliage); a flat one is judged by the way it faces."""
+
+    lo: np.ndarray
+    size: float
+    dims: np.ndarray
+    keys: np.ndarray
+    normal: np.ndarray
+    thickness: np.ndarray
+
+    def lookup(self, points: np.ndarray) -> np.ndarray:
+        """Cell index (M,) of each point, -1 where its cell held no point (``Cells.lookup``)."""
+        return grid_lookup(points, self.lo, self.size, self.dims, self.keys)
+
+    def arrays(self) -> tuple:
+        """The table as the compiled rule takes it."""
+        return self.lo, self.size, self.dims, self.keys, self.normal, self.thickness
+
+    @staticmethod
+    def none() -> "Patches":
+        """No patches: the surface rule keeps every point."""
+        return Patches(
+            lo=np.zeros(3),
+            size=1.0,
+            dims=np.ones(3, dtype=np.int64),
+            keys=np.empty(0, dtype=np.int64),
+            normal=np.empty((0, 3), dtype=np.float32),
+            thickness=np.empty(0, dtype=np.float32),
+        )
+
+
+def surface_cells(points: np.ndarray, size: float) -> Cells:
+    """PCA plane of the points of every cubic cell of edge ``size`` (m); points (M, 3) centred."""
+    lo, hi = bounds(points)
+    lo = np.floor(lo / size) * size  # a grid that does not depend on the subsample
+    key, n_keys = cell_keys(points, lo, hi, size)
+    order, starts = sorted_groups(key, n_keys)
+    count = np.diff(np.r_[starts, len(order)]).astype(np.float64)
+    q = points[order] - lo
+    s1 = np.stack([np.add.reduceat(q[:, a], starts) for a in range(3)], axis=1)
+    mean = s1 / count[:, None]
+    cov = np.empty((len(starts), 3, 3))
+    for a in range(3):
+        for b in range(a, 3):
+            cov[:, a, b] = cov[:, b, a] = np.add.reduceat(q[:, a] * q[:, b], starts) / count - mean[:, a] * mean[:, b]
+    w, v = np.linalg.eigh(cov)
+    flat = w[:, 0] / np.maximum(w[:, 1], 1e-12)
+    dims = np.floor((hi - lo) / size).astype(np.int64) + 1
+    return Cells(
+        keys=key[order[starts]],
+        count=count,
+        mean=mean + lo,
+        normal=v[:, :, 0],
+        flatness=flat,
+        thickness=np.sqrt(np.maximum(w[:, 0], 0.0)),
+        size=size,
+        lo=lo,
+        dims=dims,
+    )
+
+
+def _cells_for(points: np.ndarray) -> Cells:
+    """Patches of CELL_M, or of CELL_M_SPARSE where the walls are sampled too sparsely for the
+    small ones (ALS): decided on the wall-like patches of the large cells, whose points a small
+    cell would hold a quarter of (the ground's density must not decide for the walls)."""
+    coarse = surface_cells(points, CELL_M_SPARSE)
+    wl = coarse.wall_like()
+    per_small = np.median(coarse.count[wl]) * (CELL_M / CELL_M_SPARSE) ** 2 if wl.any() else 0.0
+    return coarse if per_small < SPARSE_MEDIAN_POINTS else surface_cells(points, CELL_M)

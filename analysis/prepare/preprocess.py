@@ -1,0 +1,121 @@
+"""Pre-processing (spec section 2): local origin, voxel subsampling, gross outliers, region of interest.
+
+Georeferenced coordinates (582000, 6061000, ...) lose precision in products and squares, so
+a local origin is subtracted first and every later step works in centred coordinates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from analysis.core.cells import bounds, cell_keys
+from analysis.errors import TooFewPointsError
+from analysis.io import DEFAULT_MAX_POINTS, CloudMetadata, stream_cloud
+from analysis.prepare.voxel import VoxelGrid
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """The cloud after spec section 2: centred points (M, 3) float32 (metres, F0 minus
+    ``origin``), the points read (``input_count``, inside the roi), the cells of the voxel
+    grid and the gross outliers removed among them; what they were made with (voxel size,
+    roi) and the reader's metadata (None for an array)."""
+
+    points: np.ndarray
+    origin: np.ndarray
+    input_count: int
+    after_voxel: int
+    outliers_removed: int
+    voxel_size: float = 0.0
+    roi: object = None
+    metadata: CloudMetadata | None = None
+
+    def points_f0(self, idx=slice(None)) -> np.ndarray:
+        """The points (or those at ``idx``) in F0, float64."""
+        return self.points[idx].astype(np.float64) + self.origin
+
+    def sample_f0(self, cap: int, seed: int) -> np.ndarray:
+        """At most ``cap`` of the points, in F0 (float64), a seeded subsample in their order:
+        what the exports draw (the USD point cloud, the datasheet's figures)."""
+        m = len(self.points)
+        return self.points_f0(
+            slice(None) if m <= cap else np.sort(np.random.default_rng(seed).choice(m, cap, replace=False))
+        )
+
+
+READ_CHUNK = 1 << 20  # points per decoded block: a LAS record buffer of 2^20 x 34 B = 36 MB, ~20 LAZ chunks decoded
+# in parallel (2^21 decoded no faster on 2 cores and held 36 MB more)
+
+
+def remove_gross_outliers(points: np.ndarray, cell: float = 0.25, min_fraction: float = 0.02) -> np.ndarray:
+    """Mask (M,) of points kept: points in coarse cells (edge ``cell`` m) holding fewer than
+    ``min_fraction`` of the median occupied-cell count (isolated returns: birds, multipath,
+    stray noise) are gross outliers. Surfaces keep their cells dense; isolated points do not.
+    Counted with one bincount over the coarse grid (no sort)."""
+    lo, hi = bounds(points)
+    key, n_keys = cell_keys(points, lo, hi, cell)
+    if n_keys <= 50_000_000:
+        counts = np.bincount(key, minlength=n_keys)
+        per_point = counts[key]
+        occupied = counts[counts > 0]
+    else:  # a huge, sparse extent: group by sorting instead
+        uniq, inv, occupied = np.unique(key, return_inverse=True, return_counts=True)
+        per_point = occupied[inv]
+    limit = max(2.0, min_fraction * float(np.median(occupied)))
+    return per_point >= limit
+
+
+# A file streamed into the voxel grid costs memory by its cells, not its points: the points it
+# may hold are bounded only by a cell's int32 count (a 2e9-point LAZ decodes in ~6 min here).
+STREAM_MAX_POINTS = 2**31 - 1
+ARRAY_CHUNK = 1 << 20  # an array is merged into the grid in blocks of this many rows (bounded temporaries)
+
+
+def _finish(grid: VoxelGrid, roi, metadata) -> Prepared:
+    """The grid's cells less the gross outliers (spec 2)."""
+    vox = grid.points()
+    n_in = grid.points_in
+    if n_in == 0:
+        raise TooFewPointsError(
+            "no point lies inside roi; check its centre, radius and heights against the cloud's own coordinates."
+        )
+    keep = remove_gross_outliers(vox) if len(vox) else np.zeros(0, dtype=bool)
+    kept = vox[keep] if not keep.all() else vox
+    return Prepared(
+        points=np.ascontiguousarray(kept),
+        origin=grid.origin,
+        input_count=n_in,
+        after_voxel=len(vox),
+        outliers_removed=int(len(vox) - len(kept)),
+        voxel_size=grid.size,
+        roi=roi,
+        metadata=metadata,
+    )
+
+
+def prepare(points: np.ndarray, voxel_size: float, roi=None, metadata: CloudMetadata | None = None) -> Prepared:
+    """Spec 2 on an array: ``points`` (N, 3) F0, finite; ``roi`` (analysis.params.Roi) keeps
+    the points inside it. The origin is the grid's rule (:func:`analysis.prepare.voxel.block_origin`)
+    on the first block, as for a file read in blocks of the same size."""
+    grid = VoxelGrid(voxel_size, roi=roi)
+    grid.begin(len(points))
+    for s in range(0, len(points), ARRAY_CHUNK):
+        grid.add_xyz(points[s : s + ARRAY_CHUNK])
+    return _finish(grid, roi, metadata)
+
+
+def prepare_file(
+    path, voxel_size: float, roi=None, *, max_points: int | None = None, chunk_points: int = READ_CHUNK
+) -> Prepared:
+    """Spec 2 while reading ``path``: each decoded block is cropped to ``roi`` and merged into
+    the voxel grid at once (:mod:`analysis.prepare.voxel`), so the memory is the grid's, not the
+    file's. The origin: :func:`analysis.prepare.voxel.block_origin` of the first block. ``max_points``
+    (None: :data:`STREAM_MAX_POINTS` with a voxel grid, else the readers' default, since every
+    point is then kept) refuses a larger file before it is read."""
+    if max_points is None:
+        max_points = STREAM_MAX_POINTS if voxel_size > 0 else DEFAULT_MAX_POINTS
+    grid = VoxelGrid(voxel_size, roi=roi)
+    meta = stream_cloud(path, grid, chunk_points=chunk_points, max_points=max_points)
+    return _finish(grid, roi, meta)

@@ -1,0 +1,320 @@
+"""Fair and bounded under load (issue 19), against a real server on loopback (one local
+worker, two keys), each test reproducing one defect as a client would:
+
+- a 150 MB JSON body without a key is refused at its headers, and with a key at 64 KiB,
+  with the API's memory flat and /v1/health answering throughout;
+- 48 concurrent history.html and 48 comparison.html from one key leave health and another
+  key's listing fast (the page is drawn once and served from disk);
+- viewer pages are served from the worker's file, not built per request;
+- 1000 requests over 100 short-lived threads leave the open files flat;
+- one worker, key A's 10 queued jobs: key B's job starts before A's third;
+- a tower_id with a slash is refused with a 422 that names it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from service_helpers import KEYS, Server, submit, wait
+
+from analysis.simulate import synthetic as sy
+
+TOWER = "fair-tower"
+PARAMS = {"n_sides": 6, "tower_id": TOWER, "datasheet_pdf": "off"}
+
+
+def _rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return 0.0
+
+
+def _fds(pid: int) -> int:
+    return len(os.listdir(f"/proc/{pid}/fd"))
+
+
+def _cloud(tmp: Path, name: str, seed: int) -> Path:
+    spec = sy.preset("hexagon")[0]
+    return sy.write_cloud(sy.generate(spec, sy.Sampling.als(density=250.0, seed=seed)).points, tmp / f"{name}.laz")
+
+
+@pytest.fixture(scope="module")
+def srv(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("fair")
+    server = Server(tmp / "data", {"HBIM_WORKERS": "1", "HBIM_REQUESTS_PER_MINUTE_PER_KEY": "100000"}).start()
+    server.clouds = {name: _cloud(tmp, name, seed) for name, seed in (("e1", 7), ("e2", 8))}
+    bounds = [float(z) for z in sy.preset("hexagon")[0].bounds]
+    with server.client("alice") as c:
+        ids = [submit(c, server.clouds[n], {**PARAMS, "segment_bounds": bounds}).json()["id"] for n in ("e1", "e2")]
+        assert all(wait(c, i)["status"] == "succeeded" for i in ids)
+        cmp = c.post("/v1/comparisons", json={"a": ids[0], "b": ids[1]}).json()
+        assert wait(c, cmp["id"], kind="comparisons")["status"] == "succeeded"
+    server.jobs, server.comparison, server.bounds = ids, cmp["id"], bounds
+    yield server
+    server.stop()
+
+
+_POLLER = """
+import gc, json, sys, threading, time
+import httpx
+gc.disable()  # a measuring process of a few objects: no collector pause in its timings
+base, specs = sys.argv[1], json.loads(sys.argv[2])
+stop, times = threading.Event(), [[] for _ in specs]
+def run(i, url, key):
+    with httpx.Client(base_url=base, headers={"Authorization": "Bearer " + key} if key else {}, timeout=60) as c:
+        while not stop.is_set():
+            t = time.perf_counter()
+            code = c.get(url).status_code
+            times[i].append((time.perf_counter() - t, code))
+            time.sleep(0.02)
+threads = [threading.Thread(target=run, args=(i, *spec)) for i, spec in enumerate(specs)]
+for t in threads:
+    t.start()
+while not all(times):
+    if not all(t.is_alive() for t in threads):
+        sys.exit("a poller ended before its first answer")
+    time.sleep(0.01)
+print("polling", flush=True)
+sys.stdin.read()  # until the test closes it
+stop.set()
+for t in threads:
+    t.join()
+print(json.dumps(times))
+"""
+
+
+class Poller:
+    """GET each (url, key name or None) every 20 ms while the block runs, from a process of its
+    own: ``.times[i]``, the latencies (s) of the i-th. Not from the test's own process: its
+    collector's pauses over the suite's heap (0.16 s measured, a gen-2 collection during the
+    load) and its other threads would be timed as the server's."""
+
+    def __init__(self, srv, *specs: tuple[str, str | None]):
+        self.srv, self.specs = srv, [(url, KEYS[who] if who else None) for url, who in specs]
+
+    def __enter__(self):
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", _POLLER, self.srv.url, json.dumps(self.specs)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        if self.proc.stdout.readline().strip() != "polling":
+            self.proc.kill()
+            raise AssertionError(f"the pollers did not start: {self.proc.communicate()}")
+        return self
+
+    def __exit__(self, *exc):
+        out, _ = self.proc.communicate("", timeout=120)
+        answers = json.loads(out)
+        codes = {code for each in answers for _, code in each}
+        assert codes <= {200, 304, 429}, codes
+        self.times = [[t for t, _ in each] for each in answers]
+
+    def p99(self, i: int) -> float:
+        # inclusive: a p99 of fewer than 100 samples is interpolated between them, never beyond the slowest
+        times = self.times[i]
+        return statistics.quantiles(times, n=100, method="inclusive")[98] if len(times) >= 2 else times[0]
+
+
+_LOADER = """
+import json, sys
+from concurrent.futures import ThreadPoolExecutor
+import httpx
+base, key, urls = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
+def get(u):
+    with httpx.Client(base_url=base, headers={"Authorization": "Bearer " + key}, timeout=120) as c:
+        r = c.get(u)
+        return r.status_code, r.headers.get("etag")
+with ThreadPoolExecutor(len(urls)) as pool:
+    print(json.dumps(list(pool.map(get, urls))))
+"""
+
+
+def _load_elsewhere(srv, who: str, urls: list[str]) -> list[tuple[int, str | None]]:
+    """GET every URL at once from another process: [(status, etag)] in order. The load's client
+    threads would otherwise share the pollers' interpreter, and the pollers would measure their
+    own GIL waits (p99 0.3-1.3 s here) instead of the server (0.04-0.06 s)."""
+    out = subprocess.run(
+        [sys.executable, "-c", _LOADER, srv.url, KEYS[who], json.dumps(urls)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    return [tuple(a) for a in json.loads(out.stdout)]
+
+
+def _raw_post(srv, path: str, headers: dict, body_mb: float) -> tuple[float, bytes]:
+    """POST with a declared body of ``body_mb`` MB sent as fast as the socket takes it, until
+    the server answers: (seconds to the first byte of the answer, the status line)."""
+    sock = socket.create_connection(("127.0.0.1", srv.port), timeout=10)
+    size = int(body_mb * 2**20)
+    head = f"POST {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\nContent-Length: {size}\r\n"
+    head += "".join(f"{k}: {v}\r\n" for k, v in headers.items()) + "\r\n"
+    t = time.perf_counter()
+    sock.sendall(head.encode())
+    sock.setblocking(False)
+    chunk, sent, answer = b"[" + b"1," * 32767, 0, b""
+    while sent < size and not answer:
+        try:
+            sent += sock.send(chunk)
+        except (BlockingIOError, BrokenPipeError, ConnectionResetError):
+            pass
+        try:
+            answer = sock.recv(4096)
+        except BlockingIOError:
+            pass
+    took = time.perf_counter() - t
+    sock.close()
+    return took, answer.split(b"\r\n", 1)[0]
+
+
+def test_a_huge_json_body_is_refused_before_it_is_read(srv):
+    pid = srv.proc.pid
+    before = _rss_mb(pid)
+    with Poller(srv, ("/v1/health", None)) as health:
+        took, status = _raw_post(srv, "/v1/comparisons", {}, 150)
+        assert b" 401 " in status and took < 0.1, (status, took)
+        took, status = _raw_post(srv, "/v1/comparisons", {"Authorization": f"Bearer {KEYS['alice']}"}, 150)
+        assert b" 413 " in status and took < 0.1, (status, took)
+        # a body without a declared length: cut at 64 KiB
+        with srv.client("alice") as c:
+            r = c.post(
+                "/v1/comparisons", content=iter([b" " * 65536, b"{}"]), headers={"Content-Type": "application/json"}
+            )
+            assert r.status_code == 413 and "65536 bytes" in r.json()["detail"]
+    assert _rss_mb(pid) - before < 20
+    assert max(health.times[0]) < 0.2, max(health.times[0])
+
+
+def test_pages_under_load_leave_the_api_responsive(srv):
+    history = f"/v1/towers/{TOWER}/history.html"
+    comparison = f"/v1/comparisons/{srv.comparison}/artifacts/comparison.html"
+    with srv.client("alice") as c:
+        first = c.get(history)
+        assert first.status_code == 200 and f'id="fig-map-{srv.jobs[1]}"' in first.text
+        etag = first.headers["etag"]
+        assert c.get(history, headers={"If-None-Match": etag}).status_code == 304
+    with Poller(srv, ("/v1/health", None), ("/v1/jobs", "bob")) as polls:
+        answers = _load_elsewhere(srv, "alice", urls := [history, comparison] * 48)
+    assert all(code == 200 for code, _ in answers), {code for code, _ in answers}
+    assert {e for u, (_, e) in zip(urls, answers, strict=True) if u == history} == {etag}
+    assert polls.p99(0) < 0.2 and polls.p99(1) < 0.3, (polls.p99(0), polls.p99(1))
+
+
+def _stalled_viewers(srv, count: int) -> list[socket.socket]:
+    """``count`` clients that ask for the viewer page and never read."""
+    socks = []
+    for _ in range(count):
+        s = socket.create_connection(("127.0.0.1", srv.port))
+        s.sendall(
+            f"GET /v1/jobs/{srv.jobs[0]}/viewer HTTP/1.1\r\nHost: 127.0.0.1\r\nAuthorization: Bearer {KEYS['alice']}"
+            "\r\n\r\n".encode()
+        )
+        socks.append(s)
+    return socks
+
+
+def test_viewer_pages_are_files_not_request_work(srv):
+    """400 clients that never read grow the API by less than 50 MB (measured with the lanes:
+    13 MB; without them 48 MB). What stays after they close is the allocator's high-water
+    mark, not a leak: a second wave of 400 reuses it (measured: 2 MB more)."""
+    pid = srv.proc.pid
+    url = f"{srv.url}/v1/jobs/{srv.jobs[0]}/viewer"
+    with srv.client("alice") as c:
+        page = c.get(url)
+        assert page.status_code == 200 and "script-src" in page.headers["content-security-policy"]
+        size = len(page.content)
+    before = _rss_mb(pid)
+    ends = []
+    for _ in range(2):
+        socks = _stalled_viewers(srv, 400)
+        time.sleep(1.0)
+        grown = _rss_mb(pid) - before
+        for s in socks:
+            s.close()
+        assert grown < 50, (grown, size)
+        time.sleep(2.0)
+        ends.append(_rss_mb(pid))
+        with srv.client("alice") as c:  # the key's lanes are free again
+            assert c.get(f"/v1/jobs/{srv.jobs[0]}", timeout=5).status_code == 200
+    assert ends[1] - ends[0] < 5, (before, ends)
+
+
+def test_short_lived_threads_leave_the_open_files_flat(srv):
+    pid = srv.proc.pid
+    before = _fds(pid)
+
+    def burst(_):
+        with srv.client("alice") as c:
+            for _ in range(10):
+                assert c.get(f"/v1/jobs/{srv.jobs[0]}").status_code == 200
+
+    for _ in range(10):
+        threads = [threading.Thread(target=burst, args=(k,)) for k in range(10)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    time.sleep(0.5)
+    assert _fds(pid) - before <= 5, (before, _fds(pid))
+
+
+def test_one_key_does_not_starve_another(srv):
+    """One worker: alice queues 10 analyses, then bob submits one; bob's starts before
+    alice's third (the claim takes the key served longest ago first)."""
+    params = {**PARAMS, "tower_id": "fair-burst", "segment_bounds": srv.bounds, "uncertainty": "off"}
+    with srv.client("alice") as a, srv.client("bob") as b:
+        mine = [submit(a, srv.clouds["e1"], params).json()["id"] for _ in range(10)]
+        theirs = submit(b, srv.clouds["e2"], params).json()["id"]
+        done = [wait(a, j) for j in mine]
+        other = wait(b, theirs)
+    starts = sorted(j["started_at"] for j in done)
+    assert other["started_at"] < starts[2], (other["started_at"], starts[:3])
+
+
+def test_a_tower_id_with_a_slash_is_refused(srv):
+    with srv.client("alice") as c:
+        r = submit(c, srv.clouds["e1"], {**PARAMS, "tower_id": "a/b"})
+        assert r.status_code == 422 and "U+002F" in r.text and "tower_id" in r.text
+
+
+def test_a_sigterm_mid_upload_leaves_no_partial_file(tmp_path):
+    """An upload stalls half-way; the server gets SIGTERM and exits; a restart finds no
+    uploads/<id>/input.part (the request's cleanup, or the sweep's test of its dead owner)."""
+    data = tmp_path / "data"
+    server = Server(data, {"HBIM_WORKERS": "1"}).start()
+    boundary = "b0undary"
+    head = (
+        f"POST /v1/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nAuthorization: Bearer {KEYS['alice']}\r\n"
+        f"Content-Type: multipart/form-data; boundary={boundary}\r\nContent-Length: {15 * 2**20}\r\n\r\n"
+        f'--{boundary}\r\nContent-Disposition: form-data; name="file"; filename="a.xyz"\r\n\r\n'
+    )
+    sock = socket.create_connection(("127.0.0.1", server.port))
+    sock.sendall(head.encode() + b"1.0 2.0 3.0\n" * 200_000)
+    parts = lambda: list((data / "uploads").glob("*/input.part"))  # noqa: E731
+    end = time.time() + 10
+    while not parts() and time.time() < end:
+        time.sleep(0.1)
+    assert parts(), "the upload never started"
+    server.stop()  # SIGTERM
+    sock.close()
+    again = Server(data, {"HBIM_WORKERS": "1"}).start()
+    try:
+        end = time.time() + 10
+        while parts() and time.time() < end:
+            time.sleep(0.2)
+        assert not parts() and not list((data / "uploads").iterdir())
+    finally:
+        again.stop()

@@ -5,6 +5,8 @@ analyses, made once per session and handed out so that no test can change what a
 from __future__ import annotations
 
 import copy
+import os
+import time
 from pathlib import Path
 
 import pytest
@@ -42,6 +44,12 @@ TIER_FIXTURES = {"browser": "chromium", "scans": "realistic"}
 # on both cores (pytest-xdist), so that another test's load is not in what they measure.
 SERIAL_MODULES = {"test_fairness", "test_hardening", "test_fuzz_readers"}
 
+# Before the serial tier: wait until the machine is quiet (what the parallel tier started, a
+# browser or a server shutting down, the database's own work), at most SETTLE_S, and name in
+# the header what still runs if it is not, so that a timing failure says what it ran beside.
+SETTLE_S = 30.0
+QUIET_CORES = 0.3  # busy cores over one second that count as quiet (this machine idle: 0.02-0.05)
+
 TIER_PARAMS = {"celery": "celery", "postgres": "postgres"}
 # tiers a test may also name itself, as a marker (a real server in a module of quick tests, say)
 TIERS = (
@@ -76,6 +84,44 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(getattr(pytest.mark, tier))
         if tiers:
             item.add_marker(pytest.mark.slow)
+
+
+def _cpu_s() -> dict[int, tuple[str, float]]:
+    """Every process's (command, CPU seconds so far), from /proc."""
+    tick, out = os.sysconf("SC_CLK_TCK"), {}
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            stat = Path(f"/proc/{pid}/stat").read_text()
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        fields = stat[stat.rindex(")") + 2 :].split()
+        name = cmd[:100] or stat[stat.index("(") : stat.rindex(")") + 1]  # a kernel thread has no command line
+        out[int(pid)] = (name, (int(fields[11]) + int(fields[12])) / tick)  # utime + stime
+    return out
+
+
+def settle(limit_s: float = SETTLE_S) -> tuple[float, list[str]]:
+    """Wait until the other processes use less than QUIET_CORES over a second, at most
+    ``limit_s``: (the busy cores of the last second, the busiest processes then)."""
+    end, me = time.monotonic() + limit_s, os.getpid()
+    while True:
+        before = _cpu_s()
+        time.sleep(1.0)
+        after = _cpu_s()
+        used = {pid: cpu - before[pid][1] for pid, (_, cpu) in after.items() if pid in before and pid != me}
+        busy = sum(used.values())
+        if busy < QUIET_CORES or time.monotonic() > end:
+            top = sorted(used, key=used.get, reverse=True)[:3]
+            return busy, [f"{used[p]:.2f} s {after[p][0]}" for p in top if used[p] > 0.05]
+
+
+def pytest_sessionstart(session):
+    expr = session.config.getoption("markexpr") or ""
+    if "serial" in expr and "not serial" not in expr and not os.environ.get("PYTEST_XDIST_WORKER"):
+        busy, top = settle()
+        report = session.config.pluginmanager.get_plugin("terminalreporter")
+        report.write_line(f"machine before the timed tests: {busy:.2f} busy cores" + "".join(f"; {t}" for t in top))
 
 
 # Debian's chromium (scripts/system-deps.sh), driven headless by Playwright for every page test

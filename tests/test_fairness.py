@@ -127,17 +127,21 @@ class Poller:
         return statistics.quantiles(times, n=100, method="inclusive")[98] if len(times) >= 2 else times[0]
 
 
+# One client for every request (one connection each, all at once): an httpx.Client builds an
+# SSL context, 43 ms of a core here, and a client per request spent 4 s of the loader's CPU
+# during the load, on a machine of 2 cores, which the pollers then timed as the server's.
 _LOADER = """
 import json, sys
 from concurrent.futures import ThreadPoolExecutor
 import httpx
 base, key, urls = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
-def get(u):
-    with httpx.Client(base_url=base, headers={"Authorization": "Bearer " + key}, timeout=120) as c:
+limits = httpx.Limits(max_connections=len(urls), max_keepalive_connections=len(urls))
+with httpx.Client(base_url=base, headers={"Authorization": "Bearer " + key}, timeout=120, limits=limits) as c:
+    def get(u):
         r = c.get(u)
         return r.status_code, r.headers.get("etag")
-with ThreadPoolExecutor(len(urls)) as pool:
-    print(json.dumps(list(pool.map(get, urls))))
+    with ThreadPoolExecutor(len(urls)) as pool:
+        print(json.dumps(list(pool.map(get, urls))))
 """
 
 
@@ -213,6 +217,9 @@ def test_pages_under_load_leave_the_api_responsive(srv):
     assert polls.p99(0) < 0.2 and polls.p99(1) < 0.3, (polls.p99(0), polls.p99(1))
 
 
+VIEWER_WAVES = 4  # of 400 stalled viewers: two to reach the allocator's high-water mark, two to show it is flat
+
+
 def _stalled_viewers(srv, count: int) -> list[socket.socket]:
     """``count`` clients that ask for the viewer page and never read."""
     socks = []
@@ -229,7 +236,9 @@ def _stalled_viewers(srv, count: int) -> list[socket.socket]:
 def test_viewer_pages_are_files_not_request_work(srv):
     """400 clients that never read grow the API by less than 50 MB (measured with the lanes:
     13 MB; without them 48 MB). What stays after they close is the allocator's high-water
-    mark, not a leak: a second wave of 400 reuses it (measured: 2 MB more)."""
+    mark, not a leak: the first two waves reach it and the next two reuse it. (The first wave
+    alone does not: the API's RSS after each of six waves was 97.4, 102.8, 100.9, 101.7, 103.2,
+    103.2 MB; the second wave added 5.4-7.3 MB over the first in four runs.)"""
     pid = srv.proc.pid
     url = f"{srv.url}/v1/jobs/{srv.jobs[0]}/viewer"
     with srv.client("alice") as c:
@@ -238,7 +247,7 @@ def test_viewer_pages_are_files_not_request_work(srv):
         size = len(page.content)
     before = _rss_mb(pid)
     ends = []
-    for _ in range(2):
+    for _ in range(VIEWER_WAVES):
         socks = _stalled_viewers(srv, 400)
         time.sleep(1.0)
         grown = _rss_mb(pid) - before
@@ -249,7 +258,7 @@ def test_viewer_pages_are_files_not_request_work(srv):
         ends.append(_rss_mb(pid))
         with srv.client("alice") as c:  # the key's lanes are free again
             assert c.get(f"/v1/jobs/{srv.jobs[0]}", timeout=5).status_code == 200
-    assert ends[1] - ends[0] < 5, (before, ends)
+    assert max(ends[2:]) - ends[1] < 5, (before, ends)  # a leak of 6.5 KB per client fails it
 
 
 def test_short_lived_threads_leave_the_open_files_flat(srv):

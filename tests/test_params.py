@@ -233,6 +233,8 @@ def test_submit_sends_the_options_and_a_real_server_answers_as_the_cli(server, h
             "100",
             "--tower-id",
             "cli-hexagon",
+            "--datasheet-pdf",
+            "off",
             "--wait",
             "--out",
             str(tmp_path / "out"),

@@ -23,7 +23,9 @@ from analysis.simulate.truth import truth as truth_of
 from service.params import job_params
 from service.store import Store
 
-PARAMS = {"n_sides": 6, "segment_bounds": [120.0, 126.0, 131.0], "sensor": "ALS"}
+# no PDF: these tests read the job's state, report and models; the print is tested where it is
+# read (test_datasheet, test_comparison_routes), and cost 2 s of a core per job here
+PARAMS = {"n_sides": 6, "segment_bounds": [120.0, 126.0, 131.0], "sensor": "ALS", "datasheet_pdf": "off"}
 RFC3339 = re.compile(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d{3}Z")
 
 
@@ -226,7 +228,7 @@ def slow_tower_file(tmp_path_factory) -> Path:
 
 def test_killed_worker_job_still_ends(server, slow_tower_file, tower_file):
     """SIGKILL the process running a job: the job is retried (or failed with a reason)."""
-    params = {"segment_bounds": [120.0, 125.0, 129.5, 133.5, 137.0]}
+    params = {"segment_bounds": [120.0, 125.0, 129.5, 133.5, 137.0], "datasheet_pdf": "off"}
     with server.client() as c:
         for _ in range(3):  # if the job ends before the kill lands, try again with a new one
             job = submit(c, slow_tower_file, params).json()

@@ -141,7 +141,14 @@ def test_job_viewer_route(browser, tmp_path):
     try:
         with srv.client("alice") as c:
             r = submit(
-                c, cloud, {"n_sides": 6, "segment_bounds": [float(z) for z in spec.bounds], "tower_id": "route-test"}
+                c,
+                cloud,
+                {
+                    "n_sides": 6,
+                    "segment_bounds": [float(z) for z in spec.bounds],
+                    "tower_id": "route-test",
+                    "datasheet_pdf": "off",
+                },
             )
             assert r.status_code == 202, r.text
             job = wait(c, r.json()["id"])

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from analysis.compare.c2c import cardinal_transform
-from analysis.core.geometry import plane_basis
+from analysis.core.geometry import plane_basis, rodrigues
 from analysis.errors import PairError
 from analysis.results import Report
 from analysis.uncertainty.bootstrap import SIGMA_FLOOR
@@ -145,12 +145,11 @@ def _skew(w: np.ndarray) -> np.ndarray:
 
 
 def _exp(w: np.ndarray) -> np.ndarray:
-    """The rotation matrix of a rotation vector (rad), Rodrigues."""
+    """The rotation matrix of a rotation vector (rad)."""
     angle = float(np.linalg.norm(w))
     if angle < 1e-15:
         return np.eye(3) + _skew(w)
-    k = _skew(w / angle)
-    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+    return rodrigues(w / angle, np.sin(angle), np.cos(angle))
 
 
 def _rotation_vector(r: np.ndarray) -> np.ndarray:

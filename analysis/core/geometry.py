@@ -41,12 +41,20 @@ def rotation_to_z(v: np.ndarray) -> np.ndarray:
     v = unit(v)
     axis = np.cross(v, EZ)
     s = np.linalg.norm(axis)
-    c = float(v @ EZ)
     if s < 1e-15:
         return np.eye(3)
-    k = axis / s
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + s * kx + (1 - c) * (kx @ kx)
+    return rodrigues(axis / s, s, v @ EZ)
+
+
+def rodrigues(k: np.ndarray, s, c) -> np.ndarray:
+    """Rotations (..., 3, 3) about unit axes ``k`` (..., 3) by the angles whose sines ``s`` and
+    cosines ``c`` (...) are given: I + s K + (1 - c) K^2, K the cross-product matrix of k
+    (Rodrigues' formula; the one implementation, single or batched)."""
+    k, s, c = np.asarray(k, dtype=np.float64), np.asarray(s, dtype=np.float64), np.asarray(c, dtype=np.float64)
+    kx = np.zeros((*k.shape[:-1], 3, 3))
+    kx[..., 0, 1], kx[..., 0, 2], kx[..., 1, 0] = -k[..., 2], k[..., 1], k[..., 2]
+    kx[..., 1, 2], kx[..., 2, 0], kx[..., 2, 1] = -k[..., 0], -k[..., 1], k[..., 0]
+    return np.eye(3) + s[..., None, None] * kx + (1 - c)[..., None, None] * (kx @ kx)
 
 
 def plane_from_moments(n: float, s1: np.ndarray, s2: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from analysis.core.geometry import line_at_z, polygon_centroids
+from analysis.core.geometry import line_at_z, polygon_centroids, unit
 
 MIN_SLAB_POINTS = 8  # a cross-section needs this many points on every wall (spec 5)
 
@@ -47,10 +47,6 @@ class Batch:
     trans_d: list
     z_min: np.ndarray
     z_max: np.ndarray
-
-
-def unit(v: np.ndarray) -> np.ndarray:
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
 def edge_lines(normals: np.ndarray, d: np.ndarray, z_ref: float):

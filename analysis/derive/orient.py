@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from analysis.core.geometry import circular_mean, compass16, rz
+from analysis.core.geometry import circular_mean, compass16, rodrigues, rz
 from analysis.derive.geometry import Batch, Frame, Geometry, unit
 
 
@@ -59,12 +59,7 @@ def rotations_to_z(v: np.ndarray) -> np.ndarray:
     v = unit(v)
     axis = np.cross(v, [0.0, 0.0, 1.0])
     s = np.linalg.norm(axis, axis=1)
-    c = v[:, 2]
-    k = axis / np.where(s > 1e-15, s, 1.0)[:, None]
-    kx = np.zeros((len(v), 3, 3))
-    kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 0] = -k[:, 2], k[:, 1], k[:, 2]
-    kx[:, 1, 2], kx[:, 2, 0], kx[:, 2, 1] = -k[:, 0], -k[:, 1], k[:, 0]
-    return np.eye(3) + s[:, None, None] * kx + (1 - c)[:, None, None] * (kx @ kx)
+    return rodrigues(axis / np.where(s > 1e-15, s, 1.0)[:, None], s, v[:, 2])
 
 
 def rotations_about_z(angle: np.ndarray) -> np.ndarray:

@@ -80,7 +80,7 @@ def test_heartbeat_keeps_the_lease_and_reports_cancellation(store):
         assert store.heartbeat(lease, 0.2, progress=0.5, stage="axis") == "running"
         assert store.reap(3) == ([], [])
     assert store.get(job.id).stage == "axis"
-    store.cancel(job.id, "alice")
+    assert store.cancel_run(job.id, "alice") == W("w")  # the worker that held it
     assert store.heartbeat(lease, 0.2) == "cancelled"
     assert store.finish(lease, "succeeded") is False  # a cancelled job stays cancelled
 
@@ -180,8 +180,9 @@ def test_a_comparison_waits_for_its_analyses_and_keeps_them(store):
     cmp = store.create(replace(_job(), kind="comparison", ref_a=a.id, ref_b=b.id, input_format="comparison"))
     got = store.claim(W("w"), 30)
     assert got.id == a.id
-    assert store.claim(W("w"), 30).id == b.id and store.claim(W("w"), 30) is None  # b still running
-    assert store.claim(W("w"), 30, job_id=cmp.id) is None and store.waiting_on(b.id) == [cmp.id]
+    # the comparison is the only queued job, and is not taken while b runs
+    assert store.claim(W("w"), 30).id == b.id and store.claim(W("w"), 30) is None
+    assert store.get(cmp.id).status == "queued" and store.waiting_on(b.id) == [cmp.id]
     assert store.finish(store.get(a.id).lease, "succeeded", artifacts=["report.json"], tower_id="t-1")
     assert store.finish(store.get(b.id).lease, "failed", error_code="corrupt_file", error_message="x")
     assert store.claim(W("w"), 30).id == cmp.id  # both ended (one failed: the comparison will say so)

@@ -137,18 +137,14 @@ class Store:
             rows = cur.fetchall()
         return [Job.from_row(r) for r in rows], int(total)
 
-    def claim(self, worker: WorkerId, lease_s: float, job_id: str | None = None) -> Job | None:
-        """Atomically take the fairest queued job (or ``job_id`` if queued) for ``worker``: of
-        the owner with the fewest running jobs, then the one served longest ago (round robin
-        over the keys), then the oldest; a comparison only once both its analyses have ended."""
+    def claim(self, worker: WorkerId, lease_s: float) -> Job | None:
+        """Atomically take the fairest queued job for ``worker``: of the owner with the fewest
+        running jobs, then the one served longest ago (round robin over the keys), then the
+        oldest; a comparison only once both its analyses have ended."""
         now = time.time()
         with self.db.tx() as cur:
             lock = " FOR UPDATE SKIP LOCKED" if self.db.pg else ""
-            if job_id is None:
-                fair = f"SELECT id FROM jobs j WHERE status = 'queued' AND {_READY} ORDER BY {_FAIR} LIMIT 1{lock}"
-                cur.execute(fair)
-            else:
-                cur.execute(f"SELECT id FROM jobs j WHERE status = 'queued' AND id = ? AND {_READY}{lock}", (job_id,))
+            cur.execute(f"SELECT id FROM jobs j WHERE status = 'queued' AND {_READY} ORDER BY {_FAIR} LIMIT 1{lock}")
             row = cur.fetchone()
             if row is None:
                 return None
@@ -238,11 +234,6 @@ class Store:
             )
             return cur.rowcount == 1
 
-    def cancel(self, job_id: str, owner: str) -> Job | None:
-        """Queued or running -> cancelled (a running worker sees it at its next heartbeat)."""
-        self.cancel_run(job_id, owner)
-        return self.get(job_id, owner)
-
     def cancel_run(self, job_id: str, owner: str) -> WorkerId | None:
         """Queued or running -> cancelled, as a compare and set on the row as it is now (its
         status and lease generation, read in the same transaction); the worker that held the
@@ -291,17 +282,6 @@ class Store:
         with self.db.tx() as cur:
             cur.execute("SELECT id FROM jobs WHERE (ref_a = ? OR ref_b = ?) AND status = 'queued'", (job_id, job_id))
             return [r["id"] for r in cur.fetchall()]
-
-    def comparison_of(self, owner: str, ref_a: str, ref_b: str) -> Job | None:
-        """The owner's newest succeeded comparison of exactly ``ref_a`` (A) and ``ref_b`` (B)."""
-        with self.db.tx() as cur:
-            cur.execute(
-                "SELECT * FROM jobs WHERE owner = ? AND kind = 'comparison' AND ref_a = ? AND ref_b = ? "
-                "AND status = 'succeeded' ORDER BY created_at DESC, id DESC LIMIT 1",
-                (owner, ref_a, ref_b),
-            )
-            row = cur.fetchone()
-            return Job.from_row(row) if row else None
 
     def comparisons_among(self, owner: str, ids: list[str]) -> list[Job]:
         """The owner's succeeded comparisons whose two analyses are both in ``ids``."""

@@ -26,7 +26,7 @@ from service.export.options import survey_epoch_s
 from service.export.pages.page import CSP
 from service.runs.layout import run_dir
 from service.settings import Settings
-from service.store import Job, Store
+from service.store import Job
 
 router = APIRouter(prefix="/v1/towers", tags=["towers"])
 PAGES_DIR = "pages"  # DATA_DIR/pages: the drawn history pages, one file per owner, tower and set of inputs
@@ -49,9 +49,9 @@ def epoch_date(job: Job) -> float:
     return survey_epoch_s(given) if given else job.created_at
 
 
-def _trend(st: Store, settings: Settings, who: str, tower_id: str) -> tuple[Trend, dict[str, Job]]:
-    """The trend of the caller's analyses of the tower; 404 when there is none."""
-    jobs = {j.id: j for j in st.history(who, tower_id)}
+def _trend(settings: Settings, tower_id: str, history: list[Job]) -> tuple[Trend, dict[str, Job]]:
+    """The trend of these analyses of the tower (Store.history); 404 when there is none."""
+    jobs = {j.id: j for j in history}
     epochs = []
     for j in jobs.values():
         path = run_dir(settings, j.id, j.lease_gen) / "report.json"
@@ -68,7 +68,7 @@ def _trend(st: Store, settings: Settings, who: str, tower_id: str) -> tuple[Tren
 def history(tower_id: TowerPath, who: Owner, st: St, settings: Cfg) -> HistoryOut:
     """Every succeeded analysis of the tower by date, each tracked quantity's values with
     sigmas and changes from the epoch before (flagged beyond 2 sigma)."""
-    tr, jobs = _trend(st, settings, who, tower_id)
+    tr, jobs = _trend(settings, tower_id, st.history(who, tower_id))
     return history_out(tower_id, tr, jobs)
 
 
@@ -85,21 +85,23 @@ def history_page(tower_id: TowerPath, who: Owner, st: St, settings: Cfg, request
     jobs = st.history(who, tower_id)
     if not jobs:
         raise Problem(404, "not_found", f"no succeeded analysis of tower {tower_id[:64]!r}")
-    etag, path = _page_file(settings, who, tower_id, jobs, st.comparisons_among(who, [j.id for j in jobs]))
+    comparisons = st.comparisons_among(who, [j.id for j in jobs])
+    etag, path = _page_file(settings, who, tower_id, jobs, comparisons)
     headers = {"ETag": etag, "Content-Security-Policy": CSP, "Cache-Control": "private, no-cache"}
     inm = request.headers.get("if-none-match")
     if inm is not None and etag_matches(inm, etag):
         return Response(status_code=304, headers=headers)
     if not path.is_file():
-        _draw(request.app.state.pages, who, path, lambda: _history_html(st, settings, who, tower_id))
+        _draw(request.app.state.pages, who, path, lambda: _history_html(settings, tower_id, jobs, comparisons))
     return FileResponse(path, media_type="text/html; charset=utf-8", headers=headers)
 
 
-def _history_html(st: Store, settings: Settings, who: str, tower_id: str) -> str:
+def _history_html(settings: Settings, tower_id: str, jobs: list[Job], comparisons: list[Job]) -> str:
+    """The page of exactly the epochs and comparisons its ETag names (no second query)."""
     from service.export.pages.history import history_html  # matplotlib: only for the page
 
-    tr, _ = _trend(st, settings, who, tower_id)
-    return history_html(tower_id, tr, _maps(st, settings, who, tr))
+    tr, _ = _trend(settings, tower_id, jobs)
+    return history_html(tower_id, tr, _maps(settings, tr, comparisons))
 
 
 def _page_file(settings: Settings, who: str, tower_id: str, jobs: list[Job], comparisons: list[Job]):
@@ -135,13 +137,17 @@ def _draw(slots, who: str, path, render) -> None:
         slots.give(who)
 
 
-def _maps(st: Store, settings: Settings, who: str, tr: Trend) -> dict[str, tuple[str, str | None]]:
+def _maps(settings: Settings, tr: Trend, comparisons: list[Job]) -> dict[str, tuple[str, str | None]]:
     """Per comparable epoch after the first: (the comparison's id or "", its Fig. 17 SVG text
-    or None), the comparison of the epoch before (A) with it (B), where the caller ran one."""
+    or None), the newest of ``comparisons`` (Store.comparisons_among) of the epoch before (A)
+    with it (B), where the caller ran one."""
+    newest: dict[tuple[str, str], Job] = {}
+    for c in sorted(comparisons, key=lambda c: (c.created_at, c.id)):
+        newest[(c.ref_a, c.ref_b)] = c
     kept = [e for e in tr.epochs if e.comparable]
     out = {}
     for before, epoch in zip(kept, kept[1:]):
-        job = st.comparison_of(who, before.name, epoch.name)
+        job = newest.get((before.name, epoch.name))
         svg = None
         if job is not None:
             try:

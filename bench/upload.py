@@ -11,6 +11,7 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import psutil
@@ -20,6 +21,8 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
 from service_helpers import Server, submit  # noqa: E402
+
+from analysis.simulate import synthetic as sy  # noqa: E402
 
 
 def body(boundary: str, mb: int, chunk: bytes):
@@ -34,14 +37,8 @@ def body(boundary: str, mb: int, chunk: bytes):
     yield f"\r\n--{boundary}--\r\n".encode()
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--mb", type=int, default=1024)
-    args = ap.parse_args()
-    tmp = Path(tempfile.mkdtemp(prefix="hbim-bench-"))
-    srv = Server(
-        tmp / "srv", {"HBIM_MAX_UPLOAD_MB": str(args.mb + 10), "HBIM_WORKERS": "2", "HBIM_LEASE_S": "10"}
-    ).start()
+def upload(srv: Server, mb: int) -> None:
+    """POST an ``mb`` MB upload; print its rate and the server's RSS before and at its peak."""
     proc = psutil.Process(srv.proc.pid)
     samples, stop = [], threading.Event()
 
@@ -54,12 +51,11 @@ def main() -> None:
     th = threading.Thread(target=sample, daemon=True)
     th.start()
     boundary = "hbimbenchboundary0123456789"
-    chunk = bytes(1024 * 1024)
     with srv.client() as c:
         t = time.perf_counter()
         r = c.post(
             "/v1/jobs",
-            content=body(boundary, args.mb, chunk),
+            content=body(boundary, mb, bytes(1024 * 1024)),
             headers={"Content-Type": f"multipart/form-data; boundary={boundary}"},
             timeout=600,
         )
@@ -68,15 +64,14 @@ def main() -> None:
     th.join()
     assert r.status_code == 202, r.text
     print(
-        f"upload {args.mb} MB: {dt:.1f} s, {args.mb / dt:.0f} MB/s; server RSS {base / 2**20:.0f} MB before, "
+        f"upload {mb} MB: {dt:.1f} s, {mb / dt:.0f} MB/s; server RSS {base / 2**20:.0f} MB before, "
         f"peak {max(samples) / 2**20:.0f} MB during (+{(max(samples) - base) / 2**20:.0f} MB)"
     )
 
-    from analysis.simulate import synthetic as sy
 
+def status_latency(srv: Server, tmp: Path) -> None:
+    """Poll two jobs' status every 20 ms while they run (a dense tower); print p50 and p99."""
     spec, sampling = sy.preset("gediminas")
-    from dataclasses import replace
-
     cloud = sy.write_cloud(sy.generate(spec, replace(sampling, density=4000.0)).points, tmp / "tower.laz")
     params = {"segment_bounds": spec.bounds.tolist()}
     with srv.client() as c:
@@ -89,12 +84,25 @@ def main() -> None:
             if all(s in ("succeeded", "failed") for s in states):
                 break
             time.sleep(0.02)
-        lat.sort()
-        print(
-            f"status calls while 2 jobs ran: n={len(lat)}, p50 {1000 * lat[len(lat) // 2]:.1f} ms, "
-            f"p99 {1000 * lat[int(0.99 * (len(lat) - 1))]:.1f} ms; jobs {states}"
-        )
-    srv.stop()
+    lat.sort()
+    print(
+        f"status calls while 2 jobs ran: n={len(lat)}, p50 {1000 * lat[len(lat) // 2]:.1f} ms, "
+        f"p99 {1000 * lat[int(0.99 * (len(lat) - 1))]:.1f} ms; jobs {states}"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--mb", type=int, default=1024)
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="hbim-bench-"))
+    env = {"HBIM_MAX_UPLOAD_MB": str(args.mb + 10), "HBIM_WORKERS": "2", "HBIM_LEASE_S": "10"}
+    srv = Server(tmp / "srv", env).start()
+    try:
+        upload(srv, args.mb)
+        status_latency(srv, tmp)
+    finally:
+        srv.stop()
 
 
 if __name__ == "__main__":

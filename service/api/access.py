@@ -8,6 +8,9 @@ over the owner and the expiry under a secret derived from all the configured key
 every API process of one deployment accepts it and a restart does not void it, but any change
 of the keys (a rotation, a removal) voids every token, the other owners' too (they ask for a
 new one: the front page does every 14 minutes). Open mode needs none.
+
+:func:`request_owner` is who a request is, by its key or its token: the edge's body gate and
+lanes and the routes' ``Owner`` ask it, and it is worked out once per request.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import base64
 import hashlib
 import hmac
 import time
+from urllib.parse import parse_qs
 
 from service.settings import Settings
 
@@ -55,3 +59,29 @@ def owner_of(settings: Settings, token: str | None, now: float | None = None) ->
     if owner not in settings.api_keys.values():
         return None
     return owner if hmac.compare_digest(mac, _mac(settings, owner, int(expires_s))) else None
+
+
+ACCESS_PARAM = "access"  # the query parameter of a read token, accepted on every GET
+OWNER_SCOPE_KEY = "hbim.owner"  # where a request's scope keeps its owner once it is known
+READ_METHODS = ("GET", "HEAD")
+
+
+def bearer_secret(headers: dict) -> bytes | None:
+    """The secret of an ``Authorization: Bearer`` header (raw bytes; ``headers`` by lower-case
+    name), or None."""
+    value = headers.get(b"authorization", b"")
+    scheme, _, secret = value.strip().partition(b" ")
+    return secret.strip() or None if scheme.lower() == b"bearer" else None
+
+
+def request_owner(settings: Settings, scope: dict) -> str | None:
+    """The key name of an ASGI request: by its bearer key, or for a read by the read token in
+    its ``access`` parameter; None when neither is valid ("anonymous" on an open service).
+    Worked out once (a digest per configured key) and kept in the scope."""
+    if OWNER_SCOPE_KEY not in scope:
+        who = settings.owner_of(bearer_secret({k.lower(): v for k, v in scope.get("headers", [])}))
+        query = scope.get("query_string", b"")
+        if who is None and scope.get("method") in READ_METHODS and ACCESS_PARAM.encode() + b"=" in query:
+            who = owner_of(settings, parse_qs(query.decode("latin-1")).get(ACCESS_PARAM, [None])[0])
+        scope[OWNER_SCOPE_KEY] = who
+    return scope[OWNER_SCOPE_KEY]

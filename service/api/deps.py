@@ -42,7 +42,6 @@ async def get_queue(request: Request) -> Queue:
     return q
 
 
-ACCESS_PARAM = "access"  # a read token in a link (service.api.access), accepted on every GET
 _bearer = HTTPBearer(auto_error=False, description="API key from HBIM_API_KEYS (none when the server runs open)")
 Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
 
@@ -52,9 +51,7 @@ async def get_owner(request: Request, cred: Credentials = None) -> str:
     ``access`` query parameter: :mod:`service.api.access`); 401 when keys are configured and
     neither is valid; 429 when the key is over its request rate."""
     settings = request.app.state.settings
-    who = settings.owner_of(cred.credentials if cred else None)
-    if who is None and request.method in ("GET", "HEAD"):
-        who = access.owner_of(settings, request.query_params.get(ACCESS_PARAM))
+    who = access.request_owner(settings, request.scope)  # cred: the security scheme in the OpenAPI document
     if who is None:
         raise Problem(
             401,
@@ -131,7 +128,7 @@ async def known_query_only(request: Request) -> None:
         d = todo.pop()
         known |= {q.alias for q in d.query_params}
         todo += d.dependencies
-    unknown = [k for k in request.query_params if k not in known and k != ACCESS_PARAM]
+    unknown = [k for k in request.query_params if k not in known and k != access.ACCESS_PARAM]
     if unknown:
         raise Problem(
             400,

@@ -19,7 +19,7 @@ import json
 import math
 import threading
 import time
-from urllib.parse import parse_qs, urlsplit
+from urllib.parse import urlsplit
 
 from service.api import access
 from service.api.lanes import Lane, Lanes
@@ -227,13 +227,6 @@ def _host_of(value: str) -> str:
     return value.rsplit(":", 1)[0] if value.count(":") == 1 else value
 
 
-def bearer_secret(headers: dict) -> bytes | None:
-    """The secret of an ``Authorization: Bearer`` header (raw bytes), or None."""
-    value = headers.get(b"authorization", b"")
-    scheme, _, secret = value.strip().partition(b" ")
-    return secret.strip() or None if scheme.lower() == b"bearer" else None
-
-
 class EdgeMiddleware:
     """Open-mode Host/Origin checks, the body gate, the key's lanes, and security headers,
     around the whole app.
@@ -301,12 +294,7 @@ class EdgeMiddleware:
             return None
         if method == "POST" and path in STREAMED_BODY_PATHS:
             return None
-        headers = {k.lower(): v for k, v in scope.get("headers", [])}
-        who = self.settings.owner_of(bearer_secret(headers))
-        if who is None and method in ("GET", "HEAD") and b"access=" in scope.get("query_string", b""):
-            token = parse_qs(scope["query_string"].decode("latin-1")).get("access", [None])[0]
-            who = access.owner_of(self.settings, token)
-        return who
+        return access.request_owner(self.settings, scope)
 
     def _no_lane(self, why: str):
         if why == "full":
@@ -328,7 +316,7 @@ class EdgeMiddleware:
         """(the ``receive`` the route gets, None), or (``receive``, the response that refuses
         the request)."""
         headers = {k.lower(): v for k, v in scope.get("headers", [])}
-        if self.settings.owner_of(bearer_secret(headers)) is None:
+        if access.request_owner(self.settings, scope) is None:  # no read token on a body method
             return receive, self.problem(
                 401,
                 "unauthorized",

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import socket
 import statistics
 import subprocess
@@ -43,6 +44,21 @@ def _fds(pid: int) -> int:
     return len(os.listdir(f"/proc/{pid}/fd"))
 
 
+PROBE_DIR = Path(__file__).parent / "probe"  # the server's heap count on a signal (tests/probe/sitecustomize.py)
+
+
+def _objects(srv) -> int:
+    """How many objects the server's Python heap tracks, after a full collection."""
+    probe = Path(srv.env["HBIM_TEST_PROBE"])
+    probe.unlink(missing_ok=True)
+    os.kill(srv.proc.pid, signal.SIGUSR1)
+    end = time.time() + 10
+    while not probe.exists():
+        assert time.time() < end, "the server wrote no heap count"
+        time.sleep(0.05)
+    return json.loads(probe.read_text())["objects"]
+
+
 def _cloud(tmp: Path, name: str, seed: int) -> Path:
     spec = sy.preset("hexagon")[0]
     return sy.write_cloud(sy.generate(spec, sy.Sampling.als(density=250.0, seed=seed)).points, tmp / f"{name}.laz")
@@ -51,7 +67,9 @@ def _cloud(tmp: Path, name: str, seed: int) -> Path:
 @pytest.fixture(scope="module")
 def srv(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("fair")
-    server = Server(tmp / "data", {"HBIM_WORKERS": "1", "HBIM_REQUESTS_PER_MINUTE_PER_KEY": "100000"}).start()
+    env = {"HBIM_WORKERS": "1", "HBIM_REQUESTS_PER_MINUTE_PER_KEY": "100000"}
+    env |= {"PYTHONPATH": str(PROBE_DIR), "HBIM_TEST_PROBE": str(tmp / "heap.json")}
+    server = Server(tmp / "data", env).start()
     server.clouds = {name: _cloud(tmp, name, seed) for name, seed in (("e1", 7), ("e2", 8))}
     bounds = [float(z) for z in sy.preset("hexagon")[0].bounds]
     with server.client("alice") as c:
@@ -217,7 +235,7 @@ def test_pages_under_load_leave_the_api_responsive(srv):
     assert polls.p99(0) < 0.2 and polls.p99(1) < 0.3, (polls.p99(0), polls.p99(1))
 
 
-VIEWER_WAVES = 4  # of 400 stalled viewers: two to reach the allocator's high-water mark, two to show it is flat
+VIEWER_WAVES = 4  # of 400 stalled viewers: the first sets the heap's count, the next three must not grow it
 
 
 def _stalled_viewers(srv, count: int) -> list[socket.socket]:
@@ -234,20 +252,22 @@ def _stalled_viewers(srv, count: int) -> list[socket.socket]:
 
 
 def test_viewer_pages_are_files_not_request_work(srv):
-    """400 clients that never read grow the API by less than 50 MB (measured with the lanes:
-    13 MB; without them 48 MB). What stays after they close is the allocator's high-water
-    mark, not a leak: the first two waves reach it and the next two reuse it. (The first wave
-    alone does not: the API's RSS after each of six waves was 97.4, 102.8, 100.9, 101.7, 103.2,
-    103.2 MB; the second wave added 5.4-7.3 MB over the first in four runs.)"""
+    """Each wave of 400 clients that never read grows the API by less than 50 MB (measured with
+    the lanes: 13 MB; without them 48 MB), and leaves nothing behind once they close: the
+    server's Python heap holds as many objects after the fourth wave as after the first (a
+    leak of one object per client would add 1200; measured over seven waves: +122 of 88,130).
+    Not its RSS: that keeps the C allocator's high-water mark and creeps with its
+    fragmentation, 0.5-6 MB a wave (eight waves: 127.7, 132.8, 130.3, 134.4, 137.3, 137.8,
+    139.1, 139.8 MB), while the heap's objects stay flat."""
     pid = srv.proc.pid
     url = f"{srv.url}/v1/jobs/{srv.jobs[0]}/viewer"
     with srv.client("alice") as c:
         page = c.get(url)
         assert page.status_code == 200 and "script-src" in page.headers["content-security-policy"]
         size = len(page.content)
-    before = _rss_mb(pid)
-    ends = []
+    heap = []
     for _ in range(VIEWER_WAVES):
+        before = _rss_mb(pid)
         socks = _stalled_viewers(srv, 400)
         time.sleep(1.0)
         grown = _rss_mb(pid) - before
@@ -255,10 +275,10 @@ def test_viewer_pages_are_files_not_request_work(srv):
             s.close()
         assert grown < 50, (grown, size)
         time.sleep(2.0)
-        ends.append(_rss_mb(pid))
         with srv.client("alice") as c:  # the key's lanes are free again
             assert c.get(f"/v1/jobs/{srv.jobs[0]}", timeout=5).status_code == 200
-    assert max(ends[2:]) - ends[1] < 5, (before, ends)  # a leak of 6.5 KB per client fails it
+        heap.append(_objects(srv))
+    assert max(heap[1:]) - heap[0] < 400, heap  # fewer than one object per client of one wave
 
 
 def test_short_lived_threads_leave_the_open_files_flat(srv):

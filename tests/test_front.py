@@ -64,6 +64,10 @@ def _wait_for_count(page, selector: str, count: int) -> None:
 def _upload(page, cloud, tower: str) -> None:
     page.fill("#p-n_sides", "6")
     page.fill("#p-tower_id", tower)
+    more = page.locator("details.more")
+    if more.get_attribute("open") is None:
+        more.locator("summary").click()
+    page.select_option("#p-datasheet_pdf", "off")  # no print: the test opens datasheet.html, and a print is 2-3 s a job
     page.set_input_files("#file", str(cloud))
     page.click("#submit")
 

@@ -15,6 +15,7 @@ from dataclasses import asdict, field, fields, make_dataclass, replace
 import ifcopenshell
 import ifcopenshell.geom
 import ifcopenshell.util.element as ue
+import ifcopenshell.validate
 import numpy as np
 import pytest
 from helpers import ROOT
@@ -23,6 +24,8 @@ from pxr import Usd, UsdGeom, UsdShade
 from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, HalfspaceIntersection
 
+from analysis.params import AnalysisParams
+from analysis.pipeline import analyze
 from analysis.results import Report, WallResult
 from service.export import colours, export_all
 from service.export.georef import base_origin
@@ -603,3 +606,27 @@ def test_imputed_walls_are_translucent(analysed, tmp_path):
         op = _surface(stage.GetPrimAtPath(f"/Tower/Segment_1/Walls/Wall_{w.eta}")).GetInput("opacity").Get()
         assert op == pytest.approx(IMPUTED_OPACITY if w.eta == 2 else 1.0)
     assert validate_usd(paths["scene.usda"]) == []
+
+
+def test_without_the_bootstrap_every_model_is_written_without_sigmas(tower, tmp_path):
+    """uncertainty off: the report's sigmas are null, vectors included ([null, null, null]
+    for an axis end); the IFC and the USD leave every absent sigma out instead of failing,
+    and what they write validates."""
+    syn, _ = tower("hexagon", "als", 7)
+    params = AnalysisParams(n_sides=6, segment_bounds=tuple(syn.spec.bounds), uncertainty="off")
+    rep = analyze(syn.points, params).to_dict()
+    assert rep["segments"][0]["axis"]["bottom_sigma"] == [None, None, None]
+    paths = export_all(Report.from_dict(rep), tmp_path, NO_PDF)
+    f = _ifc(paths)
+    logger = ifcopenshell.validate.json_logger()
+    ifcopenshell.validate.validate(f, logger)
+    assert logger.statements == []
+    assert f.by_type("IfcWall") and all(ue.get_psets(w).get("Pset_HBIMSymmetry") for w in f.by_type("IfcWall"))
+    for el in f.by_type("IfcProduct"):
+        sigmas = ue.get_psets(el).get("Pset_HBIMSymmetryUncertainty", {})
+        assert set(sigmas) <= {"id"}, (el.Name, sigmas)
+    assert validate_usd(paths["scene.usda"]) == []
+    stage = Usd.Stage.Open(str(paths["scene.usda"]))
+    authored = {a.GetName() for p in stage.Traverse() for a in p.GetAttributes() if a.HasAuthoredValue()}
+    assert not {a for a in authored if a.startswith("hbim:") and a.endswith("_sigma")}
+    assert {"viewer.html", "datasheet.html"} <= set(paths)

@@ -309,6 +309,7 @@ def test_one_key_does_not_starve_another(srv):
         theirs = submit(b, srv.clouds["e2"], params).json()["id"]
         done = [wait(a, j) for j in mine]
         other = wait(b, theirs)
+    assert [j["status"] for j in (*done, other)] == ["succeeded"] * 11, [j.get("error") for j in (*done, other)]
     starts = sorted(j["started_at"] for j in done)
     assert other["started_at"] < starts[2], (other["started_at"], starts[:3])
 

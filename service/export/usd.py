@@ -62,8 +62,9 @@ TOWER_KEYS, AXIS_KEYS, WALL_KEYS, TRANSITION_KEYS = (_keys(lv) for lv in ("tower
 
 
 def _set(prim, key: str, value) -> None:
-    """Author ``hbim:<key>`` with a type that follows the value; nulls stay unauthored."""
-    if value is None:
+    """Author ``hbim:<key>`` with a type that follows the value; nulls stay unauthored, and so
+    does a vector with a null component (a sigma without the bootstrap)."""
+    if value is None or (isinstance(value, (list, tuple)) and any(v is None for v in value)):
         return
     name = f"hbim:{key}"
     if isinstance(value, bool):

@@ -76,10 +76,10 @@ def _getter(q: Quantity, attr: str, component: int | None) -> Callable[[dict], A
         if q.level == "axis":
             obj = obj.axis
         v = getattr(obj, attr)
+        if v is not None and component is not None:
+            v = v[component]  # a vector's component may be absent on its own (a sigma without the bootstrap)
         if v is None:
             return None
-        if component is not None:
-            v = v[component]
         return v * q.ifc_scale if q.kind == "float" else v
 
     return get

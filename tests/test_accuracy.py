@@ -88,3 +88,20 @@ def test_32_sides_runs_and_orients():
     for k in ("cardinal_angle_deg", "dv_deg", "dl_mm_per_m", "t_mm", "dn_deg", "ds_deg", "dz_m", "delta_deg"):
         assert worst[k] <= TOL[k][0], (k, worst[k])
     assert worst["dl_m"] <= 0.005 and worst["dm_m"] <= 0.003
+
+
+@pytest.mark.many_sides
+@pytest.mark.parametrize("seed", [7, 1])
+def test_auto_makes_no_segment_under_a_metre_on_many_narrow_walls(seed):
+    """A noisy ALS scan of a 16-gon (1.6 m walls): the profile also proposed a course 0.42 m
+    under the ledge, which its walls confirmed, and auto made a third, 0.42 m segment, without a
+    warning. A segment is at least 1 m tall: the weaker break is left out (and reported), the
+    two true segments are found, their limits within 5 cm."""
+    spec = _ngon(16, 4.0)
+    syn = sy.generate(spec, sy.Sampling.als(seed=seed))
+    rep = analyze(syn.points, AnalysisParams(n_sides=16)).to_dict()
+    bounds = rep["segmentation"]["bounds_m"]
+    assert len(bounds) == len(spec.bounds), bounds
+    assert abs(bounds[1] - spec.bounds[1]) <= 0.05, bounds
+    assert min(bounds[k + 1] - bounds[k] for k in range(len(bounds) - 1)) >= 1.0
+    assert all(abs(z - spec.bounds[1]) < 1.0 for z in rep["segmentation"]["breaks_left_out_m"])

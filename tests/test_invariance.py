@@ -22,6 +22,7 @@ COORD_KEYS = {
     "z_min_m",
     "z_max_m",
     "step_heights_per_wall_m",
+    "breaks_left_out_m",
     "tower_id",
     "plane_sigma",
     "plane_point",

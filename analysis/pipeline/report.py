@@ -340,10 +340,12 @@ def _segmentation(ctx: Context) -> dict:
     out = {
         "mode": seg.mode,
         "bounds_m": (np.asarray(seg.bounds) + z0).tolist(),
-        **{k: v for k, v in seg.info.items() if k != "step_heights_per_wall"},
+        **{k: v for k, v in seg.info.items() if k not in ("step_heights_per_wall", "breaks_left_out")},
     }
     if "step_heights_per_wall" in seg.info:
         out["step_heights_per_wall_m"] = [[z + z0 for z in w] for w in seg.info["step_heights_per_wall"]]
+    if "breaks_left_out" in seg.info:  # confirmed breaks that would have made a segment under 1 m
+        out["breaks_left_out_m"] = [z + z0 for z in seg.info["breaks_left_out"]]
     return out
 
 

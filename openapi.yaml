@@ -835,22 +835,23 @@ paths:
       - comparisons
       summary: Submit
       description: 'Queue the comparison of two of the caller''s analyses with the same N and number of
+        segments,
 
-        segments (B - A, with sigmas and 2-sigma flags; the registration of the two clouds, M3C2
+        both with sigmas (uncertainty on) (B - A, with sigmas and 2-sigma flags; the registration of
 
-        distances with their LoD95, the changed patches as BCF topics, cloud-to-cloud distances;
+        the two clouds, M3C2 distances with their LoD95, the changed patches as BCF topics,
 
-        a pair whose walls agree with no rigid motion fails with bad_pair). The same request again
+        cloud-to-cloud distances; a pair whose walls agree with no rigid motion fails with
 
-        (same analyses and parameters, one still queued, running or succeeded) answers 200 with
+        bad_pair). The same request again (same analyses and parameters, one still queued, running
 
-        that comparison instead of computing it twice. The analyses
+        or succeeded) answers 200 with that comparison instead of computing it twice. The analyses
 
         may still be queued or running (two fresh uploads): it runs once both have ended. 404: no
 
-        such job; 409: one failed or was cancelled; 422: a bad pair (the reason says why); 429:
+        such job; 409: one failed or was cancelled; 422: a bad pair (the reason says why); 429: the
 
-        the key''s active jobs are at the limit.'
+        key''s active jobs are at the limit.'
       operationId: submitComparison
       security:
       - HTTPBearer: []

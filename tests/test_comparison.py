@@ -22,6 +22,7 @@ from analysis.compare.c2c import C2C_MAX_POINTS, C2C_VOXEL_M, c2c_cloud, c2c_nn
 from analysis.compare.clouds import compare_clouds
 from analysis.compare.differences import DIAGNOSTICS, SIGNIFICANCE, compare
 from analysis.core.geometry import line_at_z
+from analysis.errors import InputError
 from analysis.params import AnalysisParams
 from analysis.pipeline import analyze
 from analysis.prepare.preprocess import prepare_file
@@ -414,3 +415,19 @@ def test_a_magnitude_is_tested_by_its_signed_quantity(analysed):
     cmp = compare(Report.from_dict(rep), Report.from_dict(moved))
     flagged = {(r.segment, r.wall, r.key) for r in cmp.flagged()}
     assert flagged == {(1, 2, "dl_top_m"), (1, 2, "dl_top_pct")}
+
+
+def test_an_analysis_without_sigmas_is_not_compared(analysed):
+    """uncertainty off gives no sigmas: a comparison would flag nothing ("0 differences beyond
+    2 sigma") and its registration would call every direction unconstrained. It is refused with
+    the side and the remedy, and a tower's history lists such an epoch as not comparable."""
+    from analysis.compare.history import trend
+
+    _, _, rep = analysed("hexagon", "als")
+    with_sigmas = Report.from_dict(rep)
+    without = replace(with_sigmas, uncertainty_method=None)
+    for a, b, side in ((without, with_sigmas, "a"), (with_sigmas, without, "b")):
+        with pytest.raises(InputError, match=f"analysis {side} ran with uncertainty off.*uncertainty on"):
+            compare(a, b)
+    tr = trend([("e1", 1000.0, with_sigmas), ("e2", 2000.0, without)])
+    assert [e.comparable for e in tr.epochs] == [True, False] and "uncertainty off" in tr.epochs[1].reason

@@ -68,7 +68,7 @@ def srv(request, tmp_path_factory):
             jobs[name] = r.json()["id"]
         for name, jid in jobs.items():
             assert wait(c, jid)["status"] == "succeeded", name
-    server.jobs = jobs
+    server.jobs, server.clouds = jobs, clouds
     yield server
     if worker:
         worker.stop()
@@ -164,6 +164,18 @@ def test_bad_pairs_are_refused_with_the_reason(srv, pair, status, words):
         body = r.json()
         assert r.headers["content-type"].startswith("application/problem+json")
         assert body["code"] == "bad_pair" and words in body["detail"], body
+
+
+def test_an_analysis_without_sigmas_is_refused_before_it_ends(srv):
+    """An analysis submitted with uncertainty off has no sigmas to compare against: refused
+    at once, while it is still queued or running, with the side and the remedy."""
+    with srv.client("alice") as c:
+        r = submit(c, srv.clouds["e1"], {**PARAMS, "uncertainty": "off"})
+        assert r.status_code == 202, r.text
+        answer = _compare(c, srv.jobs["e1"], r.json()["id"])
+        assert answer.status_code == 422 and answer.json()["code"] == "bad_pair", answer.text
+        assert "analysis b ran with uncertainty off" in answer.json()["detail"]
+        c.delete(f"/v1/jobs/{r.json()['id']}")
 
 
 def test_malformed_comparisons(srv):

@@ -110,9 +110,20 @@ def _stats(values: list) -> dict:
     return {"mean_abs": float(v.mean()), "std_abs": float(v.std()), "n": int(v.size)}
 
 
+def no_sigmas(side: str) -> str:
+    return (
+        f"analysis {side} ran with uncertainty off: it has no sigmas, so no difference could be "
+        "told from noise; analyse it again with uncertainty on."
+    )
+
+
 def check_pair(a: Report, b: Report) -> None:
-    """InputError (with the reason) unless the two analyses can be compared: the same N and
-    the same number of segments."""
+    """InputError (with the reason) unless the two analyses can be compared: the same N, the
+    same number of segments, and sigmas on both sides (a difference is significant against
+    them, the registration is weighted by them and M3C2's level of detection holds them)."""
+    for side, r in (("a", a), ("b", b)):
+        if r.uncertainty_method is None:
+            raise InputError(no_sigmas(side))
     if a.n_sides != b.n_sides:
         raise InputError(f"the analyses have N = {a.n_sides} and N = {b.n_sides}: compare the same polygon.")
     if len(a.segments) != len(b.segments):

@@ -329,21 +329,17 @@ def auto_segments(
         else coarse_threshold(points[on][:: max(1, int(on.sum()) // 100_000)], centre, n_sides)
     )
     glob, refined, left_out = _apart_breaks(points, wall_dir, tower, glob, (z_lo, z_hi), n_sides, rng, thr)
-    planes, bounds_mid, per_wall, steps = [], [], [], []
-    for zb, pts3 in zip(glob, refined):
-        per_wall.append([] if pts3 is None else pts3[:, 2].tolist())
-        steps.append(pts3)
-        n_up, d, mid = transition_plane(pts3, zb, tower.centre_at(zb))
-        planes.append((n_up, d))
-        bounds_mid.append(mid)
-    bounds = np.array([z_lo, *bounds_mid, z_hi])
+    fitted = [transition_plane(pts3, zb, tower.centre_at(zb)) for zb, pts3 in zip(glob, refined)]
+    planes = [(n_up, d) for n_up, d, _ in fitted]
+    per_wall = [[] if pts3 is None else pts3[:, 2].tolist() for pts3 in refined]
+    bounds = np.array([z_lo, *(mid for _, _, mid in fitted), z_hi])
     if np.any(np.diff(bounds) <= 0):
         raise TooFewPointsError("automatic segmentation produced overlapping segments; give segment_bounds by hand.")
     return Segmentation(
         bounds=bounds,
         planes=planes,
         mode="auto",
-        steps=steps,
+        steps=list(refined),
         info={
             "breaks_found": len(planes),
             "profile_noise_m": float(sigma),

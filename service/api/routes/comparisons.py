@@ -16,7 +16,7 @@ import shutil
 
 from fastapi import APIRouter, Request, Response
 
-from analysis.compare.differences import check_pair
+from analysis.compare.differences import check_pair, no_sigmas
 from analysis.errors import InputError
 from analysis.results import Report
 from service.api.deps import Cfg, Owner, Q, St, TheComparison
@@ -69,8 +69,12 @@ def _check(st: Store, settings: Settings, who: str, body: ComparisonIn) -> tuple
 
 
 def _check_params(pa: dict, pb: dict) -> None:
-    """What can be told of a pair before its analyses end: N, and the number of segments
-    when both have manual bounds (InputError with the reason, the words of check_pair)."""
+    """What can be told of a pair before its analyses end: sigmas, N, and the number of
+    segments when both have manual bounds (InputError with the reason, the words of
+    check_pair)."""
+    for side, p in (("a", pa), ("b", pb)):
+        if p.get("uncertainty") == "off":
+            raise InputError(no_sigmas(side))
     if pa["n_sides"] != pb["n_sides"]:
         raise InputError(f"the analyses have N = {pa['n_sides']} and N = {pb['n_sides']}: compare the same polygon.")
     ba, bb = pa["segment_bounds"], pb["segment_bounds"]
@@ -88,15 +92,15 @@ def _check_params(pa: dict, pb: dict) -> None:
     operation_id="submitComparison",
 )
 async def submit(body: ComparisonIn, who: Owner, st: St, queue: Q, settings: Cfg, response: Response) -> ComparisonOut:
-    """Queue the comparison of two of the caller's analyses with the same N and number of
-    segments (B - A, with sigmas and 2-sigma flags; the registration of the two clouds, M3C2
-    distances with their LoD95, the changed patches as BCF topics, cloud-to-cloud distances;
-    a pair whose walls agree with no rigid motion fails with bad_pair). The same request again
-    (same analyses and parameters, one still queued, running or succeeded) answers 200 with
-    that comparison instead of computing it twice. The analyses
+    """Queue the comparison of two of the caller's analyses with the same N and number of segments,
+    both with sigmas (uncertainty on) (B - A, with sigmas and 2-sigma flags; the registration of
+    the two clouds, M3C2 distances with their LoD95, the changed patches as BCF topics,
+    cloud-to-cloud distances; a pair whose walls agree with no rigid motion fails with
+    bad_pair). The same request again (same analyses and parameters, one still queued, running
+    or succeeded) answers 200 with that comparison instead of computing it twice. The analyses
     may still be queued or running (two fresh uploads): it runs once both have ended. 404: no
-    such job; 409: one failed or was cancelled; 422: a bad pair (the reason says why); 429:
-    the key's active jobs are at the limit."""
+    such job; 409: one failed or was cancelled; 422: a bad pair (the reason says why); 429: the
+    key's active jobs are at the limit."""
     ja, jb = await asyncio.to_thread(_check, st, settings, who, body)
     job = Job(
         id=JobId.new(),

@@ -74,3 +74,16 @@ def test_a_parapet_is_not_a_segment_but_is_named():
     assert b.reach == pytest.approx(11.5, abs=0.01) and b.total == 200
     full = beyond_end(z, np.r_[wall[:4000], rng.integers(0, 8, 200)], 8, 10.0, "top")
     assert full.is_segment(8, 1.0) and full.outer == pytest.approx(11.5, abs=0.1)
+
+
+def test_a_window_under_a_transition_does_not_move_it():
+    """The curtain-walls scene at another seed: windows in the third segment's walls, just
+    under its top, stopped the half-density reading of 6 of 8 walls there, their step points
+    agreed 0.5 m too low and auto put the transition at 133.01 m for 133.5 (every quantity of
+    the top segment beyond its sigma, z RMS 12, no warning). Read across the windows, every
+    interior bound is within 5 cm."""
+    spec, scene, sensor = ss.scenarios()["curtain-walls"]
+    rep = _analysed(spec, replace(scene, seed=scene.seed + 100), replace(sensor, seed=sensor.seed + 100))
+    found = np.asarray(rep.segmentation["bounds_m"])
+    assert len(found) == len(spec.bounds), found
+    assert np.abs(found[1:-1] - spec.bounds[1:-1]).max() <= BOUND_TOL_M, found

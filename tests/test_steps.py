@@ -13,6 +13,7 @@ from analysis.core.geometry import polygon_centroids, rotation_to_z, rz, wrap_de
 from analysis.core.ransac import ransac_plane
 from analysis.derive.orient import cardinal_angle, wall_labels
 from analysis.derive.pcse import pcse, reference_prism
+from analysis.detect.extent import half_density_edge
 from analysis.prepare.preprocess import remove_gross_outliers
 from analysis.prepare.voxel import VoxelGrid
 from analysis.reference.edges import edges
@@ -213,3 +214,18 @@ def test_wrap_deg(a):
 
 def test_rz_is_active():
     assert np.allclose(rz(np.pi / 2) @ [1, 0, 0], [0, 1, 0])
+
+
+def test_a_window_under_a_transition_is_not_the_walls_end():
+    """A wall's heights with a 0.6 m gap (a window) 0.5 m under its top at 10.5 m: read
+    across gaps (the transition's reading), the edge is the top; the plain reading stops at
+    the window's sill; either way down to the foot the same."""
+    rng = np.random.default_rng(3)
+    z = rng.uniform(7.0, 10.5, 40_000)
+    z = z[(z < 9.4) | (z > 10.0)]
+    through = half_density_edge(z, (8.5, 9.2), 11.5, through_gaps=True)
+    plain = half_density_edge(z, (8.5, 9.2), 11.5)
+    assert abs(through - 10.5) < 0.03 and abs(plain - 9.4) < 0.03, (through, plain)
+    assert abs(half_density_edge(z, (8.0, 8.7), 6.0, through_gaps=True) - 7.0) < 0.03
+    lone = np.concatenate([z, rng.uniform(10.9, 10.92, 3)])  # a few stray points are no continuation
+    assert abs(half_density_edge(lone, (8.5, 9.2), 11.5, through_gaps=True) - 10.5) < 0.03

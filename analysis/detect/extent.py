@@ -9,12 +9,19 @@ from dataclasses import dataclass
 import numpy as np
 
 EDGE_BIN_POINTS = 4  # a half-density edge's bins hold at least this many points on average inside
+# a wall seen again beyond a gap in its density (a window, a patch hidden by a tree) over at
+# least this much height continues there: its edge is where it ends for good (a transition)
+CONTINUATION_M = 0.1
 EXTENT_GROUP_M = 0.05  # walls whose foot (top) is within this of the lowest foot (highest top) fix the end
 
 
-def half_density_edge(z: np.ndarray, inner: tuple[float, float], outer: float, bin_m: float = 0.01) -> float | None:
+def half_density_edge(
+    z: np.ndarray, inner: tuple[float, float], outer: float, bin_m: float = 0.01, through_gaps: bool = False
+) -> float | None:
     """Height where the density of the heights ``z`` falls to half of its median over the
-    ``inner`` interval, searching from ``inner`` towards ``outer`` (above or below it).
+    ``inner`` interval, searching from ``inner`` towards ``outer`` (above or below it). With
+    ``through_gaps``, a gap after which the density is back over CONTINUATION_M is not the
+    edge: the edge is the last one before ``outer``.
 
     Noise blurs a surface's edge symmetrically, so its half-density height is unbiased, unlike
     an extreme value (pulled out by the noise, the roof and the ground). None when the inner
@@ -36,15 +43,30 @@ def half_density_edge(z: np.ndarray, inner: tuple[float, float], outer: float, b
     # The wall ends where its density halves, or where it doubles: a roof or the ground meeting
     # the wall adds a band of points that are not wall.
     off = (smooth < 0.5 * ref) | (smooth > 2.0 * ref)
+    if through_gaps:
+        off = _gaps_closed(off, i0, i1, max(1, int(round(CONTINUATION_M / bin_m))))
     if up:
         beyond = np.flatnonzero(off[i1:])
         k = i1 + (beyond[0] if beyond.size else n_b - i1)
-        edge = lo + k * bin_m
     else:
         beyond = np.flatnonzero(off[:i0])
         k = (beyond[-1] + 1) if beyond.size else 0
-        edge = lo + k * bin_m
-    return edge
+    return lo + k * bin_m
+
+
+def _gaps_closed(off: np.ndarray, i0: int, i1: int, run: int) -> np.ndarray:
+    """``off`` with every off bin between the inner interval [i0, i1) and the farthest run of
+    at least ``run`` on bins marked on: the wall continues to that run's end."""
+    out = off.copy()
+    on = ~off
+    # the start of every run of ``run`` consecutive on bins
+    full = np.flatnonzero(np.convolve(on.astype(int), np.ones(run, dtype=int), mode="valid") == run)
+    above, below = full[full >= i1], full[full + run <= i0]
+    if above.size:
+        out[i1 : above[-1] + run] = False
+    if below.size:
+        out[below[0] : i0] = False
+    return out
 
 
 def halves(z: np.ndarray, signed: np.ndarray | None):

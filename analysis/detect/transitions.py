@@ -56,9 +56,11 @@ def _edge_height(zs: np.ndarray, signed: np.ndarray, zb: float, up: bool, clean:
     halves = split_halves(zs, signed)
     for zh in halves if clean == 0 else (halves[0] if clean > 0 else halves[1],):
         if up:
-            ends.append(half_density_edge(zh, (zb - EDGE_INNER_M[1], zb - EDGE_INNER_M[0]), zb + EDGE_REACH_M))
+            inner, outer = (zb - EDGE_INNER_M[1], zb - EDGE_INNER_M[0]), zb + EDGE_REACH_M
         else:
-            ends.append(half_density_edge(zh, (zb + EDGE_INNER_M[0], zb + EDGE_INNER_M[1]), zb - EDGE_REACH_M))
+            inner, outer = (zb + EDGE_INNER_M[0], zb + EDGE_INNER_M[1]), zb - EDGE_REACH_M
+        # a window or a hidden patch just inside the transition is not the wall's end
+        ends.append(half_density_edge(zh, inner, outer, through_gaps=True))
     ends = [e for e in ends if e is not None]
     if not ends:
         return None

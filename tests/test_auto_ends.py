@@ -87,3 +87,17 @@ def test_a_window_under_a_transition_does_not_move_it():
     found = np.asarray(rep.segmentation["bounds_m"])
     assert len(found) == len(spec.bounds), found
     assert np.abs(found[1:-1] - spec.bounds[1:-1]).max() <= BOUND_TOL_M, found
+
+
+def test_a_top_fixed_by_one_wall_is_as_uncertain_as_its_distance_to_the_next():
+    """The sparse-top ground survey at another seed: one wall's top read 11 cm high (its
+    sparse edge blurred by the roof) and fixed the tower's top alone, with a sigma of 3 mm
+    (the floor: one wall has no scatter) and no warning; z of the top 36. One wall alone is
+    now as uncertain as half its distance to the next wall's end: ``uncertain_end`` says so
+    and the top's sigma covers its error."""
+    spec, scene, sensor = ss.scenarios()["ground-sparse-top"]
+    syn = ss.simulate(spec, replace(scene, seed=scene.seed + 200), replace(sensor, seed=sensor.seed + 200))
+    rep = analyze(syn.points, AnalysisParams(n_sides=spec.n_sides))
+    assert any(w.code == "uncertain_end" and "top" in w.message for w in rep.warnings), rep.warnings
+    top = rep.segments[-1].axis
+    assert abs(top.top[2] - spec.bounds[-1]) <= 4 * top.top_sigma[2], (top.top[2], top.top_sigma[2])

@@ -122,9 +122,19 @@ def walls_extent_spread(
     g_hi = ends[:, 1] > ends[:, 1].max() - EXTENT_GROUP_M
     low = np.isin(wall, np.array(seen)[g_lo])
     high = np.isin(wall, np.array(seen)[g_hi])
-    spread_lo = float(np.std(ends[g_lo, 0], ddof=1)) if g_lo.sum() > 1 else 0.0
-    spread_hi = float(np.std(ends[g_hi, 1], ddof=1)) if g_hi.sum() > 1 else 0.0
+    spread_lo, spread_hi = _scatter(ends[:, 0], g_lo), _scatter(-ends[:, 1], g_hi)
     return _extent(z[low], part(low))[0], _extent(z[high], part(high))[1], spread_lo, spread_hi
+
+
+def _scatter(ends: np.ndarray, group: np.ndarray) -> float:
+    """How well the walls' ``ends`` (the lowest is the end) in ``group`` fix it: their
+    scatter; when one wall alone fixes it, half its distance to the next wall's end (the
+    truth lies between: that wall's end is right and the others' are hidden, or it is
+    misread, as a sparse top's edge blurred by its roof), 0 when no other wall is seen."""
+    if group.sum() > 1:
+        return float(np.std(ends[group], ddof=1))
+    rest = ends[~group]
+    return 0.5 * float(rest.min() - ends[group].min()) if rest.size else 0.0
 
 
 # --- what lies beyond a found end (issue 18: a sparse, oblique top seen from the ground) -------

@@ -25,7 +25,7 @@ from scipy.ndimage import median_filter
 
 from analysis.detect.extent import Beyond, beyond_end, walls_extent
 from analysis.detect.planes import coarse_threshold
-from analysis.detect.transitions import MIN_TILT_CHANGE, real_breaks, transition_plane
+from analysis.detect.transitions import MIN_TILT_CHANGE, real_breaks
 from analysis.errors import NotATowerError, ParameterError, TooFewPointsError
 
 COARSE_DZ = 0.05
@@ -328,8 +328,9 @@ def auto_segments(
         if threshold is not None
         else coarse_threshold(points[on][:: max(1, int(on.sum()) // 100_000)], centre, n_sides)
     )
-    glob, refined, left_out = _apart_breaks(points, wall_dir, tower, glob, (z_lo, z_hi), n_sides, rng, thr)
-    fitted = [transition_plane(pts3, zb, tower.centre_at(zb)) for zb, pts3 in zip(glob, refined)]
+    glob, refined, fitted, left_out = real_breaks(
+        points, wall_dir, tower, glob, (z_lo, z_hi), n_sides, rng, thr, MIN_SEGMENT_M
+    )
     planes = [(n_up, d) for n_up, d, _ in fitted]
     per_wall = [[] if pts3 is None else pts3[:, 2].tolist() for pts3 in refined]
     bounds = np.array([z_lo, *(mid for _, _, mid in fitted), z_hi])
@@ -348,29 +349,6 @@ def auto_segments(
         },
         beyond=beyond,
     )
-
-
-def _apart_breaks(points, wall_dir, tower, glob: list[float], ends: tuple[float, float], n_sides: int, rng, thr):
-    """:func:`real_breaks`, and no segment shorter than MIN_SEGMENT_M: of the two breaks that
-    bound a shorter one, the break fewer walls step at is left out (next to an end, the break
-    goes) and the rest are read again. Two confirmed breaks can end up closer than the
-    profile's segments are long once each is read from its walls: on a noisy scan of many
-    narrow walls, a course just under a ledge. Returns (breaks, their step points, the heights
-    at the tower's centre of the breaks left out)."""
-    left: list[float] = []
-    while True:
-        glob, refined = real_breaks(points, wall_dir, tower, glob, *ends, n_sides, rng, thr)
-        mids = [transition_plane(p, zb, tower.centre_at(zb))[2] for zb, p in zip(glob, refined)]
-        short = np.flatnonzero(np.diff([ends[0], *mids, ends[1]]) < MIN_SEGMENT_M)
-        if not len(short) or not glob:
-            return glob, refined, left
-        j = int(short[0])  # the segment between limits j and j + 1: breaks j - 1 (below) and j (above)
-        weak = min(
-            (k for k in (j - 1, j) if 0 <= k < len(glob)),
-            key=lambda k: len(refined[k] if refined[k] is not None else ()),
-        )
-        left.append(float(mids[weak]))
-        del glob[weak]
 
 
 def _with_extension_breaks(glob: list[float], beyond: list) -> list[float]:

@@ -227,19 +227,43 @@ def transition_plane(pts3, zb: float, centre) -> tuple[np.ndarray, float, float]
     return n_up, float(d), float(-(n_up[0] * centre[0] + n_up[1] * centre[1] + d) / n_up[2])
 
 
-def real_breaks(points, wall_dir, tower, glob: list[float], z_lo: float, z_hi: float, n_sides: int, rng, thr: float):
-    """The profile's breaks whose walls confirm them, each with its per-wall step points: a
-    break the local planes do not confirm is dropped (the first such, then all are read again
-    with their new neighbours) until every break left is real."""
-    glob = list(glob)
+def real_breaks(
+    points, wall_dir, tower, glob: list[float], ends: tuple[float, float], n_sides: int, rng, thr: float, min_gap: float
+):
+    """The profile's breaks whose walls confirm them, each with its per-wall step points and
+    its transition plane (n_up, d, height at the centre), and the heights of the confirmed
+    breaks left out. A break the local planes do not confirm is dropped (the first such); of
+    the two confirmed breaks that bound a segment shorter than ``min_gap`` once each is read on
+    its walls (on a noisy scan of many narrow walls, a course just under a ledge), the one
+    fewer walls step at is left out (next to an end, the break goes); after each drop all are
+    read again with their new neighbours, until every break left is real and apart."""
+    glob, left = list(glob), []
     while True:
         refined, real = [], []
         for k, zb in enumerate(glob):
-            z_below = glob[k - 1] if k > 0 else z_lo
-            z_above = glob[k + 1] if k + 1 < len(glob) else z_hi
+            z_below = glob[k - 1] if k > 0 else ends[0]
+            z_above = glob[k + 1] if k + 1 < len(glob) else ends[1]
             pts3, ok = _refine_transition(points, wall_dir, tower, zb, z_below, z_above, n_sides, rng, thr)
             refined.append(pts3)
             real.append(ok)
-        if all(real):
-            return glob, refined
-        del glob[real.index(False)]
+        if not all(real):
+            del glob[real.index(False)]
+            continue
+        fitted = [transition_plane(p, zb, tower.centre_at(zb)) for zb, p in zip(glob, refined)]
+        weak = _weaker_of_a_short_segment([f[2] for f in fitted], refined, ends, min_gap)
+        if weak is None:
+            return glob, refined, fitted, left
+        left.append(float(fitted[weak][2]))
+        del glob[weak]
+
+
+def _weaker_of_a_short_segment(mids: list[float], refined: list, ends: tuple[float, float], min_gap: float):
+    """Of the lowest segment shorter than ``min_gap`` (its limits: the ends and ``mids``), the
+    index of its bounding break with fewer per-wall step points; None when none is short."""
+    short = np.flatnonzero(np.diff([ends[0], *mids, ends[1]]) < min_gap)
+    if not len(short) or not mids:
+        return None
+    j = int(short[0])  # the segment between limits j and j + 1: breaks j - 1 (below) and j (above)
+    return min(
+        (k for k in (j - 1, j) if 0 <= k < len(mids)), key=lambda k: len(() if refined[k] is None else refined[k])
+    )

@@ -8,55 +8,14 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from contract import SPEC_FIELDS
 
 EXE = Path(sys.executable).with_name("hbim-symmetry")
 
-TOP = {
-    "n_sides",
-    "reference_radius_m",
-    "side_length_m",
-    "apothem_m",
-    "cardinal_angle_deg",
-    "cardinal_shift",
-    "point_count",
-    "segments",
-    "transitions",
-}
+TOP = SPEC_FIELDS["tower"] | {"segments", "transitions"}
 SEG = {"index", "z_bottom_m", "z_top_m", "axis", "walls"}
-AXIS = {
-    "bottom",
-    "top",
-    "direction",
-    "hz_deg",
-    "dv_deg",
-    "dl_mm_per_m",
-    "rms_m",
-    "sections_rms_m",
-    "sections_angle_deg",
-}
-WALL = {
-    "eta",
-    "label",
-    "plane",
-    "rms_m",
-    "inliers",
-    "rms_pcse_m",
-    "dn_deg",
-    "ds_deg",
-    "dl_bot_m",
-    "dl_top_m",
-    "dl_bot_pct",
-    "dl_top_pct",
-    "dm_bot_m",
-    "dm_top_m",
-    "delta_bot_deg",
-    "delta_top_deg",
-    "dz_bot_left_m",
-    "dz_bot_right_m",
-    "dz_top_left_m",
-    "dz_top_right_m",
-}
-TRANS = {"lower", "upper", "t_mm"}
+AXIS, WALL = SPEC_FIELDS["axis"], SPEC_FIELDS["wall"]
+TRANS = SPEC_FIELDS["transition"] | {"lower", "upper"}
 
 
 def run(*args, cwd=None):

@@ -16,6 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from contract import COMPARISON_FILES
 from tolerances import ONLY_IF, TOL, family
 
 from analysis.compare.c2c import C2C_MAX_POINTS, C2C_VOXEL_M, c2c_cloud, c2c_nn
@@ -213,17 +214,7 @@ def test_comparison_files_and_figures(tls_als, tls_als_clouds, tmp_path):
     clouds = tls_als_clouds
     cmp = replace(compare(tls, als), cloud_to_cloud=clouds.c2c.stats)
     paths = write_comparison(cmp, tmp_path, labels=("TLS", "ALS"), clouds=clouds, report_a=tls)
-    assert {
-        "comparison.json",
-        "comparison.csv",
-        "comparison.html",
-        "c2c.csv",
-        "m3c2.csv",
-        "changes.bcfzip",
-        "comparison-fig15.svg",
-        "comparison-fig16.svg",
-        "comparison-fig17.svg",
-    } <= set(paths)
+    assert COMPARISON_FILES <= set(paths)
     html = paths["comparison.html"].read_text()
     for fig_id in ("fig-15", "fig-16", "fig-17"):
         assert f'<figure id="{fig_id}"><svg' in html

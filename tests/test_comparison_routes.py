@@ -12,6 +12,7 @@ import json
 
 import numpy as np
 import pytest
+from contract import COMPARISON_FILES
 from helpers import offline_page
 from PIL import Image
 from service_helpers import KEYS, CeleryWorker, Server, celery_env, postgres_database, submit, wait
@@ -21,17 +22,6 @@ from analysis.simulate import synthetic as sy
 TOWER = "route-tower"
 SEG = [120.0, 126.0, 131.0]
 PARAMS = {"n_sides": 6, "segment_bounds": SEG, "tower_id": TOWER, "datasheet_pdf": "off"}
-COMPARISON_FILES = {
-    "comparison.json",
-    "comparison.csv",
-    "comparison.html",
-    "c2c.csv",
-    "m3c2.csv",
-    "changes.bcfzip",
-    "comparison-fig15.svg",
-    "comparison-fig16.svg",
-    "comparison-fig17.svg",
-}
 
 
 def _cloud(tmp, name: str, seed: int, spec=None):

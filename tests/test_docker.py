@@ -20,15 +20,19 @@ def _compose() -> list[str]:
     return [exe]
 
 
-def test_compose_config_is_accepted():
-    env = {**os.environ, "HBIM_API_KEYS": "alice:secret"}
-    res = subprocess.run(
+def _config(env: dict) -> subprocess.CompletedProcess:
+    """``docker compose config`` of docker/compose.yaml under ``env``."""
+    return subprocess.run(
         [*_compose(), "-f", str(ROOT / "docker" / "compose.yaml"), "config"],
         capture_output=True,
         text=True,
         env=env,
         timeout=120,
     )
+
+
+def test_compose_config_is_accepted():
+    res = _config({**os.environ, "HBIM_API_KEYS": "alice:secret"})
     assert res.returncode == 0, res.stderr
     cfg = yaml.safe_load(res.stdout)
     assert {"api", "worker", "redis", "postgres"} <= set(cfg["services"])
@@ -39,14 +43,7 @@ def test_compose_config_is_accepted():
 
 
 def test_compose_needs_api_keys():
-    env = {k: v for k, v in os.environ.items() if k != "HBIM_API_KEYS"}
-    res = subprocess.run(
-        [*_compose(), "-f", str(ROOT / "docker" / "compose.yaml"), "config"],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=120,
-    )
+    res = _config({k: v for k, v in os.environ.items() if k != "HBIM_API_KEYS"})
     assert res.returncode != 0 and "HBIM_API_KEYS" in (res.stderr + res.stdout)
 
 

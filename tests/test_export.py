@@ -18,6 +18,7 @@ import ifcopenshell.util.element as ue
 import ifcopenshell.validate
 import numpy as np
 import pytest
+from contract import default_artifacts
 from helpers import ROOT
 from ifctester import ids
 from pxr import Usd, UsdGeom, UsdShade
@@ -525,20 +526,7 @@ def test_compliant_name_everywhere(analysed, tmp_path):
     syn, _, rep = analysed("hexagon", "als")
     opts = ExportOptions(pset_name="HBIM_Symmetry", crs="EPSG:3346")
     paths = export_all(Report.from_dict(rep), tmp_path, opts, points=syn.points)
-    assert set(paths) == {
-        "report.json",
-        "model.ifc",
-        "HBIM_Symmetry.ids",
-        "scene.usda",
-        "scene.usdz",
-        "viewer.html",
-        "datasheet.html",
-        "datasheet.pdf",
-        "datasheet-pcse.svg",
-        "datasheet-axis.svg",
-        "datasheet-plan.svg",
-        "datasheet-edges.svg",
-    }
+    assert set(paths) == default_artifacts("HBIM_Symmetry")
     for name, p in paths.items():
         if p.suffix in (".usdz", ".pdf"):
             continue

@@ -14,24 +14,12 @@ import venv
 
 import httpx
 import pytest
+from contract import default_artifacts
 from helpers import ROOT
 from service_helpers import free_port
 
 SOURCES = ("analysis", "service", "ifc_templates", "pyproject.toml", "README.md")
-DEFAULT_ARTIFACTS = {
-    "report.json",
-    "model.ifc",
-    "Pset_HBIMSymmetry.ids",
-    "scene.usda",
-    "scene.usdz",
-    "viewer.html",
-    "datasheet.html",
-    "datasheet.pdf",
-    "datasheet-pcse.svg",
-    "datasheet-axis.svg",
-    "datasheet-plan.svg",
-    "datasheet-edges.svg",
-}
+DEFAULT_ARTIFACTS = default_artifacts()
 PIP_TIMEOUT_S = 900
 # pip byte-compiles every module it installs unless told not to: three quarters of the install
 # here (142 s with, 34 s without, the wheels from pip's cache); Python compiles what runs on import

@@ -7,57 +7,12 @@ from __future__ import annotations
 from dataclasses import fields
 
 import pytest
+from contract import SPEC_FIELDS
 
 from analysis.quantities import LEVELS, QUANTITIES, at
 from analysis.results import AxisResult, Report, TransitionResult, WallResult
 from service.export.ifc.pset import props, sigma_props
 
-# spec section 18: the fixed report field names of each level
-SPEC_FIELDS = {
-    "tower": {
-        "n_sides",
-        "reference_radius_m",
-        "side_length_m",
-        "apothem_m",
-        "cardinal_angle_deg",
-        "cardinal_shift",
-        "point_count",
-    },
-    "axis": {
-        "bottom",
-        "top",
-        "direction",
-        "hz_deg",
-        "dv_deg",
-        "dl_mm_per_m",
-        "rms_m",
-        "sections_rms_m",
-        "sections_angle_deg",
-    },
-    "wall": {
-        "eta",
-        "label",
-        "plane",
-        "rms_m",
-        "inliers",
-        "rms_pcse_m",
-        "dn_deg",
-        "ds_deg",
-        "dl_bot_m",
-        "dl_top_m",
-        "dl_bot_pct",
-        "dl_top_pct",
-        "dm_bot_m",
-        "dm_top_m",
-        "delta_bot_deg",
-        "delta_top_deg",
-        "dz_bot_left_m",
-        "dz_bot_right_m",
-        "dz_top_left_m",
-        "dz_top_right_m",
-    },
-    "transition": {"t_mm"},
-}
 # spec section 16: the fixed IFC property names of each element
 SPEC_PROPS = {
     "building": {

@@ -61,17 +61,19 @@ def _status(w) -> str:
     return getattr(w, "status", None) or "measured"
 
 
-def _scalars(d: dict):
-    """The (key, value) pairs of a dict that are not nested (a CRS, a unit or a count)."""
-    return ((k, v) for k, v in d.items() if not isinstance(v, (dict, list)))
-
-
 # --- the page's groups ---------------------------------------------------------------------
 def summary(report: Report, survey_date: str | None = None) -> str:
     """Tab. 1: input, N, S, heights, the reference prism, orientation, counts, coverage, warnings."""
     pre, inp = report.preprocessing, report.input
     rows = [
-        ("input", ", ".join(f"{esc(k)} {esc('not given' if v is None else v)}" for k, v in _scalars(inp))),
+        (
+            "input",
+            ", ".join(
+                f"{esc(k)} {esc('not given' if v is None else v)}"
+                for k, v in inp.items()
+                if not isinstance(v, (dict, list))
+            ),
+        ),
         ("tower_id", esc(report.tower_id)),
         ("survey date", esc(survey_date or "not given")),
         ("N (sides)", str(report.n_sides)),

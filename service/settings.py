@@ -80,6 +80,15 @@ class Settings(BaseSettings):
     REQUESTS_PER_MINUTE_PER_KEY: int = Field(
         1200, ge=0, description="requests per key and minute, bursts of a tenth of it (429 beyond); 0 = no limit"
     )
+    REQUESTS_PER_MINUTE_WITHOUT_KEY: int = Field(
+        6000,
+        ge=0,
+        description="requests a minute from one client address that carry no valid key (each answered 401, or a "
+        "public page), bursts of a tenth of it, per API process (429 beyond; health and readiness are free); "
+        "0 = no limit. 100 a second: a flood from one address costs the API a bounded share of a core, and a "
+        "contract fuzzer's bad-key probes (14 a second here) pass. Behind a proxy the address is the proxy's "
+        "unless uvicorn trusts its forwarded headers",
+    )
     MIN_FREE_DISK_MB: int = Field(
         1024, ge=0, description="free space the data dir keeps; an upload that would leave less is refused (507)"
     )

@@ -5,7 +5,9 @@ worker, two keys), each test reproducing one defect as a client would:
   with the API's memory flat and /v1/health answering throughout;
 - 48 concurrent history.html and 48 comparison.html from one key leave health and another
   key's listing fast (the page is drawn once and served from disk);
-- viewer pages are served from the worker's file, not built per request;
+- viewer pages are served from the worker's file, not built per request, and the memory 400
+  stalled viewers took is given back once they close;
+- requests without a valid key are bounded per client address (429 at the edge);
 - 1000 requests over 100 short-lived threads leave the open files flat;
 - one worker, key A's 10 queued jobs: key B's job starts before A's third;
 - a tower_id with a slash is refused with a 422 that names it.
@@ -24,10 +26,13 @@ import threading
 import time
 from pathlib import Path
 
+import httpx
 import pytest
 from service_helpers import KEYS, Server, submit, wait
 
 from analysis.simulate import synthetic as sy
+from service.api.edge import RateLimiter
+from service.api.memory import TRIM_EVERY_S
 
 TOWER = "fair-tower"
 PARAMS = {"n_sides": 6, "tower_id": TOWER, "datasheet_pdf": "off"}
@@ -67,7 +72,11 @@ def _cloud(tmp: Path, name: str, seed: int) -> Path:
 @pytest.fixture(scope="module")
 def srv(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("fair")
-    env = {"HBIM_WORKERS": "1", "HBIM_REQUESTS_PER_MINUTE_PER_KEY": "100000"}
+    env = {
+        "HBIM_WORKERS": "1",
+        "HBIM_REQUESTS_PER_MINUTE_PER_KEY": "100000",
+        "HBIM_REQUESTS_PER_MINUTE_WITHOUT_KEY": "600",
+    }
     env |= {"PYTHONPATH": str(PROBE_DIR), "HBIM_TEST_PROBE": str(tmp / "heap.json")}
     server = Server(tmp / "data", env).start()
     server.clouds = {name: _cloud(tmp, name, seed) for name, seed in (("e1", 7), ("e2", 8))}
@@ -235,7 +244,14 @@ def test_pages_under_load_leave_the_api_responsive(srv):
     assert polls.p99(0) < 0.2 and polls.p99(1) < 0.3, (polls.p99(0), polls.p99(1))
 
 
-VIEWER_WAVES = 4  # of 400 stalled viewers: the first sets the heap's count, the next three must not grow it
+VIEWER_WAVES = 3  # of 400 stalled viewers, after one that warms the file pool's threads
+# What a wave may leave resident once its clients have closed and the trimmer has run
+# (service.api.memory): measured +0.8..+2.6 MB over the warm server's (3 waves, 5 runs; +2..+7
+# with the trim but without its collection first).
+VIEWER_LEFT_MB = 5.0
+# How long a test waits for the server to settle after its clients closed (the trimmer
+# looks every TRIM_EVERY_S and trims after a quiet one)
+SETTLE_S = 10 * TRIM_EVERY_S
 
 
 def _stalled_viewers(srv, count: int) -> list[socket.socket]:
@@ -251,33 +267,54 @@ def _stalled_viewers(srv, count: int) -> list[socket.socket]:
     return socks
 
 
+def _settled(measure, at_most: float, wait_s: float = SETTLE_S) -> float:
+    """``measure()`` once it is at most ``at_most``, or after ``wait_s``: what the server holds
+    once it has ended the requests of the clients that closed (on a loaded machine, seconds
+    after they closed) and, for memory, once the trimmer has had its quiet period."""
+    end = time.time() + wait_s
+    while (value := measure()) > at_most and time.time() < end:
+        time.sleep(0.25)
+    return value
+
+
+def _wave(srv) -> float:
+    """400 stalled viewers, then closed: how much the API grew while they were held (MB)."""
+    pid = srv.proc.pid
+    before, fds = _rss_mb(pid), _fds(pid)
+    socks = _stalled_viewers(srv, 400)
+    time.sleep(1.0)
+    grown = _rss_mb(pid) - before
+    for s in socks:
+        s.close()
+    _settled(lambda: _fds(pid), fds + 5)  # the server has closed them too
+    with srv.client("alice") as c:  # the key's lanes are free again
+        assert c.get(f"/v1/jobs/{srv.jobs[0]}", timeout=5).status_code == 200
+    return grown
+
+
 def test_viewer_pages_are_files_not_request_work(srv):
-    """Each wave of 400 clients that never read grows the API by less than 50 MB (measured with
-    the lanes: 13 MB; without them 48 MB), and leaves nothing behind once they close: the
-    server's Python heap holds as many objects after the fourth wave as after the first (a
-    leak of one object per client would add 1200; measured over seven waves: +122 of 88,130).
-    Not its RSS: that keeps the C allocator's high-water mark and creeps with its
-    fragmentation, 0.5-6 MB a wave (eight waves: 127.7, 132.8, 130.3, 134.4, 137.3, 137.8,
-    139.1, 139.8 MB), while the heap's objects stay flat."""
+    """Each wave of 400 clients that never read grows the API by less than 50 MB (measured:
+    13-23 MB; without the lanes 48), and gives it back once they close: the resident size
+    returns to the warm server's (the first wave starts the file pool's 40 threads, ~8 MB
+    kept for the next), and the Python heap holds as many objects after the last wave as
+    after the first (a leak of one object per client would add 1200; seven waves: +122 of
+    88,130). Without the trimmer the RSS kept the allocator's high-water mark, 12-14 MB after a
+    wave, and crept by 0.5-6 MB a wave."""
     pid = srv.proc.pid
     url = f"{srv.url}/v1/jobs/{srv.jobs[0]}/viewer"
     with srv.client("alice") as c:
         page = c.get(url)
         assert page.status_code == 200 and "script-src" in page.headers["content-security-policy"]
         size = len(page.content)
-    heap = []
+    assert _wave(srv) < 50, size
+    time.sleep(3 * TRIM_EVERY_S)  # a quiet period of the trimmer's after its next look, and one more
+    warm, heap = _rss_mb(pid), [_objects(srv)]
+    left = []
     for _ in range(VIEWER_WAVES):
-        before = _rss_mb(pid)
-        socks = _stalled_viewers(srv, 400)
-        time.sleep(1.0)
-        grown = _rss_mb(pid) - before
-        for s in socks:
-            s.close()
-        assert grown < 50, (grown, size)
-        time.sleep(2.0)
-        with srv.client("alice") as c:  # the key's lanes are free again
-            assert c.get(f"/v1/jobs/{srv.jobs[0]}", timeout=5).status_code == 200
+        assert _wave(srv) < 50, size
+        left.append(_settled(lambda: _rss_mb(pid), warm + VIEWER_LEFT_MB) - warm)
         heap.append(_objects(srv))
+    assert max(left) < VIEWER_LEFT_MB, (warm, left)
     assert max(heap[1:]) - heap[0] < 400, heap  # fewer than one object per client of one wave
 
 
@@ -296,8 +333,7 @@ def test_short_lived_threads_leave_the_open_files_flat(srv):
             t.start()
         for t in threads:
             t.join()
-    time.sleep(0.5)
-    assert _fds(pid) - before <= 5, (before, _fds(pid))
+    assert _settled(lambda: _fds(pid), before + 5) - before <= 5, (before, _fds(pid))
 
 
 def test_one_key_does_not_starve_another(srv):
@@ -312,6 +348,30 @@ def test_one_key_does_not_starve_another(srv):
     assert [j["status"] for j in (*done, other)] == ["succeeded"] * 11, [j.get("error") for j in (*done, other)]
     starts = sorted(j["started_at"] for j in done)
     assert other["started_at"] < starts[2], (other["started_at"], starts[:3])
+
+
+def test_requests_without_a_key_are_bounded_per_address(srv):
+    """A client guessing keys gets its 401s up to the keyless rate's burst (600 a minute here:
+    60), then 429 at the edge, while health and a keyed caller are served as before."""
+    burst = 60
+    with httpx.Client(base_url=srv.url, timeout=10) as anon, srv.client("bob") as bob:
+        codes = [anon.get("/v1/jobs", headers={"Authorization": f"Bearer guess-{i}"}).status_code for i in range(90)]
+        assert codes[: burst - 5] == [401] * (burst - 5) and codes[-1] == 429, codes
+        refused = anon.get("/v1/jobs")
+        assert refused.status_code == 429 and refused.json()["code"] == "rate_limited", refused.text
+        assert "WITHOUT_KEY" in refused.json()["detail"] and int(refused.headers["retry-after"]) >= 1
+        assert anon.get("/v1/health").status_code == 200
+        assert bob.get("/v1/jobs").status_code == 200
+
+
+def test_the_keyless_rate_keeps_a_bounded_table():
+    limiter = RateLimiter(60, max_keys=8)
+    for i in range(1000):
+        limiter.retry_after(f"10.0.{i // 256}.{i % 256}")
+    assert len(limiter.buckets) <= 8
+    for _ in range(6):  # a burst of 6 (a tenth of 60), then refused
+        assert limiter.retry_after("10.9.9.9") is None
+    assert limiter.retry_after("10.9.9.9") is not None
 
 
 def test_a_tower_id_with_a_slash_is_refused(srv):

@@ -25,6 +25,7 @@ from starlette.routing import Match
 from analysis.version import __version__
 from service.api.deps import Owner, St, known_query_only  # noqa: F401 - what routers of other modules import
 from service.api.edge import EdgeMiddleware, RateLimiter, Slots
+from service.api.memory import Activity, limit_arenas, trimmer
 from service.api.problems import ERRORS, Problem, problem_response  # noqa: F401 - likewise
 from service.api.routes import artifacts as artifact_routes
 from service.api.routes import comparisons as comparison_routes
@@ -66,6 +67,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings()
     settings.check()  # SettingsError (a SystemExit with the reason) before anything starts
     settings.DATA_DIR.mkdir(parents=True, exist_ok=True)
+    limit_arenas()
     app = FastAPI(
         title="HBIM Symmetry",
         version=__version__,
@@ -80,6 +82,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         separate_input_output_schemas=False,
     )
     app.state.settings = settings
+    app.state.activity = Activity()  # counted by the edge, read by the memory trimmer
     app.state.rate = RateLimiter(settings.REQUESTS_PER_MINUTE_PER_KEY)
     app.state.uploads = Slots(settings.MAX_UPLOADS_PER_KEY)
     app.state.streams = Slots(settings.MAX_EVENT_STREAMS_PER_KEY)
@@ -102,6 +105,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         settings=settings,
         refuse=lambda why: problem_response(403, "forbidden_host", why),
         problem=problem_response,
+        activity=app.state.activity,
     )
     return app
 
@@ -113,11 +117,13 @@ async def _lifespan(app: FastAPI):
     app.state.queue = queue_for(settings)
     await asyncio.to_thread(app.state.queue.start)
     sweeper = asyncio.create_task(_sweeper(settings))
+    trim = asyncio.create_task(trimmer(app.state.activity))
     if settings.open_mode:
         logger.warning("HBIM_API_KEYS is empty: the service is open, serving on loopback %s only", settings.HOST)
     yield
     app.state.queue.shutdown()
     sweeper.cancel()
+    trim.cancel()
 
 
 def _allowed_methods(request: Request) -> str:

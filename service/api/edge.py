@@ -8,7 +8,9 @@
   security headers on every response (nosniff, a deny-all CSP unless the route sets its own,
   no-store unless the route sets its caching).
 - ``RateLimiter`` and ``Slots``: per-key request rate (token bucket) and uploads in flight;
-  the middleware also keeps each key to its lanes (:mod:`service.api.lanes`).
+  the middleware also keeps each key to its lanes (:mod:`service.api.lanes`), and bounds the
+  rate of the requests that carry no valid key per client address (429 before any other work:
+  a caller guessing keys, or a page polling without one, cannot load the API for the others).
 - ``etag_matches`` and ``parse_range``: If-None-Match and Range as RFC 9110 reads them.
 """
 
@@ -23,6 +25,7 @@ from urllib.parse import urlsplit
 
 from service.api import access
 from service.api.lanes import Lane, Lanes
+from service.api.memory import Activity
 from service.settings import LOOPBACK_HOSTS, Settings, is_loopback
 
 # params is a small object: a few keys, a list of heights. 16 levels is generous; Python's
@@ -48,6 +51,9 @@ BODY_IDLE_S = 10.0
 LANE_FREE_PATHS = frozenset({"/v1/health", "/v1/ready"})
 # Retry-After of a request refused a lane: about the time a key's lanes take to turn over.
 LANE_RETRY_S = 2
+# Client addresses whose keyless requests are counted at once (RateLimiter's table; a few MB):
+# beyond it the longest quiet are forgotten.
+MAX_RATE_BUCKETS = 65536
 # Headers every response carries.
 SECURITY_HEADERS = [
     (b"x-content-type-options", b"nosniff"),
@@ -122,11 +128,15 @@ def load_json(text: str):
 
 # --- rate and concurrency ------------------------------------------------------------------
 class RateLimiter:
-    """A token bucket per key: ``per_minute`` requests a minute, bursts of a tenth of it."""
+    """A token bucket per key: ``per_minute`` requests a minute, bursts of a tenth of it. At
+    most ``max_keys`` buckets are kept (the keys may be client addresses, which a caller can
+    vary): beyond it the full ones go (they are what a new bucket would be), then the
+    oldest."""
 
-    def __init__(self, per_minute: int):
+    def __init__(self, per_minute: int, max_keys: int = MAX_RATE_BUCKETS):
         self.rate = per_minute / 60.0
         self.burst = max(1.0, per_minute / 10.0)
+        self.max_keys = max_keys
         self.buckets: dict[str, tuple[float, float]] = {}
         self.lock = threading.Lock()
 
@@ -138,11 +148,22 @@ class RateLimiter:
         with self.lock:
             tokens, since = self.buckets.get(key, (self.burst, now))
             tokens = min(self.burst, tokens + (now - since) * self.rate)
-            if tokens >= 1.0:
-                self.buckets[key] = (tokens - 1.0, now)
-                return None
-            self.buckets[key] = (tokens, now)
-        return max(1, math.ceil((1.0 - tokens) / self.rate))
+            took = tokens >= 1.0
+            self.buckets[key] = (tokens - 1.0 if took else tokens, now)
+            if len(self.buckets) > self.max_keys:
+                self._prune(now)
+        return None if took else max(1, math.ceil((1.0 - tokens) / self.rate))
+
+    def _prune(self, now: float) -> None:
+        """Drop the buckets that have refilled, then the oldest, down to half of max_keys
+        (amortized: a prune per max_keys / 2 new keys at most)."""
+        full = [k for k, (tokens, since) in self.buckets.items() if tokens + (now - since) * self.rate >= self.burst]
+        for k in full:
+            del self.buckets[k]
+        if len(self.buckets) > self.max_keys // 2:
+            by_age = sorted(self.buckets, key=lambda k: self.buckets[k][1])
+            for k in by_age[: len(self.buckets) - self.max_keys // 2]:
+                del self.buckets[k]
 
 
 class Slots:
@@ -220,6 +241,12 @@ def parse_range(header: str, size: int) -> list[tuple[int, int]] | str | None:
 
 
 # --- the ASGI middleware -------------------------------------------------------------------
+def _source(scope) -> str:
+    """The client's address (a proxy's, unless the server trusts its forwarded headers)."""
+    client = scope.get("client")
+    return str(client[0]) if client else ""
+
+
 def _host_of(value: str) -> str:
     """``host`` of ``host[:port]`` (IPv6 in brackets kept)."""
     if value.startswith("["):
@@ -237,18 +264,33 @@ class EdgeMiddleware:
     BODY_IDLE_S between chunks: a larger one (declared or sent) is 413, a stalled one 408. The
     route then gets the buffered bytes: no client can make the app read, hold or parse more."""
 
-    def __init__(self, app, settings: Settings, refuse, problem):
+    def __init__(self, app, settings: Settings, refuse, problem, activity: Activity | None = None):
         self.app, self.settings, self.refuse, self.problem = app, settings, refuse, problem
         self.allowed_origins = set(settings.cors_origins)
         self.lanes = Lanes(settings.MAX_REQUESTS_IN_FLIGHT_PER_KEY)
+        self.activity = activity or Activity()
+        self.keyless = RateLimiter(settings.REQUESTS_PER_MINUTE_WITHOUT_KEY)
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
+        if scope["path"] in LANE_FREE_PATHS:
+            return await self._request(scope, receive, send)
+        self.activity.begin()
+        try:
+            await self._request(scope, receive, send)
+        finally:
+            self.activity.end()
+
+    async def _request(self, scope, receive, send):
         if self.settings.open_mode:
             why = self._open_mode_refusal(scope)
             if why:
                 return await self.refuse(why)(scope, receive, send)
+        elif scope["path"] not in LANE_FREE_PATHS and access.request_owner(self.settings, scope) is None:
+            wait = self.keyless.retry_after(_source(scope))
+            if wait is not None:
+                return await self._keyless_refusal(wait)(scope, receive, send)
         if scope["method"] in BODY_METHODS and scope["path"].startswith("/v1/"):
             receive, refusal = await self._gate(scope, receive)
             if refusal is not None:
@@ -351,6 +393,15 @@ class EdgeMiddleware:
             return {"type": "http.request", "body": bytes(body), "more_body": False}
 
         return replay, None
+
+    def _keyless_refusal(self, wait: int):
+        return self.problem(
+            429,
+            "rate_limited",
+            f"too many requests without a valid API key from this address; retry in {wait} s "
+            "(HBIM_REQUESTS_PER_MINUTE_WITHOUT_KEY)",
+            headers={"Retry-After": str(wait)},
+        )
 
     def _too_large(self):
         return self.problem(413, "too_large", f"a JSON body may hold at most {MAX_JSON_BYTES} bytes")

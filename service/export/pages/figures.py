@@ -24,6 +24,7 @@ from matplotlib.backends.backend_svg import FigureCanvasSVG
 from matplotlib.cm import ScalarMappable
 from matplotlib.colors import ListedColormap, Normalize
 from matplotlib.figure import Figure
+from matplotlib.patches import FancyArrowPatch
 
 from analysis.derive.orient import cardinal_rotation
 from analysis.derive.unroll import unroll
@@ -72,17 +73,64 @@ def inline(svg: str, fig_id: str) -> str:
     return _AUTO_ID.sub(lambda m: f'id="{fig_id}-{m.group(1)}"', svg)
 
 
-def new_figure(width_in: float, height_in: float) -> Figure:
+@dataclass(frozen=True)
+class Margins:
+    """A fixed layout, in inches: the room the labels take around the axes (``left``, ...,
+    ``top``) and between them (``wgap``, ``hgap``). Matplotlib's constrained layout measures
+    every text of a figure twice to find these: 0.4 s of the datasheet's 1.5 s, for figures
+    whose labels are known when they are drawn."""
+
+    left: float
+    right: float
+    bottom: float
+    top: float
+    wgap: float = 0.0
+    hgap: float = 0.0
+
+
+def new_figure(width_in: float, height_in: float, margins: Margins | None = None, grid=(1, 1)) -> Figure:
+    """A figure of that size: laid out by ``margins`` around a ``grid`` (rows, columns) of
+    axes, or by matplotlib's constrained layout without them."""
     with _RC_LOCK, rc_context(SVG_RC):
-        return Figure(figsize=(width_in, height_in), layout="constrained")
+        if margins is None:
+            return Figure(figsize=(width_in, height_in), layout="constrained")
+        fig = Figure(figsize=(width_in, height_in))
+    m, (rows, cols) = margins, grid
+    wide, high = width_in - m.left - m.right, height_in - m.bottom - m.top
+    fig.subplots_adjust(
+        left=m.left / width_in,
+        right=1 - m.right / width_in,
+        bottom=m.bottom / height_in,
+        top=1 - m.top / height_in,
+        # matplotlib's spacing: a share of the mean axes' width (height)
+        wspace=m.wgap / max((wide - (cols - 1) * m.wgap) / cols, 1e-3),
+        hspace=m.hgap / max((high - (rows - 1) * m.hgap) / rows, 1e-3),
+    )
+    return fig
 
 
-def out_of_layout(ax) -> None:
-    """Leave what ``ax`` draws so far out of the constrained layout: for axes with fixed
-    limits that hold all they draw, the layout needs only their frame, labels and title
-    (the tight boxes of the edge schematic's 500 texts and arrows took 0.35 of its 0.57 s)."""
-    for artist in (*ax.texts, *ax.lines, *ax.patches):
-        artist.set_in_layout(False)
+# The datasheet's figures' fixed layouts (inches; 8-point text is 0.11 in high): a tick label
+# and an axis label take 0.55 in below and 0.7 in to the left of an axes, a title 0.3 in
+# above; the PCSE colour bar's ticks and label 0.95 in to its right.
+# A colour bar is an axes of its own in the margin, BAR_IN thick.
+BAR_IN = 0.15
+# the PCSE image: its colour bar BAR_GAP_IN to its right, the bar's ticks and label beyond
+BAR_GAP_IN = 0.2
+PCSE_WIDTH_IN = 10.0
+PCSE_MARGINS = Margins(left=0.7, right=BAR_GAP_IN + BAR_IN + 0.95, bottom=0.55, top=0.3)
+# (two-line titles and x labels; the values' panel's last column reaches past its axes)
+AXIS_MARGINS = Margins(left=0.7, right=0.6, bottom=0.7, top=0.45, wgap=0.9)
+PLAN_MARGINS = Margins(left=0.7, right=0.15, bottom=0.55, top=0.15)
+# the edge schematic: axes off, a title above each row; below them the colour bar (its bottom
+# EDGE_BAR_AT_IN up, its ticks and label under it)
+EDGE_BAR_AT_IN = 0.5
+EDGE_MARGINS = Margins(left=0.1, right=0.1, bottom=EDGE_BAR_AT_IN + BAR_IN + 0.3, top=0.3, hgap=0.35)
+
+
+def inch_axes(fig: Figure, left: float, bottom: float, width: float, height: float):
+    """An axes placed in inches from the figure's lower left corner."""
+    w, h = fig.get_size_inches()
+    return fig.add_axes((left / w, bottom / h, width / w, height / h))
 
 
 def nice_factor(x: float) -> float:
@@ -158,7 +206,9 @@ def pcse_figure(report: Report, raster: Raster) -> Figure:
     """Fig. 8/9: the unrolled walls side by side, depth as colour, walls and segments marked.
     The image is embedded unresampled (``interpolation="none"``): one PNG pixel per cell."""
     x0, x1, y0, y1 = raster.extent
-    fig = new_figure(10.0, min(12.0, 1.6 + 8.6 * (y1 - y0) / max(x1 - x0, 1e-9)))
+    m = PCSE_MARGINS
+    wide = PCSE_WIDTH_IN - m.left - m.right  # the image's width; its height to scale
+    fig = new_figure(PCSE_WIDTH_IN, min(12.0, m.bottom + m.top + wide * (y1 - y0) / max(x1 - x0, 1e-9)), m)
     ax = fig.add_subplot()
     im = ax.imshow(
         raster.depth_mm,
@@ -181,7 +231,10 @@ def pcse_figure(report: Report, raster: Raster) -> Figure:
     ax.set_ylabel("y_PCSE: height above the tower's base (m)")
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
-    bar = fig.colorbar(im, ax=ax, extend="both", shrink=0.8)
+    w, h = fig.get_size_inches()
+    high = h - m.bottom - m.top
+    cax = inch_axes(fig, w - m.right + BAR_GAP_IN, m.bottom + 0.1 * high, BAR_IN, 0.8 * high)
+    bar = fig.colorbar(im, cax=cax, extend="both")
     bar.set_label("depth from the segment's reference line z_ref (mm)")
     return fig
 
@@ -209,7 +262,7 @@ def axis_figure(report: Report) -> Figure:
     """Fig. 11: segment axes and transition vectors seen from the south (x_card, z) and from
     the east (y_card, z), offsets exaggerated; the values beside them."""
     pts, k = axis_points(report), exaggeration(report)
-    fig = new_figure(10.0, 6.0)
+    fig = new_figure(10.0, 6.0, AXIS_MARGINS, (1, 3))
     views = fig.subplots(1, 3, width_ratios=[1, 1, 1.5])
     for ax, comp, name in ((views[0], 0, "x (towards E of the cardinal frame)"), (views[1], 1, "y (towards N)")):
         for i, (b, t) in enumerate(pts):
@@ -223,10 +276,10 @@ def axis_figure(report: Report) -> Figure:
                     arrowprops={"arrowstyle": "->", "color": "#b40426", "lw": 1.2},
                 )
         ax.axvline(0, color="#999", lw=0.5, ls=":")
-        ax.set_xlabel(f"{name}, offset x{k:g} (m)")
+        ax.set_xlabel(f"{name},\noffset x{k:g} (m)")
         ax.set_ylabel("height above P'_min (m)")
-    views[0].set_title(f"seen from the south (horizontal x{k:g})")
-    views[1].set_title(f"seen from the east (horizontal x{k:g})")
+    views[0].set_title(f"seen from the south\n(horizontal x{k:g})")
+    views[1].set_title(f"seen from the east\n(horizontal x{k:g})")
     _axis_values(views[2], report, pts)
     return fig
 
@@ -277,7 +330,7 @@ def plan_polygons(report: Report) -> list[np.ndarray]:
 def plan_figure(report: Report) -> Figure:
     """Fig. 12 (lower panel): the plan layout of the walls of every segment and the reference
     prism, wall labels and each wall's dN at its middle."""
-    fig = new_figure(6.5, 6.5)
+    fig = new_figure(6.5, 6.5, PLAN_MARGINS)
     ax = fig.add_subplot()
     n, r = report.n_sides, report.reference_radius_m
     ang = np.pi / n + 2 * np.pi * np.arange(n + 1) / n  # the prism's vertices: between the walls' normals
@@ -342,7 +395,7 @@ def edges_figure(report: Report) -> Figure:
     their length on the diverging map, with their values (mm, degrees)."""
     rng = edge_range_mm(report)
     norm = Normalize(-rng, rng)
-    fig = new_figure(11.0, 1.9 * len(report.segments) + 0.9)
+    fig = new_figure(11.0, 1.9 * len(report.segments) + 0.9, EDGE_MARGINS, (len(report.segments), 1))
     axes = np.atleast_1d(fig.subplots(len(report.segments), 1))
     for ax, s in zip(axes, reversed(report.segments)):
         for w in s.walls:
@@ -350,11 +403,10 @@ def edges_figure(report: Report) -> Figure:
         ax.set_xlim(-1.0, WALL_PITCH * (report.n_sides - 1) + 1.0)
         ax.set_ylim(-0.5, 1.5)
         ax.set_axis_off()
-        out_of_layout(ax)
         ax.set_title(f"segment {s.index}", loc="left")
-    bar = fig.colorbar(
-        ScalarMappable(norm=norm, cmap=CMAP), ax=list(axes), orientation="horizontal", shrink=0.5, aspect=40
-    )
+    w = fig.get_size_inches()[0]
+    cax = inch_axes(fig, 0.25 * w, EDGE_BAR_AT_IN, 0.5 * w, BAR_IN)
+    bar = fig.colorbar(ScalarMappable(norm=norm, cmap=CMAP), cax=cax, orientation="horizontal")
     bar.set_label(
         "arrow colour: the deviation (mm); dl edge length, dm wall-axis offset (its angle delta printed), dz edge depth"
     )
@@ -362,20 +414,21 @@ def edges_figure(report: Report) -> Figure:
 
 
 def _arrow(ax, x0, y0, x1, y1, value, norm, gid) -> None:
-    """An arrow coloured by ``value`` (m) on the map; its patch's id is ``gid`` + ``-arrow``."""
-    ann = ax.annotate(
-        "",
-        xy=(x1, y1),
-        xytext=(x0, y0),
-        arrowprops={
-            "arrowstyle": "<->" if gid.endswith(("dl_bot_m", "dl_top_m")) else "->",
-            "color": CMAP(norm(value * 1000)),
-            "lw": 1.6,
-            "shrinkA": 0,
-            "shrinkB": 0,
-        },
+    """An arrow coloured by ``value`` (m) on the map; its patch's id is ``gid`` + ``-arrow``.
+    A patch, not an annotation: an annotation is also a text, laid out on every draw (256
+    empty ones in an octagon of four segments)."""
+    patch = FancyArrowPatch(
+        (x0, y0),
+        (x1, y1),
+        arrowstyle="<->" if gid.endswith(("dl_bot_m", "dl_top_m")) else "->",
+        color=CMAP(norm(value * 1000)),
+        lw=1.6,
+        shrinkA=0,
+        shrinkB=0,
+        mutation_scale=SVG_RC["font.size"],  # an annotation's: its text's size
     )
-    ann.arrow_patch.set_gid(gid + "-arrow")
+    patch.set_gid(gid + "-arrow")
+    ax.add_artist(patch)  # not add_patch: the limits are fixed, no data limits to update
 
 
 def _wall_glyph(ax, seg: int, w, cx: float, norm) -> None:

@@ -29,9 +29,12 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from service_helpers import Server, submit, wait  # noqa: E402
 
+from service.api.memory import TRIM_EVERY_S  # noqa: E402
+
 TOWER = "load-tower"
 UPLOAD_SHARE = 0.03  # of the actions: an upload (the worker's pace bounds the rest)
 STREAM_S = 2.0  # an event stream is read this long
+WARM_S = 5.0  # two clients this long before the load: the server warm when "warm" is measured
 
 
 def _proc(pid: int, what: str) -> float:
@@ -137,6 +140,27 @@ def main() -> None:
             ctx = _setup(srv, Path(tmp))
             pid = srv.proc.pid
             before = (_proc(pid, "rss"), _proc(pid, "fds"))
+            # every route once or more (what the first requests load: the page modules, the
+            # caches), so that "after" is compared with a warm server too
+            warming = [
+                threading.Thread(
+                    target=_client,
+                    args=(
+                        srv,
+                        ctx,
+                        who,
+                        time.monotonic() + WARM_S,
+                        defaultdict(list),
+                        defaultdict(int),
+                        random.Random(k),
+                    ),
+                )
+                for k, who in enumerate(("alice", "bob"))
+            ]
+            [t.start() for t in warming]
+            [t.join() for t in warming]
+            time.sleep(3 * TRIM_EVERY_S + 1.0)
+            warm = _proc(pid, "rss")
             results, errors = defaultdict(list), defaultdict(int)
             until = time.monotonic() + args.seconds
             threads = [
@@ -149,7 +173,7 @@ def main() -> None:
             time.sleep(args.seconds / 2)
             during = (_proc(pid, "rss"), _proc(pid, "fds"))
             [t.join() for t in threads]
-            time.sleep(2.0)
+            time.sleep(3 * TRIM_EVERY_S + 1.0)  # the API's trim after a quiet period (service.api.memory)
             after = (_proc(pid, "rss"), _proc(pid, "fds"))
             if args.show_fds:
                 import os
@@ -170,7 +194,7 @@ def main() -> None:
         p99 = statistics.quantiles(t, n=100)[98] if len(t) >= 2 else t[-1]
         print(f"| {name} | {len(t)} | {1000 * statistics.median(t):.0f} | {1000 * p99:.0f} | {errors[name]} |")
     print(
-        f"\nAPI RSS (MB): before {before[0]:.0f}, during {during[0]:.0f}, after {after[0]:.0f}; "
+        f"\nAPI RSS (MB): before {before[0]:.0f}, warm {warm:.0f}, during {during[0]:.0f}, after {after[0]:.0f}; "
         f"open files: before {before[1]:.0f}, during {during[1]:.0f}, after {after[1]:.0f}"
     )
 

@@ -21,7 +21,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.ndimage import median_filter
 
 from analysis.detect.extent import Beyond, beyond_end, walls_extent
 from analysis.detect.planes import coarse_threshold
@@ -146,6 +145,10 @@ def _despike(val: np.ndarray, valid: np.ndarray, sigma: float, width: int = 9) -
     if seen.any():
         col_med[seen] = np.nanmedian(np.where(valid[:, seen], val[:, seen], np.nan), axis=0)
     filled = np.where(valid, val, col_med[None, :])
+    # here, not at the top: scipy.ndimage is 0.2 s of the CLI's start, and only the automatic
+    # segmentation needs it
+    from scipy.ndimage import median_filter
+
     med = median_filter(filled, size=(width, 1), mode="mirror")
     limit = max(6 * sigma, 0.005)
     keep = valid & (np.abs(val - med) <= limit)

@@ -27,7 +27,6 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-from scipy.special import i0e, i1e
 
 from analysis.core.geometry import fit_plane, plane_basis
 from analysis.core.polygon import fit_polygon, implied_plane
@@ -232,6 +231,8 @@ def rice_sd(nu: np.ndarray, sigma: np.ndarray) -> np.ndarray:
     """Standard deviation of |v| for a 2-D normal vector v of mean length ``nu`` and
     per-component sigma: the Rice distribution's, from its second moment and mean (the mean by
     the standard Laguerre form, evaluated with scipy's exponentially scaled Bessel functions)."""
+    from scipy.special import i0e, i1e  # here: scipy's import is 0.15 s of the CLI's start, before it reads
+
     x = -(nu**2) / (2 * sigma**2)
     half = -x / 2
     lag = (1 - x) * i0e(half) - x * i1e(half)  # L_1/2(x); the scaled Bessels' exp(-half) cancels exp(x/2)

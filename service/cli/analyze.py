@@ -14,14 +14,19 @@ from service.params import options_from
 def run_analysis(cloud_path: Path, out: Path, params, *, progress=None, export=None) -> dict:
     """Read, analyse and write ``out/report.json`` and, unless ``export`` is False, the IFC,
     IDS, USD, viewer and datasheet files beside it (``export``: ExportOptions or None for the
-    defaults). The datasheet's Chromium starts with the analysis, so its start overlaps it."""
+    defaults). The datasheet's Chromium starts with the analysis and the exporters' libraries
+    load once the cloud is read, so both overlap the analysis (sparse-shuffled 10M: the run
+    12.58-12.60 s -> 11.05-11.43 s, its peak RSS 622 -> 649 MB: the libraries' memory now
+    beside the analysis's arrays)."""
     from analysis.pipeline import Timings, analyze_file  # scipy, numba: when the analysis runs
-    from service.export import export_all, export_points, warm_browser  # ifcopenshell, pxr: when exporting
+    from service.export import export_all, export_points, preload_exporters, warm_browser
 
     timings = Timings()
     browser = warm_browser(export)
+    loading: list = []  # the preload's thread, once started
     try:
-        report, prep = analyze_file(cloud_path, params, progress=progress, timings=timings)
+        say = progress if export is False else _preloading(progress, lambda: loading.append(preload_exporters()))
+        report, prep = analyze_file(cloud_path, params, progress=say, timings=timings)
         out.mkdir(parents=True, exist_ok=True)
         if export is False:
             paths = {"report.json": out / "report.json"}
@@ -34,7 +39,26 @@ def run_analysis(cloud_path: Path, out: Path, params, *, progress=None, export=N
     finally:
         if browser is not None:
             browser.close()
+        for thread in loading:  # not left importing while the interpreter ends (a failed analysis)
+            thread.join()
     return {"paths": paths, "report": paths["report.json"], "timings": timings.stages, "result": report}
+
+
+def _preloading(progress, preload):
+    """``progress``, and ``preload()`` once the cloud is read (its first stage after the read):
+    the exporters' libraries load while the analysis runs, not while the file is decoded on
+    both cores, and not before the read's peak of memory."""
+    started = False
+
+    def say(stage: str, frac: float) -> None:
+        nonlocal started
+        if not started:
+            started = True
+            preload()
+        if progress is not None:
+            progress(stage, frac)
+
+    return say
 
 
 def run(args) -> int:

@@ -15,6 +15,8 @@ parameter table reads the colour map from here and must stay light).
 
 from __future__ import annotations
 
+import importlib
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +31,30 @@ def export_points(prep) -> np.ndarray:
     """The points the exporters get from an :class:`analysis.prepare.preprocess.Prepared`: at most
     :data:`EXPORT_POINTS` of its (voxelized) points, in F0."""
     return prep.sample_f0(EXPORT_POINTS, EXPORT_SEED)
+
+
+# What export_all imports: the exporters and their libraries (ifcopenshell 0.29 s, pxr 0.23 s,
+# matplotlib 0.37 s here).
+EXPORTER_MODULES = (
+    "service.export.ifc.ids",
+    "service.export.ifc.model",
+    "service.export.usd",
+    "service.export.viewer",
+    "service.export.pages.datasheet",
+)
+
+
+def preload_exporters() -> threading.Thread:
+    """Import the exporters on a thread of their own while the analysis runs (its read and its
+    passes are compiled code that releases the GIL), so export_all does not wait for them."""
+
+    def load():
+        for name in EXPORTER_MODULES:
+            importlib.import_module(name)
+
+    thread = threading.Thread(target=load, name="hbim-preload-exporters", daemon=True)
+    thread.start()
+    return thread
 
 
 def warm_browser(opts):

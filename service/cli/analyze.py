@@ -10,14 +10,18 @@ from service.cli.options import add_cli_options, cli_values
 from service.cli.progress import Progress
 from service.params import options_from
 
+# The analysis stage at whose start the exporters begin to load (see _preloading): after the
+# read (whose decode uses both cores) and the automatic segmentation (the peaks of memory).
+# sparse-shuffled 10M, manual bounds: 12.58-12.60 s without, 11.81-12.02 s from here (11.05-11.43
+# from the first stage, but auto's peak then rose 627 -> 759 MB; from here 669 MB).
+PRELOAD_AT = "wall_planes"
+
 
 def run_analysis(cloud_path: Path, out: Path, params, *, progress=None, export=None) -> dict:
     """Read, analyse and write ``out/report.json`` and, unless ``export`` is False, the IFC,
     IDS, USD, viewer and datasheet files beside it (``export``: ExportOptions or None for the
     defaults). The datasheet's Chromium starts with the analysis and the exporters' libraries
-    load once the cloud is read, so both overlap the analysis (sparse-shuffled 10M: the run
-    12.58-12.60 s -> 11.05-11.43 s, its peak RSS 622 -> 649 MB: the libraries' memory now
-    beside the analysis's arrays)."""
+    load from its PRELOAD_AT stage on, so both overlap the analysis."""
     from analysis.pipeline import Timings, analyze_file  # scipy, numba: when the analysis runs
     from service.export import export_all, export_points, preload_exporters, warm_browser
 
@@ -45,14 +49,14 @@ def run_analysis(cloud_path: Path, out: Path, params, *, progress=None, export=N
 
 
 def _preloading(progress, preload):
-    """``progress``, and ``preload()`` once the cloud is read (its first stage after the read):
-    the exporters' libraries load while the analysis runs, not while the file is decoded on
-    both cores, and not before the read's peak of memory."""
+    """``progress``, and ``preload()`` at the PRELOAD_AT stage: the exporters' libraries load
+    while the analysis runs, not while the file is decoded on both cores, and not beside the
+    read's or the segmentation's peak of memory."""
     started = False
 
     def say(stage: str, frac: float) -> None:
         nonlocal started
-        if not started:
+        if not started and stage == PRELOAD_AT:
             started = True
             preload()
         if progress is not None:

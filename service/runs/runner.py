@@ -168,13 +168,16 @@ def _record(settings: Settings, store: Store, lease: Lease, outcome: Outcome, fo
 
 def warm_up() -> None:
     """Import what every analysis needs once, in the worker, so that each forked child
-    starts with it loaded (and shares its pages): the pipeline, the LAS/E57 libraries and
-    the exporters' (ifcopenshell, ifctester, pxr, matplotlib). open3d (compressed PCD only) is
+    starts with it loaded (and shares its pages): the pipeline with the scipy modules its
+    stages import when they run, the LAS/E57 libraries and the exporters' (ifcopenshell,
+    ifctester, pxr, matplotlib). open3d (compressed PCD only) is
     left to the child that needs it."""
     import ifcopenshell.api  # noqa: F401
     import laspy  # noqa: F401
     import pxr.Usd  # noqa: F401
     import pye57  # noqa: F401
+    import scipy.ndimage  # noqa: F401 - the stages that use scipy import it when they run (the CLI's start)
+    import scipy.special  # noqa: F401
     from ifctester import ids  # noqa: F401
 
     import analysis.pipeline  # noqa: F401 - heavy modules, imported for the children

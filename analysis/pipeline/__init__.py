@@ -33,6 +33,9 @@ from analysis.uncertainty.bootstrap import REPLICATES
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
+# What the stages import when they run, not at the top (scipy is 0.15-0.2 s of the CLI's start,
+# before it reads): a worker loads them once for the children it forks (service.runs.runner).
+STAGE_MODULES = ("scipy.ndimage", "scipy.special")
 UNCERTAINTY_STREAM = 1905  # the uncertainty step's own random stream, beside the analysis seed
 Progress = Callable[[str, float], None]
 

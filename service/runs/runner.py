@@ -13,6 +13,7 @@ own generation's folder.
 
 from __future__ import annotations
 
+import importlib
 import logging
 import shutil
 import time
@@ -176,14 +177,13 @@ def warm_up() -> None:
     import laspy  # noqa: F401
     import pxr.Usd  # noqa: F401
     import pye57  # noqa: F401
-    import scipy.ndimage  # noqa: F401 - the stages that use scipy import it when they run (the CLI's start)
-    import scipy.special  # noqa: F401
     from ifctester import ids  # noqa: F401
 
-    import analysis.pipeline  # noqa: F401 - heavy modules, imported for the children
-    import service.export.ifc.model  # noqa: F401
-    import service.export.pages.datasheet  # noqa: F401 - matplotlib
-    import service.export.usd  # noqa: F401
+    from analysis.pipeline import STAGE_MODULES  # heavy modules, imported for the children
+    from service.export import EXPORTER_MODULES
+
+    for name in (*STAGE_MODULES, *EXPORTER_MODULES):
+        importlib.import_module(name)
 
 
 def run_job(job_id: str, settings: Settings, store: Store) -> str:

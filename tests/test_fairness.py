@@ -358,8 +358,12 @@ def test_requests_without_a_key_are_bounded_per_address(srv):
     60), then 429 at the edge, while health and a keyed caller are served as before."""
     burst = 60
     with httpx.Client(base_url=srv.url, timeout=10) as anon, srv.client("bob") as bob:
-        codes = [anon.get("/v1/jobs", headers={"Authorization": f"Bearer guess-{i}"}).status_code for i in range(90)]
-        assert codes[: burst - 5] == [401] * (burst - 5) and codes[-1] == 429, codes
+        codes, start = [], time.monotonic()
+        while 429 not in codes and len(codes) < 10 * burst:  # the bucket refills at 10 a second meanwhile
+            codes.append(anon.get("/v1/jobs", headers={"Authorization": f"Bearer guess-{len(codes)}"}).status_code)
+        refilled = 10 * (time.monotonic() - start)
+        assert codes[-1] == 429 and set(codes[:-1]) == {401}, codes
+        assert burst <= len(codes) - 1 <= burst + refilled + 1, (len(codes), refilled)
         refused = anon.get("/v1/jobs")
         assert refused.status_code == 429 and refused.json()["code"] == "rate_limited", refused.text
         assert "WITHOUT_KEY" in refused.json()["detail"] and int(refused.headers["retry-after"]) >= 1

@@ -113,7 +113,9 @@ def compile_kernels() -> None:
     """Compile (or load from numba's cache) the simulator's kernels on tiny inputs."""
     p = np.zeros((1, 3))
     _near(p, p + 1.0, np.zeros(3), 1.0, np.zeros(1, dtype=np.int16), 0, np.zeros(1, dtype=bool))
-    _beam_density(p, p, np.ones((1, 1, 3)), 0, np.zeros(5))
+    lines, across = np.ones((1, 3)), np.ones((1, 2))
+    _beam_density(p, p, lines, across, p, np.zeros(5))
+    _picked_beams(p, np.zeros(1, dtype=np.int64), lines, across, p)
 
 
 def _hits(occ, s, d) -> np.ndarray:
@@ -233,42 +235,65 @@ def place_als(als: ALS, centre: np.ndarray, radius: float, extent: float, ground
     )
 
 
-def _beams(setup: _Setup, p: np.ndarray) -> np.ndarray:
-    """Beam origins (C, L + K, 3) of the candidates ``p`` (C, 3): the flight lines' (the sensor
-    where the candidate is in its scan plane), then the fixed stations."""
-    if not len(setup.lines):
-        return np.broadcast_to(setup.stations[None], (len(p), *setup.stations.shape))
-    g = setup.across
-    lat = np.einsum("cbj,bj->cb", p[:, None, :2] - setup.lines[None, :, :2], g)  # across-track offsets
-    xy = p[:, None, :2] - lat[..., None] * g[None]
-    on_lines = np.concatenate([xy, np.broadcast_to(setup.lines[None, :, 2:3], (*xy.shape[:2], 1))], axis=2)
-    return np.concatenate([on_lines, np.broadcast_to(setup.stations[None], (len(p), *setup.stations.shape))], axis=1)
+def _line_origins(p: np.ndarray, line: np.ndarray, across: np.ndarray) -> np.ndarray:
+    """(C, 3) where flight line ``line`` (3,) passes over the candidates ``p`` (C, 3) in their
+    scan plane: the line's point across-track (unit ``across`` (2,)) of each candidate."""
+    lat = (p[:, 0] - line[0]) * across[0] + (p[:, 1] - line[1]) * across[1]
+    xy = p[:, :2] - lat[:, None] * across[None]
+    return np.column_stack([xy, np.full(len(p), line[2])])
 
 
-def _density(setup: _Setup, cand: Candidates, origins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Expected density (C, B) of returns of each beam origin, before occlusion; unit beams."""
+def _density(setup: _Setup, cand: Candidates) -> np.ndarray:
+    """Expected density (C, B) of returns of each beam origin (the flight lines', then the
+    fixed stations'), before occlusion."""
     consts = np.array(
         [np.cos(np.radians(MAX_INCIDENCE_DEG)), setup.max_scan, setup.line_density, setup.gain, setup.cap]
     )
-    return _beam_density(cand.pos, cand.normal, np.ascontiguousarray(origins), len(setup.lines), consts)
+    return _beam_density(cand.pos, cand.normal, setup.lines, setup.across, setup.stations, consts)
 
 
 @_jit.jit
-def _beam_density(pos, normal, origins, n_lines, consts):
-    """(density (C, B), unit beams (C, B, 3)) of :func:`_density`: the flight lines' (scan
-    angle within max_scan, density per m^2 of ground over the beam's cosine to the vertical)
-    and the stations' (gain cos(incidence) / range^2, capped); 0 beyond the largest incidence."""
+def _beam(pos, i, b, lines, across, stations):
+    """(unit beam (3,) as three floats, range) from origin ``b`` to candidate ``i``: a flight
+    line's beam starts where :func:`_line_origins` puts it, a station's at the station."""
+    n_lines = lines.shape[0]
+    if b < n_lines:
+        g0, g1 = across[b, 0], across[b, 1]
+        lat = (pos[i, 0] - lines[b, 0]) * g0 + (pos[i, 1] - lines[b, 1]) * g1
+        o0, o1, o2 = pos[i, 0] - lat * g0, pos[i, 1] - lat * g1, lines[b, 2]
+    else:
+        o0, o1, o2 = stations[b - n_lines, 0], stations[b - n_lines, 1], stations[b - n_lines, 2]
+    d0, d1, d2 = pos[i, 0] - o0, pos[i, 1] - o1, pos[i, 2] - o2
+    r = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    return d0 / r, d1 / r, d2 / r, r
+
+
+@_jit.jit
+def _beam_density(pos, normal, lines, across, stations, consts):
+    """The density (C, B) of :func:`_density`, one pass that keeps no beam (the beams and
+    their origins as arrays were a third of an ALS scene's simulation; the beam is
+    :func:`_beam`'s, written out here with the candidate in locals, which makes the pass 3-4x
+    faster): the flight lines' per m^2 of ground over the beam's cosine to the vertical, for
+    scan angles within max_scan; the stations' gain cos(incidence) / range^2, capped; 0
+    beyond the largest incidence."""
     cos_max, max_scan, line_density, gain, cap = consts[0], consts[1], consts[2], consts[3], consts[4]
-    c_n, b_n = origins.shape[0], origins.shape[1]
-    lam = np.zeros((c_n, b_n))
-    u = np.empty((c_n, b_n, 3))
+    c_n, n_lines = pos.shape[0], lines.shape[0]
+    lam = np.zeros((c_n, n_lines + stations.shape[0]))
     for i in range(c_n):
-        for b in range(b_n):
-            d0, d1, d2 = pos[i, 0] - origins[i, b, 0], pos[i, 1] - origins[i, b, 1], pos[i, 2] - origins[i, b, 2]
+        p0, p1, p2 = pos[i, 0], pos[i, 1], pos[i, 2]
+        n0, n1, n2 = normal[i, 0], normal[i, 1], normal[i, 2]
+        for b in range(lam.shape[1]):
+            if b < n_lines:
+                g0, g1 = across[b, 0], across[b, 1]
+                lat = (p0 - lines[b, 0]) * g0 + (p1 - lines[b, 1]) * g1
+                o0, o1, o2 = p0 - lat * g0, p1 - lat * g1, lines[b, 2]
+            else:
+                k = b - n_lines
+                o0, o1, o2 = stations[k, 0], stations[k, 1], stations[k, 2]
+            d0, d1, d2 = p0 - o0, p1 - o1, p2 - o2
             r = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
             u0, u1, u2 = d0 / r, d1 / r, d2 / r
-            u[i, b, 0], u[i, b, 1], u[i, b, 2] = u0, u1, u2
-            cos_inc = -(normal[i, 0] * u0 + normal[i, 1] * u1 + normal[i, 2] * u2)
+            cos_inc = -(n0 * u0 + n1 * u1 + n2 * u2)
             if not cos_inc > cos_max:
                 continue
             if b < n_lines:
@@ -276,7 +301,16 @@ def _beam_density(pos, normal, origins, n_lines, consts):
                     lam[i, b] = line_density * cos_inc / max(-u2, 1e-6)
             else:
                 lam[i, b] = min(gain * cos_inc / (r * r), cap)
-    return lam, u
+    return lam
+
+
+@_jit.jit
+def _picked_beams(pos, pick, lines, across, stations):
+    """(unit beams (M, 3), ranges (M,)) from origin ``pick[m]`` to candidate ``m``."""
+    beam, ranges = np.empty((pos.shape[0], 3)), np.empty(pos.shape[0])
+    for i in range(pos.shape[0]):
+        beam[i, 0], beam[i, 1], beam[i, 2], ranges[i] = _beam(pos, i, pick[i], lines, across, stations)
+    return beam, ranges
 
 
 def scan(setup: _Setup, sensor, cand: Candidates, occluders: list, spheres: list, rng):
@@ -302,8 +336,7 @@ def _scan(setup: _Setup, sensor, cand: Candidates, occluders: list, spheres: lis
     keep_idx, noisy, origin_of = [], [], []
     for s0 in range(0, len(cand.pos), CHUNK):
         ch = cand.take(slice(s0, s0 + CHUNK))
-        origins = _beams(setup, ch.pos)
-        lam, u = _density(setup, ch, origins)
+        lam = _density(setup, ch)
         # beams that would give a candidate less than a small share of its density are left
         # out before the (costly) line-of-sight tests: the ground far below a UAV's orbit
         lam[lam < MIN_BEAM_SHARE * lam.sum(axis=1, keepdims=True)] = 0.0
@@ -311,14 +344,17 @@ def _scan(setup: _Setup, sensor, cand: Candidates, occluders: list, spheres: lis
         for b in range(lam.shape[1]):
             live = np.flatnonzero(lam[:, b] > 0)
             if len(live):
-                src = origins[live, b] if b < n_lines else setup.stations[b - n_lines]
+                src = (
+                    _line_origins(ch.pos[live], setup.lines[b], setup.across[b])
+                    if b < n_lines
+                    else setup.stations[b - n_lines]
+                )
                 lam[live[blocked(ch.pos[live], src, occluders, spheres, ch.owner[live], rng)], b] = 0.0
         total = lam.sum(axis=1)
         kept = np.flatnonzero(rng.uniform(size=len(total)) < total / ch.density)
         cum = np.cumsum(lam[kept], axis=1)
         pick = (cum < rng.uniform(size=len(kept))[:, None] * cum[:, -1:]).sum(axis=1)
-        beam = u[kept, pick]
-        rr = np.linalg.norm(ch.pos[kept] - origins[kept, pick], axis=1)
+        beam, rr = _picked_beams(ch.pos[kept], pick, setup.lines, setup.across, setup.stations)
         noisy.append(ch.pos[kept] + _noise(setup, sensor, beam, rr, -np.einsum("ij,ij->i", ch.normal[kept], beam), rng))
         keep_idx.append(kept + s0)
         origin_of.append(pick)

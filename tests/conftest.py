@@ -5,7 +5,10 @@ analyses, made once per session and handed out so that no test can change what a
 from __future__ import annotations
 
 import copy
+import fcntl
+import hashlib
 import os
+import pickle
 import time
 from pathlib import Path
 
@@ -167,39 +170,73 @@ def _frozen(syn: sy.Synthetic) -> sy.Synthetic:
     return syn
 
 
+class Shared:
+    """Values made once per test session for every pytest-xdist worker: each is pickled into
+    the session's shared temporary folder under a lock of its own, so that a scene or an
+    analysis that modules on both workers need is made by one of them (the other waits for it
+    or reads it), and kept in memory after. Every value is a pure function of its key (seeded
+    simulations, deterministic analyses), so reading it is the same as making it."""
+
+    def __init__(self, folder: Path):
+        self.folder, self._mem = folder, {}
+        folder.mkdir(parents=True, exist_ok=True)
+
+    def get(self, key: tuple, make):
+        if key not in self._mem:
+            name = self.folder / hashlib.sha256(repr(key).encode()).hexdigest()[:24]
+            with open(name.with_suffix(".lock"), "w") as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+                made = name.with_suffix(".pickle")
+                if made.exists():
+                    value = pickle.loads(made.read_bytes())
+                else:
+                    value = make()
+                    part = name.with_suffix(".part")
+                    part.write_bytes(pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL))
+                    part.rename(made)
+            self._mem[key] = value
+        return self._mem[key]
+
+
 @pytest.fixture(scope="session")
-def tower():
+def shared(tmp_path_factory, worker_id) -> Shared:
+    base = tmp_path_factory.getbasetemp()
+    return Shared((base if worker_id == "master" else base.parent) / "shared-values")
+
+
+@pytest.fixture(scope="session")
+def tower(shared):
     """``tower(preset, sensor="tls", seed=7, **sampling)`` -> (Synthetic, truth dict): each
     tower generated once per session; its arrays are read-only and the truth a fresh copy."""
-    made: dict = {}
+
+    def make(preset: str, sensor: str, seed: int, kw: dict):
+        spec, _ = sy.preset(preset)
+        sampling = (sy.Sampling.als if sensor == "als" else sy.Sampling.tls)(seed=seed, **kw)
+        syn = sy.generate(spec, sampling)
+        return syn, truth_of(syn)
 
     def get(preset: str, sensor: str = "tls", seed: int = 7, **kw):
-        key = (preset, sensor, seed, tuple(sorted(kw.items())))
-        if key not in made:
-            spec, _ = sy.preset(preset)
-            sampling = (sy.Sampling.als if sensor == "als" else sy.Sampling.tls)(seed=seed, **kw)
-            syn = _frozen(sy.generate(spec, sampling))
-            made[key] = (syn, truth_of(syn))
-        syn, truth = made[key]
-        return syn, copy.deepcopy(truth)
+        key = ("tower", preset, sensor, seed, tuple(sorted(kw.items())))
+        syn, truth = shared.get(key, lambda: make(preset, sensor, seed, kw))
+        return _frozen(syn), copy.deepcopy(truth)
 
     return get
 
 
 @pytest.fixture(scope="session")
-def analysed(tower):
+def analysed(tower, shared):
     """``analysed(preset, sensor="tls", seed=7, auto=False)`` -> (Synthetic, truth, report
     dict) for a preset tower, manual or auto bounds; analysed once per session, the dicts
     fresh copies."""
-    done: dict = {}
+
+    def make(syn: sy.Synthetic, auto: bool) -> dict:
+        params = AnalysisParams(n_sides=syn.spec.n_sides, segment_bounds=None if auto else tuple(syn.spec.bounds))
+        return analyze(syn.points, params).to_dict()
 
     def get(preset: str, sensor: str = "tls", seed: int = 7, auto: bool = False):
-        key = (preset, sensor, seed, auto)
         syn, truth = tower(preset, sensor, seed)
-        if key not in done:
-            params = AnalysisParams(n_sides=syn.spec.n_sides, segment_bounds=None if auto else tuple(syn.spec.bounds))
-            done[key] = analyze(syn.points, params).to_dict()
-        return syn, truth, copy.deepcopy(done[key])
+        report = shared.get(("analysed", preset, sensor, seed, auto), lambda: make(syn, auto))
+        return syn, truth, copy.deepcopy(report)
 
     return get
 
@@ -208,29 +245,31 @@ class Scans:
     """Realistic scans (analysis.simulate), each simulated once per test session, with their
     truth, the reference estimate (an ideal analysis of the same points) and analyses."""
 
-    def __init__(self):
-        self._scan, self._report = {}, {}
+    def __init__(self, shared: Shared):
+        self._shared = shared
+
+    def _make(self, name: str):
+        spec, scene, sensor = ss.scenarios()[name]
+        syn = ss.simulate(spec, scene, sensor)
+        tr = truth_of(syn)
+        return syn, tr, reference_estimate(syn, tr["reference_radius_m"])
 
     def scan(self, name: str):
         """(Synthetic, truth, reference estimate) of a named scenario; the arrays read-only."""
-        if name not in self._scan:
-            spec, scene, sensor = ss.scenarios()[name]
-            syn = _frozen(ss.simulate(spec, scene, sensor))
-            tr = truth_of(syn)
-            self._scan[name] = (syn, tr, reference_estimate(syn, tr["reference_radius_m"]))
-        syn, tr, ref = self._scan[name]
-        return syn, copy.deepcopy(tr), copy.deepcopy(ref)
+        syn, tr, ref = self._shared.get(("scan", name), lambda: self._make(name))
+        return _frozen(syn), copy.deepcopy(tr), copy.deepcopy(ref)
 
     def report(self, name: str, auto: bool) -> dict:
         """The report (a fresh dict each call) of a scenario analysed with auto or true bounds."""
-        key = (name, auto)
-        if key not in self._report:
+
+        def make() -> dict:
             syn = self.scan(name)[0]
             params = AnalysisParams(n_sides=syn.spec.n_sides, segment_bounds=None if auto else tuple(syn.spec.bounds))
-            self._report[key] = analyze(syn.points, params).to_dict()
-        return copy.deepcopy(self._report[key])
+            return analyze(syn.points, params).to_dict()
+
+        return copy.deepcopy(self._shared.get(("report", name, auto), make))
 
 
 @pytest.fixture(scope="session")
-def scans() -> Scans:
-    return Scans()
+def scans(shared) -> Scans:
+    return Scans(shared)

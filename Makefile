@@ -34,10 +34,11 @@ lint: setup
 	$(BIN)/ruff format --check .
 	$(BIN)/lint-imports
 
-# both cores for the suite (pytest-xdist, a module per worker with its module fixtures), then
-# alone the tests that time the machine (the serial marker: tests/conftest.py)
+# both cores for the suite (pytest-xdist, a module per worker with its module fixtures, the
+# longest modules first: tests/conftest.py LONGEST_FIRST), then alone the tests that time the
+# machine (the serial marker: tests/conftest.py)
 WORKERS ?= 2
-PARALLEL := -n $(WORKERS) --dist loadfile
+PARALLEL := -n $(WORKERS) --dist loadfile --no-loadscope-reorder
 
 test: lint
 	./scripts/services.sh

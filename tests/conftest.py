@@ -53,6 +53,23 @@ SERIAL_MODULES = {"test_fairness", "test_hardening", "test_fuzz_readers"}
 SETTLE_S = 30.0
 QUIET_CORES = 0.3  # busy cores over one second that count as quiet (this machine idle: 0.02-0.05)
 
+# The modules that keep a worker longest (their tests' seconds from --durations, this machine,
+# 2026-12-24: realistic 104, service 85, comparison routes 74, uncertainty 56, front 51, M3C2 40,
+# auto ends 36, package 34; the next is 29), handed to the workers first and longest first, so
+# that neither waits at the end for a long module the other began last (pytest-xdist's own
+# order, most tests first, began package and front last; `--no-loadscope-reorder` in the Makefile
+# keeps this one). The rest follow in the order they are collected.
+LONGEST_FIRST = (
+    "test_realistic",
+    "test_service",
+    "test_comparison_routes",
+    "test_uncertainty",
+    "test_front",
+    "test_m3c2",
+    "test_auto_ends",
+    "test_package",
+)
+
 TIER_PARAMS = {"celery": "celery", "postgres": "postgres"}
 # tiers a test may also name itself, as a marker (a real server in a module of quick tests, say)
 TIERS = (
@@ -87,6 +104,8 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(getattr(pytest.mark, tier))
         if tiers:
             item.add_marker(pytest.mark.slow)
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.module.__name__.rsplit(".", 1)[-1], len(rank)))  # stable
 
 
 def _cpu_s() -> dict[int, tuple[str, float]]:

@@ -24,14 +24,14 @@ def derive(
     batch: Batch, frame: Frame, moments: list[SegmentMoments], weights: list | None, origin: np.ndarray
 ) -> tuple[dict, Geometry]:
     """Every quantity of the report for R replicates (``weights``: per segment the cells'
-    weights for their moments and their slab moments, each (R, C); None: the estimate only):
+    weights, :class:`~analysis.uncertainty.bootstrap.CellWeights`; None: the estimate only):
     {"tower": {key: (R,)}, "axes": [per segment {key: (R,) or (R, 3)}], "walls": [per segment
     {key: (R, N)}], "t_mm": (R, S-1, 3)}."""
     geo = geometry(batch, frame)
     theta, rots, r_card = cardinal(batch, geo, frame)
     axes, walls = [], []
     for i, mom in enumerate(moments):
-        w, ws = (None, None) if weights is None else weights[i]
+        w, ws = (None, None) if weights is None else (weights[i].cells(), weights[i].slabs())
         rot = np.einsum("rij,rjk->rik", r_card, rots[i])
         walls.append(segment_walls(i, batch, geo, rot, frame, mom, w, origin))
         ax = axial(geo.axis_dir[i], r_card)

@@ -25,6 +25,7 @@ analysis seed, so the report is reproducible byte for byte.
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -43,22 +44,49 @@ SIGMA_FLOOR = 1e-12  # a sigma is never exactly 0 (spec 19): exact-by-constructi
 NONPLANAR_MIN_CELLS = 12  # a wall's non-planarity is measured on at least this many cells
 
 
-def _stratified(draw: np.ndarray, n: np.ndarray, stratum: np.ndarray) -> np.ndarray:
-    """Poisson draws (B, C) rescaled so that every stratum keeps its number of points ``n``
-    (C,) (a stratum whose cells all drew 0 keeps its cells as they are)."""
+def _stratified(draw: np.ndarray, n: np.ndarray, stratum: np.ndarray, out: np.ndarray) -> None:
+    """Poisson draws (B, C) rescaled into ``out`` (B, C) so that every stratum keeps its number
+    of points ``n`` (C,) (a stratum whose cells all drew 0 keeps its cells as they are)."""
     total = np.bincount(stratum, n)
-    out = np.empty_like(draw)
     for r in range(len(draw)):
-        got = np.bincount(stratum, draw[r] * n, minlength=len(total))
+        d = draw[r].astype(float)
+        got = np.bincount(stratum, d * n, minlength=len(total))
         scale = np.where(got > 0, total / np.where(got > 0, got, 1.0), 0.0)
-        out[r] = np.where(got[stratum] > 0, draw[r] * scale[stratum], 1.0)
-    return out
+        out[r] = np.where(got[stratum] > 0, d * scale[stratum], 1.0)
 
 
-def weights(moments: list[SegmentMoments], count: int, rng: np.random.Generator) -> list[tuple]:
-    """Per segment the cells' weights for their moments and for their slab moments, each
-    (1 + count, C): row 0 all ones (the estimate), then one Poisson(1) draw per cell, rescaled
+@dataclass(frozen=True)
+class CellWeights:
+    """One segment's cell weights for its moments and for its slab moments, each (1 + B, C)
+    when asked for: row 0 all ones (the estimate), then one Poisson(1) draw per cell, rescaled
     so that every (wall, section row) keeps its number of points (and of slab points).
+
+    Only the draws are kept, one byte per cell and replicate (they are small counts): the
+    weights as float64 are 16 bytes per cell and replicate for the two, 58 MB for a 10M-point
+    tower's 18,000 cells, which were the analysis's peak of memory; they are made again, the
+    same numbers, for each of the few steps that read them."""
+
+    draw: np.ndarray | None  # (B, C) the Poisson draws; None: the estimate only
+    stratum: np.ndarray  # (C,) each cell's (wall, section row)
+    n: np.ndarray  # (C,) each cell's points
+    n_slab: np.ndarray  # (C,) each cell's points in its row's section slab
+
+    def cells(self) -> np.ndarray:
+        return self._weights(self.n)
+
+    def slabs(self) -> np.ndarray:
+        return self._weights(self.n_slab)
+
+    def _weights(self, n: np.ndarray) -> np.ndarray:
+        count = 0 if self.draw is None else len(self.draw)
+        w = np.ones((1 + count, len(n)))
+        if count:
+            _stratified(self.draw, n, self.stratum, w[1:])
+        return w
+
+
+def weights(moments: list[SegmentMoments], count: int, rng: np.random.Generator) -> list[CellWeights]:
+    """Per segment the cells' weights (:class:`CellWeights`) of ``count`` replicates.
 
     A re-scan moves points within a wall, but how many points each stretch of each wall gets is
     set by the scanner's geometry and hardly varies; unstratified, the cells' weights would make
@@ -66,14 +94,12 @@ def weights(moments: list[SegmentMoments], count: int, rng: np.random.Generator)
     and every edge depth's, several times too large."""
     out = []
     for mom in moments:
-        w = np.ones((1 + count, len(mom.wall)))
-        ws = w.copy()
+        draw = None
         if count:
-            draw = rng.poisson(1.0, (count, len(mom.wall))).astype(float)
-            _, stratum = np.unique(mom.wall * len(mom.heights) + mom.row, return_inverse=True)
-            w[1:] = _stratified(draw, mom.moments[:, 0], stratum)
-            ws[1:] = _stratified(draw, mom.slab[:, 0], stratum)
-        out.append((w, ws))
+            draw = rng.poisson(1.0, (count, len(mom.wall)))
+            draw = draw.astype(np.uint8) if draw.max(initial=0) <= np.iinfo(np.uint8).max else draw
+        _, stratum = np.unique(mom.wall * len(mom.heights) + mom.row, return_inverse=True)
+        out.append(CellWeights(draw, stratum, mom.moments[:, 0], mom.slab[:, 0]))
     return out
 
 
@@ -195,11 +221,11 @@ def replicate_batch(
     rng: np.random.Generator,
 ) -> tuple[Batch, list]:
     """The estimate and ``count`` bootstrap replicates as one :class:`Batch`, and the cells'
-    weights (per segment (cell weights, slab weights), each (1 + count, C))."""
+    weights (per segment a :class:`CellWeights`)."""
     w = weights(moments, count, rng)
     seg_n, seg_d = [], []
     for i, mom in enumerate(moments):
-        nn, dd = _wall_planes(mom, w[i][0], normals[i], d[i], fitted[i], z_mids[i], rng)
+        nn, dd = _wall_planes(mom, w[i].cells(), normals[i], d[i], fitted[i], z_mids[i], rng)
         seg_n.append(nn)
         seg_d.append(dd)
     tn, td = _transitions(transitions, steps, count, rng)

@@ -40,9 +40,24 @@ class Prepared:
         """At most ``cap`` of the points, in F0 (float64), a seeded subsample in their order:
         what the exports draw (the USD point cloud, the datasheet's figures)."""
         m = len(self.points)
-        return self.points_f0(
-            slice(None) if m <= cap else np.sort(np.random.default_rng(seed).choice(m, cap, replace=False))
-        )
+        return self.points_f0(slice(None) if m <= cap else sample_rows(m, cap, np.random.default_rng(seed)))
+
+
+SAMPLE_OVERDRAW = 1.5  # rows drawn with replacement per row wanted: at m >= 2 cap, 1.5 cap draws hold >= 1.05 cap
+# distinct rows on average (m (1 - exp(-1.5 cap / m))), so one draw nearly always suffices
+
+
+def sample_rows(m: int, cap: int, rng: np.random.Generator) -> np.ndarray:
+    """``cap`` distinct rows of ``m`` (cap < m), uniformly at random, sorted. A choice without
+    replacement makes an index array of all m rows (59 MB at 7.4M points, an export's peak
+    of memory); here rows drawn with replacement and made distinct are a uniform set of their
+    size, of which ``cap`` are chosen, so no array is longer than a few times ``cap``."""
+    if m <= 2 * cap:
+        return np.sort(rng.choice(m, cap, replace=False))
+    rows = np.unique(rng.integers(0, m, int(SAMPLE_OVERDRAW * cap)))
+    while len(rows) < cap:
+        rows = np.union1d(rows, rng.integers(0, m, cap))
+    return np.sort(rng.choice(rows, cap, replace=False))
 
 
 READ_CHUNK = 1 << 20  # points per decoded block: a LAS record buffer of 2^20 x 34 B = 36 MB, ~20 LAZ chunks decoded

@@ -329,6 +329,7 @@ def _decode(reader, name: str, count: int, chunk_points: int, sink) -> None:
             n = min(len(chunk), count - filled)
             sink.add_scaled(chunk.X[:n], chunk.Y[:n], chunk.Z[:n], scale, offset)
             filled += n
+            del chunk  # before the next one is decoded: one record buffer alive, not two (38 MB at 2^20 x 36 B)
             if filled >= count:
                 break
     except BaseException as exc:  # laspy and lazrs raise many types, lazrs panics too

@@ -181,9 +181,10 @@ class _Part:
             _rehash(self.keys, self.n, self.bits, self.table)
 
     def centroids(self, size: float) -> np.ndarray:
+        """The part's centroids (n, 3) float32, in place of its sums (the part is spent)."""
         _centroids(self.keys, self.sums, self.counts, self.n, size)
-        out = self.sums[: self.n]
-        self.table = self.keys = self.counts = self.sums = None
+        out, self.table, self.keys, self.counts, self.sums = self.sums, None, None, None, None
+        out.resize((self.n, 3), refcheck=False)  # in place: the reserved rows beyond n are given back
         return out
 
 
@@ -292,9 +293,16 @@ class VoxelGrid:
             return out
         if self._parts is None:
             return np.empty((0, 3), dtype=np.float32)
-        parts = [p.centroids(self.size) for p in self._parts]
-        self._parts = None
-        return np.concatenate(parts) if len(parts) > 1 else parts[0].copy()
+        parts, self._parts = self._parts, None
+        out = parts[0].centroids(self.size)
+        n = len(out)
+        out.resize((n + sum(p.n for p in parts[1:]), 3), refcheck=False)  # grown in place where it can be
+        for p in parts[1:]:  # each part's rows after the one before, each part dropped once copied
+            rows = p.centroids(self.size)
+            out[n : n + len(rows)] = rows
+            n += len(rows)
+            del rows
+        return out
 
 
 def _roi_table(roi) -> np.ndarray:

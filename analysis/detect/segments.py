@@ -33,6 +33,10 @@ MIN_SEGMENT_M = 1.0
 MAX_EXTENSIONS = 3  # an end moves out over at most this many continuations (each a run of carried slices)
 EXTENSION_BREAK_M = 0.3  # a moved end is a candidate break unless the profile has one this close
 MAX_BREAKS = 8
+# entries (a, b, wall) of the break search's cost computed at once: its six moment sums and their
+# temporaries are one float64 array each (8 MB at 2^20). All at once, a 36 m tower's 725 coarse
+# slices x 8 walls made 160 MB of them, the analysis's peak of memory with `auto`
+COST_BLOCK = 1 << 20
 MIN_STEP_M = 0.01  # smallest step-in of the walls taken as a segment limit
 QUANTILE = 0.5  # the profile's statistic: the median of the wall patches' points (clutter is already out)
 PROFILE_POINTS = 2_000_000  # the profile is built from at most this many points
@@ -233,6 +237,20 @@ def _penalty(sigma: float, n_valid: int, walls_eff: int) -> float:
     return max(sigma**2 * (2 * walls_eff + 1) * np.log(n_valid) * 3.0, 2e-4 * walls_eff)
 
 
+def _cost_matrix(pre, n_sl: int, min_len: int) -> np.ndarray:
+    """(n_sl + 1, n_sl + 1) the RSS of the walls' line fits on slices [a, b), inf where the
+    run is shorter than ``min_len``: rows of a in blocks of about COST_BLOCK entries."""
+    cost = np.empty((n_sl + 1, n_sl + 1))
+    b_idx = np.arange(n_sl + 1)[None, :]
+    rows = max(1, COST_BLOCK // ((n_sl + 1) * pre[0].shape[1]))
+    for a0 in range(0, n_sl + 1, rows):
+        a_idx = np.arange(a0, min(a0 + rows, n_sl + 1))[:, None]
+        shape = (len(a_idx), n_sl + 1)
+        block = _rss(pre, np.broadcast_to(a_idx, shape), np.broadcast_to(b_idx, shape))
+        cost[a_idx[:, 0]] = np.where(b_idx - a_idx >= min_len, block, np.inf)
+    return cost
+
+
 def _coarse_breaks(val: np.ndarray, valid: np.ndarray, sigma: float, z_lo: float) -> list[int]:
     """Slice indices of the breaks of a coarse profile (n_sl, N): the largest number of breaks
     whose every break is a real change of the walls seen on both sides (a step of at least
@@ -243,10 +261,7 @@ def _coarse_breaks(val: np.ndarray, valid: np.ndarray, sigma: float, z_lo: float
     zc = z_lo + (np.arange(n_sl) + 0.5) * COARSE_DZ
     pre = _prefix(zc, val, valid)
     min_len = max(3, int(round(MIN_SEGMENT_M / COARSE_DZ)))
-    a_idx = np.arange(n_sl + 1)[:, None]
-    b_idx = np.arange(n_sl + 1)[None, :]
-    cost = _rss(pre, np.broadcast_to(a_idx, (n_sl + 1, n_sl + 1)), np.broadcast_to(b_idx, (n_sl + 1, n_sl + 1)))
-    cost = np.where(b_idx - a_idx >= min_len, cost, np.inf)
+    cost = _cost_matrix(pre, n_sl, min_len)
     k_max = int(min(MAX_BREAKS, n_sl // min_len - 1))
     f, back = [cost[0].copy()], []
     for _ in range(max(k_max, 0)):

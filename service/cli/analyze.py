@@ -10,27 +10,22 @@ from service.cli.options import add_cli_options, cli_values
 from service.cli.progress import Progress
 from service.params import options_from
 
-# The analysis stage at whose start the exporters begin to load (see _preloading): after the
-# read (whose decode uses both cores) and the automatic segmentation (the peaks of memory).
-# sparse-shuffled 10M, manual bounds: 12.58-12.60 s without, 11.81-12.02 s from here (11.05-11.43
-# from the first stage, but auto's peak then rose 627 -> 759 MB; from here 669 MB).
-PRELOAD_AT = "wall_planes"
-
 
 def run_analysis(cloud_path: Path, out: Path, params, *, progress=None, export=None) -> dict:
     """Read, analyse and write ``out/report.json`` and, unless ``export`` is False, the IFC,
     IDS, USD, viewer and datasheet files beside it (``export``: ExportOptions or None for the
-    defaults). The datasheet's Chromium starts with the analysis and the exporters' libraries
-    load from its PRELOAD_AT stage on, so both overlap the analysis."""
+    defaults). The datasheet's Chromium starts with the analysis, so that its start overlaps
+    it. The exporters' libraries (160 MB resident: pxr 83, ifcopenshell 44, matplotlib 30) load
+    after the analysis, once the voxel cloud is dropped: loaded on a thread during it, they
+    gained 0.6-0.8 s at 10M points but were the run's peak of memory (sparse-shuffled 10M:
+    620-628 MB, 68-69 B/pt; after it the read's 573 MB is the peak)."""
     from analysis.pipeline import Timings, analyze_file  # scipy, numba: when the analysis runs
-    from service.export import export_all, export_points, preload_exporters, warm_browser
+    from service.export import export_all, export_points, warm_browser
 
     timings = Timings()
     browser = warm_browser(export)
-    loading: list = []  # the preload's thread, once started
     try:
-        say = progress if export is False else _preloading(progress, lambda: loading.append(preload_exporters()))
-        report, prep = analyze_file(cloud_path, params, progress=say, timings=timings)
+        report, prep = analyze_file(cloud_path, params, progress=progress, timings=timings)
         out.mkdir(parents=True, exist_ok=True)
         if export is False:
             paths = {"report.json": out / "report.json"}
@@ -43,26 +38,7 @@ def run_analysis(cloud_path: Path, out: Path, params, *, progress=None, export=N
     finally:
         if browser is not None:
             browser.close()
-        for thread in loading:  # not left importing while the interpreter ends (a failed analysis)
-            thread.join()
     return {"paths": paths, "report": paths["report.json"], "timings": timings.stages, "result": report}
-
-
-def _preloading(progress, preload):
-    """``progress``, and ``preload()`` at the PRELOAD_AT stage: the exporters' libraries load
-    while the analysis runs, not while the file is decoded on both cores, and not beside the
-    read's or the segmentation's peak of memory."""
-    started = False
-
-    def say(stage: str, frac: float) -> None:
-        nonlocal started
-        if not started and stage == PRELOAD_AT:
-            started = True
-            preload()
-        if progress is not None:
-            progress(stage, frac)
-
-    return say
 
 
 def run(args) -> int:

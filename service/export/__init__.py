@@ -15,8 +15,6 @@ parameter table reads the colour map from here and must stay light).
 
 from __future__ import annotations
 
-import importlib
-import threading
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +32,7 @@ def export_points(prep) -> np.ndarray:
 
 
 # What export_all imports: the exporters and their libraries (ifcopenshell 0.29 s, pxr 0.23 s,
-# matplotlib 0.37 s here).
+# matplotlib 0.37 s here), which a service worker loads once before it forks its jobs.
 EXPORTER_MODULES = (
     "service.export.ifc.ids",
     "service.export.ifc.model",
@@ -42,19 +40,6 @@ EXPORTER_MODULES = (
     "service.export.viewer",
     "service.export.pages.datasheet",
 )
-
-
-def preload_exporters() -> threading.Thread:
-    """Import the exporters on a thread of their own while the analysis runs (its read and its
-    passes are compiled code that releases the GIL), so export_all does not wait for them."""
-
-    def load():
-        for name in EXPORTER_MODULES:
-            importlib.import_module(name)
-
-    thread = threading.Thread(target=load, name="hbim-preload-exporters", daemon=True)
-    thread.start()
-    return thread
 
 
 def warm_browser(opts):

@@ -298,7 +298,16 @@ def _line(r: dict) -> str:
     )
 
 
-STAGES = ("read", "find_tower", "wall_planes", "inliers", "factors_uncertainty", "export", "datasheet")
+STAGES = (
+    "read",
+    "find_tower",
+    "wall_planes",
+    "inliers",
+    "factors_uncertainty",
+    "export_imports",
+    "export",
+    "datasheet",
+)
 
 
 def table(rows: list[dict]) -> str:

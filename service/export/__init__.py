@@ -65,8 +65,10 @@ def export_all(
     ``report`` is an :class:`analysis.results.Report`; ``opts`` a
     :class:`service.params.ExportOptions` (None: the defaults); ``points`` (M, 3) F0 feeds the
     USD cloud subsample and the datasheet's PCSE image (each caps its own sample);
-    ``timings`` (:class:`analysis.pipeline.Timings`), when given, gets the stages ``export``
-    (the model files) and ``datasheet`` (its page, figures and PDF); ``browser`` (from
+    ``timings`` (:class:`analysis.pipeline.Timings`), when given, gets the stages
+    ``export_imports`` (the exporters' libraries, 0.9 s here, and what ran since the last
+    stage: the exports' sample), ``export`` (the model files) and ``datasheet`` (its page,
+    figures and PDF); ``browser`` (from
     :func:`warm_browser`) prints the PDF, else a Chromium of its own."""
     from service.export.ifc.ids import write_ids
     from service.export.ifc.model import write_ifc
@@ -76,6 +78,8 @@ def export_all(
     from service.export.usd import write_usd
     from service.export.viewer import write_viewer
 
+    if timings is not None:
+        timings.mark("export_imports")
     opts = opts or ExportOptions()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -145,6 +145,26 @@ def check_scans(path: Path, max_points: int) -> None:
         check_count(name, "sum of the scans' recordCounts", total, max_points)
 
 
+def _scan_xyz(e57, index: int) -> np.ndarray:
+    """A scan's valid points (3, C) float64 in the file's frame: pye57's own pose transform
+    (the same product, so the same numbers) without its three (C, 3) copies beside the read
+    columns (a 2.5M-point scan: 120 MB instead of 240 at once). A scan stored in spherical
+    coordinates is converted by pye57."""
+    header = e57.get_header(index)
+    if "cartesianX" not in header.point_fields:
+        data = e57.read_scan(index, ignore_missing_fields=True, transform=True)
+        return np.vstack([np.asarray(data[f"cartesian{a}"], dtype=np.float64) for a in "XYZ"])
+    data = e57.read_scan(index, ignore_missing_fields=True, transform=False)
+    xyz = np.vstack([data.pop(f"cartesian{a}") for a in "XYZ"]).astype(np.float64, copy=False)
+    del data
+    if header.has_pose():
+        from pyquaternion import Quaternion  # pye57's own dependency, for its rotation matrix
+
+        xyz = np.dot(Quaternion(header.rotation).rotation_matrix, xyz)
+        xyz += header.translation.reshape(3, 1)
+    return xyz
+
+
 def read_e57(path: Path, sink, *, chunk_points: int, max_points: int = DEFAULT_MAX_POINTS) -> CloudMetadata:
     """Every scan's points, transformed to the file's frame, handed to ``sink`` scan by scan
     (libE57 reads a scan at once)."""
@@ -165,11 +185,11 @@ def read_e57(path: Path, sink, *, chunk_points: int, max_points: int = DEFAULT_M
         for index in range(n_scans):
             # Colour and intensity are not needed; asking only for coordinates also means a scan
             # whose colour fields are unreadable (other writers' extensions) still reads.
-            data = e57.read_scan(index, ignore_missing_fields=True, transform=True)
-            xs, ys, zs = (np.asarray(data[f"cartesian{a}"], dtype=np.float64) for a in "XYZ")
+            xyz = _scan_xyz(e57, index)
             total += int(e57.get_header(index).point_count)
-            kept += len(xs)
-            sink.add_columns(xs, ys, zs)
+            kept += xyz.shape[1]
+            sink.add_columns(xyz[0], xyz[1], xyz[2])
+            del xyz
     except HBIMError:
         raise
     except Exception as exc:

@@ -338,20 +338,24 @@ class EdgeMiddleware:
             return None
         return access.request_owner(self.settings, scope)
 
+    def _retry_later(self, status: int, code: str, detail: str, after_s: int):
+        """A refusal that says when to ask again (Retry-After, seconds)."""
+        return self.problem(status, code, detail, headers={"Retry-After": str(after_s)})
+
     def _no_lane(self, why: str):
         if why == "full":
-            return self.problem(
+            return self._retry_later(
                 429,
                 "too_many_in_flight",
                 f"this key has {self.lanes.per_key} requests in progress and {self.lanes.waiting} waiting; "
                 "wait for some to finish",
-                headers={"Retry-After": str(LANE_RETRY_S)},
+                LANE_RETRY_S,
             )
-        return self.problem(
+        return self._retry_later(
             503,
             "busy",
             f"this key's requests in progress held every lane for {self.lanes.wait_s:g} s; retry in a moment",
-            headers={"Retry-After": str(LANE_RETRY_S)},
+            LANE_RETRY_S,
         )
 
     async def _gate(self, scope, receive):
@@ -395,12 +399,12 @@ class EdgeMiddleware:
         return replay, None
 
     def _keyless_refusal(self, wait: int):
-        return self.problem(
+        return self._retry_later(
             429,
             "rate_limited",
             f"too many requests without a valid API key from this address; retry in {wait} s "
             "(HBIM_REQUESTS_PER_MINUTE_WITHOUT_KEY)",
-            headers={"Retry-After": str(wait)},
+            wait,
         )
 
     def _too_large(self):

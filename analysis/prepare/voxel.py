@@ -168,13 +168,12 @@ class _Part:
 
     def grow(self) -> None:
         if self.n >= self.cap:
-            cap = int(self.cap * GROWTH) + 1
-            for name in ("keys", "sums", "counts"):
-                old = getattr(self, name)
-                new = np.empty((cap, *old.shape[1:]), dtype=old.dtype)
-                new[: self.n] = old[: self.n]
-                setattr(self, name, new)
-            self.cap = cap
+            # in place (realloc: a large block is remapped, not copied), so the old and the new
+            # arrays are never both resident: at 25M one-point-per-voxel points both threads'
+            # copies at once were the read's peak (1.5 GB)
+            self.cap = int(self.cap * GROWTH) + 1
+            for cells in (self.keys, self.sums, self.counts):
+                cells.resize((self.cap, *cells.shape[1:]), refcheck=False)  # no view of them outlives a call
         if self.n >= MAX_LOAD * len(self.table):
             self.bits += TABLE_GROWTH_BITS
             self.table = np.full(1 << self.bits, _EMPTY, dtype=np.int32 if self.cap < 2**31 else np.int64)

@@ -14,7 +14,6 @@ from pathlib import Path
 
 import ifcopenshell
 import ifcopenshell.guid
-from ifctester import ids
 
 from service.export.ifc.pset import (
     AXIS_OBJECT_TYPE,
@@ -127,6 +126,8 @@ def templates_by_variant(f, pset_name: str) -> dict[tuple[str, str], object]:
 
 def build_ids(pset_name: str = DEFAULT_PSET_NAME):
     """IDS 1.0: every property of the set, with its data type, on its entity."""
+    from ifctester import ids  # here: 0.1 s (xmlschema) that writing a model does not need
+
     check_pset_name(pset_name)
     doc = ids.Ids(
         title=f"{pset_name}: HBIM symmetry parameters",

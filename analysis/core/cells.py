@@ -18,6 +18,14 @@ def columns(points: np.ndarray):
         yield s, np.ascontiguousarray(points[s : s + CHUNK].T)
 
 
+def distinct(values: np.ndarray) -> np.ndarray:
+    """The distinct values of an integer array, sorted: a sort and a comparison of neighbours.
+    ``np.unique`` without ``return_inverse`` takes numpy 2.4's hashing path, ~30x slower here
+    (1.5M integers: 0.72-0.94 s, this 0.03 s)."""
+    values = np.sort(values)
+    return values[np.r_[True, values[1:] != values[:-1]]] if len(values) else values
+
+
 def bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(min (3,), max (3,)) of (N, 3) points."""
     lo = np.full(3, np.inf)

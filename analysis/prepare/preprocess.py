@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from analysis.core.cells import bounds, cell_keys
+from analysis.core.cells import bounds, cell_keys, distinct
 from analysis.errors import TooFewPointsError
 from analysis.io import DEFAULT_MAX_POINTS, CloudMetadata, stream_cloud
 from analysis.prepare.voxel import VoxelGrid
@@ -54,9 +54,9 @@ def sample_rows(m: int, cap: int, rng: np.random.Generator) -> np.ndarray:
     size, of which ``cap`` are chosen, so no array is longer than a few times ``cap``."""
     if m <= 2 * cap:
         return np.sort(rng.choice(m, cap, replace=False))
-    rows = np.unique(rng.integers(0, m, int(SAMPLE_OVERDRAW * cap)))
+    rows = distinct(rng.integers(0, m, int(SAMPLE_OVERDRAW * cap)))
     while len(rows) < cap:
-        rows = np.union1d(rows, rng.integers(0, m, cap))
+        rows = distinct(np.concatenate([rows, rng.integers(0, m, cap)]))
     return np.sort(rng.choice(rows, cap, replace=False))
 
 

@@ -26,6 +26,7 @@ from matplotlib.colors import ListedColormap, Normalize
 from matplotlib.figure import Figure
 from matplotlib.patches import FancyArrowPatch
 
+from analysis.core.cells import distinct
 from analysis.derive.orient import cardinal_rotation
 from analysis.derive.unroll import unroll
 from analysis.results import Report
@@ -184,7 +185,7 @@ def pcse_raster(report: Report, points: np.ndarray, cap: int = PCSE_SAMPLE_CAP, 
     """Unroll a capped sample of ``points`` (M, 3) F0 and average the depths per cell."""
     pts = np.asarray(points)
     if len(pts) > cap:  # O(cap), not O(M): distinct random rows (a few repeats dropped), in order
-        pts = pts[np.unique(np.random.default_rng(SEED).integers(0, len(pts), cap))]
+        pts = pts[distinct(np.random.default_rng(SEED).integers(0, len(pts), cap))]
     u = unroll(pts, report)
     line = {s.index: s.reference_line for s in report.segments}
     d0 = np.array([line[i][0] for i in u.segment]) if len(u.segment) else np.zeros(0)

@@ -145,12 +145,11 @@ def check_scans(path: Path, max_points: int) -> None:
         check_count(name, "sum of the scans' recordCounts", total, max_points)
 
 
-def _scan_xyz(e57, index: int) -> np.ndarray:
+def _scan_xyz(e57, index: int, header) -> np.ndarray:
     """A scan's valid points (3, C) float64 in the file's frame: pye57's own pose transform
     (the same product, so the same numbers) without its three (C, 3) copies beside the read
     columns (a 2.5M-point scan: 120 MB instead of 240 at once). A scan stored in spherical
-    coordinates is converted by pye57."""
-    header = e57.get_header(index)
+    coordinates is converted by pye57. ``header``: the scan's (``e57.get_header(index)``)."""
     if "cartesianX" not in header.point_fields:
         data = e57.read_scan(index, ignore_missing_fields=True, transform=True)
         return np.vstack([np.asarray(data[f"cartesian{a}"], dtype=np.float64) for a in "XYZ"])
@@ -185,8 +184,9 @@ def read_e57(path: Path, sink, *, chunk_points: int, max_points: int = DEFAULT_M
         for index in range(n_scans):
             # Colour and intensity are not needed; asking only for coordinates also means a scan
             # whose colour fields are unreadable (other writers' extensions) still reads.
-            xyz = _scan_xyz(e57, index)
-            total += int(e57.get_header(index).point_count)
+            header = e57.get_header(index)
+            xyz = _scan_xyz(e57, index, header)
+            total += int(header.point_count)
             kept += xyz.shape[1]
             sink.add_columns(xyz[0], xyz[1], xyz[2])
             del xyz

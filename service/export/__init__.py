@@ -66,8 +66,8 @@ def export_all(
     :class:`service.params.ExportOptions` (None: the defaults); ``points`` (M, 3) F0 feeds the
     USD cloud subsample and the datasheet's PCSE image (each caps its own sample);
     ``timings`` (:class:`analysis.pipeline.Timings`), when given, gets the stages
-    ``export_imports`` (the exporters' libraries, 0.9 s here, and what ran since the last
-    stage: the exports' sample), ``export`` (the model files) and ``datasheet`` (its page,
+    ``export_imports`` (the exporters' libraries and what ran since the last stage, the
+    exports' sample: 0.5-0.6 s at 10M points here), ``export`` (the model files) and ``datasheet`` (its page,
     figures and PDF); ``browser`` (from
     :func:`warm_browser`) prints the PDF, else a Chromium of its own."""
     from service.export.ifc.ids import write_ids

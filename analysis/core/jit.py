@@ -28,6 +28,14 @@ def jit(fn):
     return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
 
 
+def inline(fn):
+    """:func:`jit` for a per-point helper of a pass: inlined into its caller by numba, not
+    called. A called helper receives its arrays as structs (and their reference counts) at
+    every point; the surface rule alone took 0.72 s called, 0.37-0.42 s inlined, for 7.4M
+    points on one core."""
+    return numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")(fn)
+
+
 def threads() -> int:
     try:
         cores = len(os.sched_getaffinity(0))

@@ -7,6 +7,7 @@ them (:mod:`analysis.detect.tower`), and the wall inliers' surface rule reads th
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -86,9 +87,19 @@ class Patches:
         """Cell index (M,) of each point, -1 where its cell held no point (``Cells.lookup``)."""
         return grid_lookup(points, self.lo, self.size, self.dims, self.keys)
 
+    @cached_property
+    def row_starts(self) -> np.ndarray:
+        """Where each row of cells along x (one per (z, y) index, the keys' sort order) begins
+        in ``keys`` (R + 1,): the compiled rule searches a point's row, a few keys, not all of
+        them. A binary search of all 32,872 keys of a shuffled 10M export's patches was half
+        the final pass (1.1 of 2.1 s on one core); this index is 4 bytes per row (80 kB for a
+        60 m tower, 3 MB for a 500 m ALS tile at 0.25 m)."""
+        rows = int(self.dims[1]) * int(self.dims[2])
+        return np.searchsorted(self.keys, np.arange(rows + 1, dtype=np.int64) * int(self.dims[0])).astype(np.int32)
+
     def arrays(self) -> tuple:
         """The table as the compiled rule takes it."""
-        return self.lo, self.size, self.dims, self.keys, self.normal, self.thickness
+        return self.lo, self.size, self.dims, self.keys, self.row_starts, self.normal, self.thickness
 
     @staticmethod
     def none() -> "Patches":

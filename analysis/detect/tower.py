@@ -48,7 +48,7 @@ MAX_WALL_DEV, MIN_WALL_DEV = 0.12, np.radians(2.0)  # a wall's patches face this
 MAX_POINTS = 2_000_000  # the tower is found on a subsample of at most this many points
 
 
-@_jit.jit
+@_jit.inline
 def _bracket(x, xp):
     """np.interp's bracket of one value in increasing ``xp``: (lo, hi), lo == hi where an end
     is held."""
@@ -67,7 +67,7 @@ def _bracket(x, xp):
     return lo, hi
 
 
-@_jit.jit
+@_jit.inline
 def _lerp(x, xp, fp, col, lo, hi):
     """np.interp's value of column ``col`` of ``fp`` (B, C) at x in the bracket (lo, hi)."""
     if lo == hi:

@@ -146,7 +146,7 @@ def plan(tower: Tower, bounds: np.ndarray, trans_planes: list, segments: list[di
     )
 
 
-@_jit.jit
+@_jit.inline
 def _add(a, r, qx, qy, qz, in_slab):
     """One point's moments (MOMENT_KEYS, then SLAB_KEYS when in its row's slab) into cell row ``r``."""
     add_moments(a, r, qx, qy, qz)
@@ -159,7 +159,7 @@ def _add(a, r, qx, qy, qz, in_slab):
         a[r, 15] += qy * qy
 
 
-@_jit.jit
+@_jit.inline
 def _segment_of(x, y, z, trans):
     """The segment of a point: how many transition planes it lies above."""
     s = 0
@@ -169,7 +169,7 @@ def _segment_of(x, y, z, trans):
     return s
 
 
-@_jit.jit
+@_jit.inline
 def _cell_of(s, lab, qx, qy, qz, z, tdir, u0, grid):
     """(the point's cell index in the pass's grid, its section row) of wall ``lab`` of segment
     ``s``: the column along the wall (CELL_M), the row of the nearest section height."""

@@ -16,7 +16,7 @@ from analysis.core import jit as _jit
 N_MOMENTS = 10  # count, sums x y z, second-moment sums xx xy xz yy yz zz (analysis.fit.moments)
 
 
-@_jit.jit
+@_jit.inline
 def wall_of(x, y, z, divm, dive, wn, wd, s, pos):
     """The wedge of segment s the point lies in: between division planes q_{j-1} (positive)
     and q_j; the nearest wall plane when in none or in two. ``pos`` (N,) bool scratch."""
@@ -41,7 +41,7 @@ def wall_of(x, y, z, divm, dive, wn, wd, s, pos):
     return lab
 
 
-@_jit.jit
+@_jit.inline
 def add_moments(a, r, qx, qy, qz):
     """One point's MOMENT_KEYS into row ``r`` of ``a`` (R, >= 10): indexed in place, since a
     row view per point costs as much as the sums."""
@@ -57,7 +57,7 @@ def add_moments(a, r, qx, qy, qz):
     a[r, 9] += qz * qz
 
 
-@_jit.jit
+@_jit.inline
 def faces_like(px, py, pz, wx, wy, wz, cos_slack):
     """A patch normal (NaN: too sparse or too narrow to tell) agrees with a wall's normal: True
     when NaN or within the slack (float32 products, as ``wall_planes.surface_agrees``)."""
@@ -65,28 +65,36 @@ def faces_like(px, py, pz, wx, wy, wz, cos_slack):
     return not dot <= cos_slack
 
 
-@_jit.jit
-def cell_of(x, y, z, lo, size, dims, keys):
-    """Index into the sorted ``keys`` of the point's cubic cell, -1 for none."""
+@_jit.inline
+def cell_of(x, y, z, lo, size, dims, keys, rows):
+    """Index into the sorted ``keys`` of the point's cubic cell, -1 for none: a binary search
+    of the keys of its row of cells along x (``rows``: ``Patches.row_starts``)."""
     i = np.int64(np.floor((x - lo[0]) / size))
     j = np.int64(np.floor((y - lo[1]) / size))
     k = np.int64(np.floor((z - lo[2]) / size))
     if i < 0 or j < 0 or k < 0 or i >= dims[0] or j >= dims[1] or k >= dims[2]:
         return -1
-    key = (k * dims[1] + j) * dims[0] + i
-    pos = np.searchsorted(keys, key)
-    if pos >= len(keys) or keys[pos] != key:
+    row = k * dims[1] + j
+    key = row * dims[0] + i
+    a, b = np.int64(rows[row]), np.int64(rows[row + 1])
+    while a < b:  # the first key >= key
+        m = (a + b) >> 1
+        if keys[m] < key:
+            a = m + 1
+        else:
+            b = m
+    if a >= rows[row + 1] or keys[a] != key:
         return -1
-    return pos
+    return a
 
 
-@_jit.jit
+@_jit.inline
 def surface_ok(x, y, z, wx, wy, wz, thr, patches, cos_slack):
     """The surface rule of a wall inlier (``tower.Patches``): its patch is not a thick one (not
     flat, and thicker than the inlier distance ``thr``) and does not face away from the wall
     (w); no patch: True. ``patches``: the ``Patches.arrays()`` tuple."""
-    lo, size, dims, keys, normal, thick = patches
-    pos = cell_of(x, y, z, lo, size, dims, keys)
+    lo, size, dims, keys, rows, normal, thick = patches
+    pos = cell_of(x, y, z, lo, size, dims, keys, rows)
     if pos < 0:
         return True
     if thick[pos] >= thr:
@@ -94,7 +102,7 @@ def surface_ok(x, y, z, wx, wy, wz, thr, patches, cos_slack):
     return faces_like(normal[pos, 0], normal[pos, 1], normal[pos, 2], wx, wy, wz, cos_slack)
 
 
-@_jit.jit
+@_jit.inline
 def off_ends(x, y, z, bot, top, s, margin):
     """Farther than ``margin`` from segment s's bottom and top planes (n, d)."""
     return (

@@ -11,6 +11,7 @@ from functools import cached_property
 
 import numpy as np
 
+from analysis.core import jit as _jit
 from analysis.core.cells import bounds, cell_keys, sorted_groups
 
 CELL_M = 0.25  # patch size: small against a wall (>= 1 m wide), large against TLS/ALS spacing (1-5 cm)
@@ -21,18 +22,66 @@ MAX_FLATNESS = 0.12  # smallest / middle PCA eigenvalue of a plane patch (2 cm A
 MAX_WALL_TILT = np.sin(np.radians(35.0))  # |n_z| of a wall-like patch (tapers of historic towers: < 5 deg)
 
 
-def grid_lookup(points: np.ndarray, lo, size: float, dims, keys: np.ndarray) -> np.ndarray:
-    """Index (M,) into the sorted cell ``keys`` of each point's cubic cell (corner ``lo``, edge
-    ``size``, ``dims`` cells), -1 for a cell not among them."""
-    ijk = np.floor((points - lo) / size).astype(np.int64)
-    inside = ((ijk >= 0) & (ijk < dims)).all(axis=1)
-    key = (ijk[:, 2] * dims[1] + ijk[:, 1]) * dims[0] + ijk[:, 0]
-    pos = np.clip(np.searchsorted(keys, key), 0, len(keys) - 1)
-    return np.where(inside & (keys[pos] == key), pos, -1)
+def row_starts(keys: np.ndarray, dims) -> np.ndarray:
+    """Where each row of cells along x (one per (z, y) index, the keys' sort order) begins in
+    the sorted ``keys`` (R + 1,), so that a point's cell is searched among its row's few keys:
+    a binary search of all 32,872 patch keys of a shuffled 10M export was half the final pass
+    (1.1 of 2.1 s on one core). 4 bytes a row: 45 kB for a 30 m tower at 0.25 m, 3 MB for a
+    500 m ALS tile."""
+    rows = int(dims[1]) * int(dims[2])
+    return np.searchsorted(keys, np.arange(rows + 1, dtype=np.int64) * int(dims[0])).astype(np.int32)
+
+
+@_jit.inline
+def cell_index(x, y, z, lo, size, dims, keys, rows):
+    """Index into the sorted ``keys`` of the point's cubic cell (corner ``lo``, edge ``size``,
+    ``dims`` cells, ``rows`` = :func:`row_starts`), -1 for a cell not among them."""
+    i = np.int64(np.floor((x - lo[0]) / size))
+    j = np.int64(np.floor((y - lo[1]) / size))
+    k = np.int64(np.floor((z - lo[2]) / size))
+    if i < 0 or j < 0 or k < 0 or i >= dims[0] or j >= dims[1] or k >= dims[2]:
+        return -1
+    row = k * dims[1] + j
+    key = row * dims[0] + i
+    a, b = np.int64(rows[row]), np.int64(rows[row + 1])
+    while a < b:  # the first key >= key
+        m = (a + b) >> 1
+        if keys[m] < key:
+            a = m + 1
+        else:
+            b = m
+    if a >= rows[row + 1] or keys[a] != key:
+        return -1
+    return a
+
+
+@_jit.jit
+def _lookup(pts, start, stop, lo, size, dims, keys, rows, out):
+    for n in range(start, stop):
+        out[n] = cell_index(
+            np.float64(pts[n, 0]), np.float64(pts[n, 1]), np.float64(pts[n, 2]), lo, size, dims, keys, rows
+        )
+
+
+class _Grid:
+    """The lookup of a cubic grid's occupied cells (``lo``, ``size``, ``dims``, sorted ``keys``)."""
+
+    @cached_property
+    def row_starts(self) -> np.ndarray:
+        return row_starts(self.keys, self.dims)
+
+    def lookup(self, points: np.ndarray) -> np.ndarray:
+        """Cell index (M,) of each point, -1 for a point in a cell that held no point here."""
+        pts = np.ascontiguousarray(points)
+        out = np.empty(len(pts), dtype=np.int64)
+        table = (np.asarray(self.lo, dtype=float), float(self.size), np.asarray(self.dims, dtype=np.int64))
+        table += (np.ascontiguousarray(self.keys, dtype=np.int64), self.row_starts)
+        _jit.run(lambda a, b: _lookup(pts, a, b, *table, out), _jit.ranges(len(pts)))
+        return out
 
 
 @dataclass(frozen=True)
-class Cells:
+class Cells(_Grid):
     """Surface patches of a cubic grid (corner ``lo`` (3,), edge ``size`` m, ``dims`` (3,)
     cells): the sorted keys (C,) of the occupied cells, and per cell its point count, mean
     (C, 3), unit PCA normal (C, 3) (sign arbitrary), flatness (smallest / middle eigenvalue)
@@ -55,13 +104,9 @@ class Cells:
             & (np.abs(self.normal[:, 2]) < MAX_WALL_TILT)
         )
 
-    def lookup(self, points: np.ndarray) -> np.ndarray:
-        """Cell index (M,) of each point, -1 for a point in a cell that held no point here."""
-        return grid_lookup(points, self.lo, self.size, self.dims, self.keys)
-
 
 @dataclass(frozen=True)
-class Patches:
+class Patches(_Grid):
     """The surface patches as the wall inliers' rule reads them (:func:`analysis.fit.kernels.surface_ok`):
     the grid of :class:`Cells` and per cell a float32 unit normal, NaN where the patch cannot
     tell which way it faces (fewer than MIN_CELL_POINTS points, or not flat: flatness at least
@@ -82,20 +127,6 @@ class Patches:
     keys: np.ndarray
     normal: np.ndarray
     thickness: np.ndarray
-
-    def lookup(self, points: np.ndarray) -> np.ndarray:
-        """Cell index (M,) of each point, -1 where its cell held no point (``Cells.lookup``)."""
-        return grid_lookup(points, self.lo, self.size, self.dims, self.keys)
-
-    @cached_property
-    def row_starts(self) -> np.ndarray:
-        """Where each row of cells along x (one per (z, y) index, the keys' sort order) begins
-        in ``keys`` (R + 1,): the compiled rule searches a point's row, a few keys, not all of
-        them. A binary search of all 32,872 keys of a shuffled 10M export's patches was half
-        the final pass (1.1 of 2.1 s on one core); this index is 4 bytes per row (80 kB for a
-        60 m tower, 3 MB for a 500 m ALS tile at 0.25 m)."""
-        rows = int(self.dims[1]) * int(self.dims[2])
-        return np.searchsorted(self.keys, np.arange(rows + 1, dtype=np.int64) * int(self.dims[0])).astype(np.int32)
 
     def arrays(self) -> tuple:
         """The table as the compiled rule takes it."""

@@ -4,7 +4,7 @@ Each function decides for one point what a numpy step decides for an array, with
 arithmetic: :func:`wall_of` is ``_geometry.wedge_labels`` (spec 8), :func:`label_points` the
 inlier rule of the wall planes (within the threshold of a fitted wall, on a patch that is not
 thick and does not face away from it, away from the segment's ends; ``wall_planes`` and
-``tower.Patches`` document why each), :func:`cell_of` is ``tower.grid_lookup``.
+``tower.Patches`` document why each), the patch cell is ``patches.cell_index``.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from analysis.core import jit as _jit
+from analysis.detect.patches import cell_index
 
 N_MOMENTS = 10  # count, sums x y z, second-moment sums xx xy xz yy yz zz (analysis.fit.moments)
 
@@ -66,35 +67,12 @@ def faces_like(px, py, pz, wx, wy, wz, cos_slack):
 
 
 @_jit.inline
-def cell_of(x, y, z, lo, size, dims, keys, rows):
-    """Index into the sorted ``keys`` of the point's cubic cell, -1 for none: a binary search
-    of the keys of its row of cells along x (``rows``: ``Patches.row_starts``)."""
-    i = np.int64(np.floor((x - lo[0]) / size))
-    j = np.int64(np.floor((y - lo[1]) / size))
-    k = np.int64(np.floor((z - lo[2]) / size))
-    if i < 0 or j < 0 or k < 0 or i >= dims[0] or j >= dims[1] or k >= dims[2]:
-        return -1
-    row = k * dims[1] + j
-    key = row * dims[0] + i
-    a, b = np.int64(rows[row]), np.int64(rows[row + 1])
-    while a < b:  # the first key >= key
-        m = (a + b) >> 1
-        if keys[m] < key:
-            a = m + 1
-        else:
-            b = m
-    if a >= rows[row + 1] or keys[a] != key:
-        return -1
-    return a
-
-
-@_jit.inline
 def surface_ok(x, y, z, wx, wy, wz, thr, patches, cos_slack):
     """The surface rule of a wall inlier (``tower.Patches``): its patch is not a thick one (not
     flat, and thicker than the inlier distance ``thr``) and does not face away from the wall
     (w); no patch: True. ``patches``: the ``Patches.arrays()`` tuple."""
     lo, size, dims, keys, rows, normal, thick = patches
-    pos = cell_of(x, y, z, lo, size, dims, keys, rows)
+    pos = cell_index(x, y, z, lo, size, dims, keys, rows)
     if pos < 0:
         return True
     if thick[pos] >= thr:

@@ -20,7 +20,7 @@ import numba
 # reference machine has 2; beyond 4 the passes are memory-bound).
 MAX_THREADS = 4
 # A range shorter than this is not split (thread start-up is ~50 us; a point costs ~20-50 ns).
-MIN_RANGE = 200_000
+MIN_RANGE = 50_000
 
 
 def jit(fn):

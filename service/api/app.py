@@ -25,7 +25,7 @@ from starlette.routing import Match
 from analysis.version import __version__
 from service.api.deps import Owner, St, known_query_only  # noqa: F401 - what routers of other modules import
 from service.api.edge import EdgeMiddleware, RateLimiter, Slots
-from service.api.memory import Activity, limit_arenas, trimmer
+from service.api.memory import Activity, limit_api_arenas, trimmer
 from service.api.problems import ERRORS, Problem, problem_response  # noqa: F401 - likewise
 from service.api.routes import artifacts as artifact_routes
 from service.api.routes import comparisons as comparison_routes
@@ -67,7 +67,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings()
     settings.check()  # SettingsError (a SystemExit with the reason) before anything starts
     settings.DATA_DIR.mkdir(parents=True, exist_ok=True)
-    limit_arenas()
+    limit_api_arenas()
     app = FastAPI(
         title="HBIM Symmetry",
         version=__version__,

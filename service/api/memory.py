@@ -24,12 +24,12 @@ about 10 ms). On a C library without ``malloc_trim`` (musl, macOS) it does nothi
 from __future__ import annotations
 
 import asyncio
-import ctypes
-import ctypes.util
 import gc
 import logging
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
+
+from analysis.core.heap import limit_arenas, malloc_trim
 
 logger = logging.getLogger(__name__)
 
@@ -39,35 +39,11 @@ TRIM_EVERY_S = 1.0
 # The C heap's arenas: one per core of this 2-core machine's (measured above); the API's
 # threads wait on files and sockets, not on malloc's locks.
 MALLOC_ARENAS = 2
-M_ARENA_MAX = -8  # glibc's mallopt parameter (malloc.h)
 
 
-def _libc():
-    name = ctypes.util.find_library("c")
-    try:
-        return ctypes.CDLL(name) if name else None
-    except OSError:
-        return None
-
-
-def limit_arenas(arenas: int = MALLOC_ARENAS) -> bool:
-    """Cap the C heap's arenas (glibc's mallopt; before the API's threads start); False where
-    the C library has no mallopt."""
-    libc = _libc()
-    mallopt = getattr(libc, "mallopt", None)
-    if mallopt is None:
-        return False
-    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
-    return bool(mallopt(M_ARENA_MAX, arenas))
-
-
-def _malloc_trim() -> Callable[[], int] | None:
-    """glibc's malloc_trim, or None where the C library has none."""
-    trim = getattr(_libc(), "malloc_trim", None)
-    if trim is None:
-        return None
-    trim.argtypes, trim.restype = [ctypes.c_size_t], ctypes.c_int
-    return lambda: trim(0)
+def limit_api_arenas() -> bool:
+    """The API's cap of the C heap's arenas (before its threads start)."""
+    return limit_arenas(MALLOC_ARENAS)
 
 
 class Activity:
@@ -88,7 +64,7 @@ class Activity:
 async def trimmer(activity: Activity, every_s: float = TRIM_EVERY_S) -> None:
     """Trim once after each burst, when a whole period has passed with no request (until
     cancelled)."""
-    trim = _malloc_trim()
+    trim = malloc_trim()
     if trim is None:
         logger.info("no malloc_trim in this C library: freed memory stays with the process")
         return

@@ -15,6 +15,7 @@ import argparse
 import logging
 import sys
 
+from analysis.core.heap import limit_arenas
 from analysis.errors import HBIMError
 from analysis.version import __version__
 from service.cli import analyze, compare, serve, submit, synth, templates
@@ -41,6 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
     )
+    limit_arenas()  # before the decoder's and the passes' threads start (analysis.core.heap); serve sets its own
     try:
         return args.func(args)
     except HBIMError as exc:

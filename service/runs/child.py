@@ -22,6 +22,7 @@ import traceback
 from pathlib import Path
 from typing import Callable
 
+from analysis.core.heap import limit_arenas
 from analysis.errors import HBIMError
 from service.settings import Settings
 
@@ -94,6 +95,7 @@ class Child:
             code = 70  # EX_SOFTWARE unless work returns
             try:
                 os.close(read_fd)
+                limit_arenas()  # one C heap arena for the analysis's threads (analysis.core.heap)
                 die_with_parent(parent)
                 signal.signal(signal.SIGTERM, signal.SIG_DFL)
                 out = os.fdopen(write_fd, "w", buffering=1)

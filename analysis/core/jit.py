@@ -19,7 +19,9 @@ import numba
 # Worker threads of a pass: the cores the process may use, at most this many (the product's
 # reference machine has 2; beyond 4 the passes are memory-bound).
 MAX_THREADS = 4
-# A range shorter than this is not split (thread start-up is ~50 us; a point costs ~20-50 ns).
+# A range shorter than this is not split (thread start-up is ~50 us; a point costs ~20-150 ns, so a
+# half of 50,000 points is still 1-4 ms of work): the wall planes' passes over a segment's 100,000-
+# 400,000 sample points run on both cores (at 200,000 they did not: wall_planes 0.70 -> 0.62 s at 10M).
 MIN_RANGE = 50_000
 
 

@@ -272,6 +272,23 @@ def _require_seen(fitted, theta0: float, what: str) -> None:
         )
 
 
+def _wall_quantiles(u, lab, cnt, start, qs) -> list[np.ndarray]:
+    """np.percentile's linear interpolation of ``u`` per wall (N,) at each of ``qs``, as if
+    ``u`` were sorted by (wall, u) with wall j's values from ``start[j]``: the order
+    statistics by a partition of each wall's values (a lexsort of a segment's 250,000 inliers
+    took 20-25 ms a segment)."""
+    pos = [start + (np.maximum(cnt, 1) - 1) * q for q in qs]
+    out = [np.zeros(len(cnt)) for _ in qs]
+    for j in np.flatnonzero(cnt):
+        uj = u[lab == j]
+        k0 = [int(np.floor(p[j])) - start[j] for p in pos]
+        k1 = [min(k + 1, cnt[j] - 1) for k in k0]
+        part = np.partition(uj, sorted(set(k0 + k1)))
+        for o, p, a, b in zip(out, pos, k0, k1):
+            o[j] = part[a] + (p[j] - np.floor(p[j])) * (part[b] - part[a])
+    return out
+
+
 def _check_planar_walls(points, labels, normals, d, fitted, wall_like: int, what: str) -> None:
     """The fitted walls' inliers must hold a fair share of the segment's wall-like points and
     span their walls from edge to edge: tangent planes of a cylinder or a sphere hold narrow
@@ -290,20 +307,11 @@ def _check_planar_walls(points, labels, normals, d, fitted, wall_like: int, what
     t /= np.linalg.norm(t, axis=1, keepdims=True)
     lab = labels[has]
     u = np.einsum("ij,ij->i", points[has], t[lab])
-    order = np.lexsort((u, lab))
-    us = u[order]
     cnt = np.bincount(lab, minlength=len(d))
     start = np.concatenate([[0], np.cumsum(cnt)[:-1]])
-
-    def quantile(q: float) -> np.ndarray:  # np.percentile's linear interpolation, per wall
-        pos = start + (np.maximum(cnt, 1) - 1) * q
-        i0 = np.floor(pos).astype(np.int64)
-        i1 = np.minimum(i0 + 1, start + np.maximum(cnt, 1) - 1)
-        i0, i1 = np.clip(i0, 0, max(len(us) - 1, 0)), np.clip(i1, 0, max(len(us) - 1, 0))
-        return us[i0] + (pos - i0) * (us[i1] - us[i0]) if len(us) else np.zeros(len(d))
-
+    lo, hi = _wall_quantiles(u, lab, cnt, start, (0.02, 0.98))
     width = np.abs(np.einsum("ij,ij->i", p - np.roll(p, 1, axis=0), t))
-    spans = np.where((cnt >= 10) & (width > 0), (quantile(0.98) - quantile(0.02)) / np.where(width > 0, width, 1), 0.0)
+    spans = np.where((cnt >= 10) & (width > 0), (hi - lo) / np.where(width > 0, width, 1), 0.0)
     if np.median(spans[fitted]) < MIN_SPAN:
         raise NotATowerError(
             f"{what}: the wall planes' points cover only {100 * np.median(spans[fitted]):.0f}% of the walls' widths "

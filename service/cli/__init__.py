@@ -12,7 +12,9 @@ them.
 from __future__ import annotations
 
 import argparse
+import atexit
 import logging
+import os
 import sys
 
 from analysis.core.heap import limit_arenas
@@ -63,5 +65,19 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_INTERNAL
 
 
+def entry() -> None:
+    """The ``hbim-symmetry`` command: :func:`main`, its exit handlers (``atexit``: logging's
+    flush, finalizers of temporary folders), then the process ends without the interpreter's
+    finalization. Freeing every module and object one by one (numba's and LLVM's, pxr's,
+    ifcopenshell's, matplotlib's) took 0.45-0.55 s after an analysis, 8 % of a 10M-point run;
+    every file is closed by then (the writers use ``with``, the libraries close their own).
+    Tests call :func:`main`, which returns."""
+    code = main()
+    atexit._run_exitfuncs()  # what a normal exit runs first (the private name is the only way to ask)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0 if code is None else int(code))
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -1,7 +1,5 @@
 """``python -m service.cli``: the same as the ``hbim-symmetry`` command."""
 
-import sys
+from service.cli import entry
 
-from service.cli import main
-
-sys.exit(main())
+entry()

@@ -81,41 +81,54 @@ def manual_segments(points: np.ndarray, bounds: np.ndarray) -> Segmentation:
     )
 
 
-def _profile(
-    points: np.ndarray,
-    wall_dir: np.ndarray,
-    centre: np.ndarray,
-    theta0: float,
-    n_sides: int,
-    z_lo: float,
-    dz: float,
-    n_sl: int,
-):
-    """Median distance along the wall normal of the wall patches' points, per (slice, wall):
-    values (n_sl, N) and counts."""
-    step = 2 * np.pi / n_sides
-    sel = wall_dir >= 0
-    j = wall_dir[sel].astype(np.int64)
-    q = points[sel, :2] - centre
-    ang = theta0 + j * step
-    v = q[:, 0] * np.cos(ang) + q[:, 1] * np.sin(ang)
-    s = np.floor((points[sel, 2] - z_lo) / dz).astype(np.int64)
-    ok = (s >= 0) & (s < n_sl)
-    key = s[ok] * n_sides + j[ok]
-    v = v[ok]
-    order = np.lexsort((v, key))
-    ks, vs = key[order], v[order]
-    n_g = n_sl * n_sides
-    cnt = np.bincount(ks, minlength=n_g)
-    start = np.concatenate([[0], np.cumsum(cnt)[:-1]])
-    pick = start + np.floor(QUANTILE * np.maximum(cnt - 1, 0)).astype(np.int64)
-    val = np.full(n_g, np.nan)
-    has = cnt > 0
-    val[has] = vs[pick[has]]
-    return val.reshape(n_sl, n_sides), cnt.reshape(n_sl, n_sides)
+@dataclass(frozen=True)
+class _WallProfile:
+    """The wall patches' points as the break search slices them: per point its wall ``j``,
+    its distance ``v`` along that wall's normal from the centre and its height ``z``, and the
+    points' order by ``v``, which every slicing shares (the search slices the same points
+    five times: 5 cm, its coarser fills, 1 cm)."""
+
+    j: np.ndarray
+    v: np.ndarray
+    z: np.ndarray
+    by_v: np.ndarray
+    n_sides: int
+    z_lo: float
+
+    @staticmethod
+    def of(points, wall_dir, centre, theta0: float, n_sides: int, z_lo: float) -> "_WallProfile":
+        step = 2 * np.pi / n_sides
+        sel = wall_dir >= 0
+        j = wall_dir[sel].astype(np.int64)
+        q = points[sel, :2] - centre
+        ang = theta0 + j * step
+        v = q[:, 0] * np.cos(ang) + q[:, 1] * np.sin(ang)
+        return _WallProfile(j, v, points[sel, 2], np.argsort(v), n_sides, z_lo)
+
+    def at(self, dz: float, n_sl: int):
+        """Median distance along the wall normal per (slice of ``dz``, wall): values (n_sl, N)
+        and counts. The points by slice and wall, then by value: the order by value, then a
+        stable sort of the groups (a radix sort where they fit 16 bits; a lexsort of both took
+        0.14-0.19 s a slicing of 1M points)."""
+        n_sides = self.n_sides
+        s = np.floor((self.z - self.z_lo) / dz).astype(np.int64)
+        ok = (s >= 0) & (s < n_sl)
+        key = s * n_sides + self.j
+        n_g = n_sl * n_sides
+        by_v = self.by_v[ok[self.by_v]]
+        k = key[by_v]
+        order = by_v[np.argsort(k.astype(np.int16) if n_g <= np.iinfo(np.int16).max else k, kind="stable")]
+        ks, vs = key[order], self.v[order]
+        cnt = np.bincount(ks, minlength=n_g)
+        start = np.concatenate([[0], np.cumsum(cnt)[:-1]])
+        pick = start + np.floor(QUANTILE * np.maximum(cnt - 1, 0)).astype(np.int64)
+        val = np.full(n_g, np.nan)
+        has = cnt > 0
+        val[has] = vs[pick[has]]
+        return val.reshape(n_sl, n_sides), cnt.reshape(n_sl, n_sides)
 
 
-def _filled(val: np.ndarray, valid: np.ndarray, args: tuple) -> tuple[np.ndarray, np.ndarray]:
+def _filled(val: np.ndarray, valid: np.ndarray, prof: _WallProfile) -> tuple[np.ndarray, np.ndarray]:
     """The coarse profile with its empty slices filled from coarser ones (2, 4, 8 slices
     wide) where those hold PROFILE_MIN_POINTS: a wall seen obliquely from the ground (a top
     segment at a quarter of the density below it) leaves most 5 cm slices with fewer points
@@ -125,7 +138,7 @@ def _filled(val: np.ndarray, valid: np.ndarray, args: tuple) -> tuple[np.ndarray
     for f in FILL_FACTORS:
         if valid.all():
             break
-        coarse, cnt = _profile(*args, COARSE_DZ * f, -(-n_sl // f))
+        coarse, cnt = prof.at(COARSE_DZ * f, -(-n_sl // f))
         ok = (cnt >= PROFILE_MIN_POINTS) & np.isfinite(coarse)
         rows = np.arange(n_sl) // f
         dense = np.zeros(ok.shape, dtype=bool)
@@ -290,10 +303,11 @@ def _coarse_breaks(val: np.ndarray, valid: np.ndarray, sigma: float, z_lo: float
     return []
 
 
-def _fine_breaks(prof_pts, wall_dir, centre, theta0, n_sides, z_lo, z_hi, breaks: list[int]) -> list[float]:
+def _fine_breaks(prof: _WallProfile, z_hi: float, breaks: list[int]) -> list[float]:
     """The coarse breaks refined on 1 cm slices of the profile (heights, m)."""
+    z_lo = prof.z_lo
     n_fs = int(np.ceil((z_hi - z_lo) / FINE_DZ))
-    fval, fcnt = _profile(prof_pts, wall_dir, centre, theta0, n_sides, z_lo, FINE_DZ, n_fs)
+    fval, fcnt = prof.at(FINE_DZ, n_fs)
     fvalid = (fcnt >= 3) & np.isfinite(fval)
     fvalid = _despike(fval, fvalid, _noise(fval, fvalid), width=15)
     zf = z_lo + (np.arange(n_fs) + 0.5) * FINE_DZ
@@ -332,15 +346,14 @@ def auto_segments(
     prof_pts, prof_dir = points[pick], wall_dir[pick]
     centre = np.median(tower.band_centre, axis=0)
     n_sl = int(np.ceil((z_hi - z_lo) / COARSE_DZ))
-    val, cnt = _profile(prof_pts, prof_dir, centre, tower.theta0, n_sides, z_lo, COARSE_DZ, n_sl)
+    prof = _WallProfile.of(prof_pts, prof_dir, centre, tower.theta0, n_sides, z_lo)
+    val, cnt = prof.at(COARSE_DZ, n_sl)
     valid = (cnt >= PROFILE_MIN_POINTS) & np.isfinite(val)
     sigma = _noise(val, valid)
-    val, valid = _filled(val, valid, (prof_pts, prof_dir, centre, tower.theta0, n_sides, z_lo))
+    val, valid = _filled(val, valid, prof)
     valid = _despike(val, valid, sigma)
     breaks = _coarse_breaks(val, valid, sigma, z_lo)
-    glob = _with_extension_breaks(
-        _fine_breaks(prof_pts, prof_dir, centre, tower.theta0, n_sides, z_lo, z_hi, breaks), beyond
-    )
+    glob = _with_extension_breaks(_fine_breaks(prof, z_hi, breaks), beyond)
     thr = (
         threshold
         if threshold is not None

@@ -221,3 +221,42 @@ def test_wall_labels_equal_the_numpy_rules(segment, with_patches):
         ]
         assert np.allclose(mom[j], ref, rtol=1e-9, atol=1e-9), j
     assert len(MOMENT_KEYS) == mom.shape[1] and END_SLACK_M >= 0
+
+
+def _reference_lookup(points: np.ndarray, cells) -> np.ndarray:
+    """The patch cell of each point by a search of every key (the rule the row index serves)."""
+    with np.errstate(invalid="ignore"):
+        f = np.floor((points - cells.lo) / cells.size)
+    inside = np.isfinite(f).all(axis=1) & ((f >= 0) & (f < cells.dims)).all(axis=1)
+    ijk = np.where(inside[:, None], f, 0).astype(np.int64)
+    key = (ijk[:, 2] * cells.dims[1] + ijk[:, 1]) * cells.dims[0] + ijk[:, 0]
+    pos = np.clip(np.searchsorted(cells.keys, key), 0, max(len(cells.keys) - 1, 0))
+    hit = inside & (len(cells.keys) > 0) & (cells.keys[pos] == key if len(cells.keys) else False)
+    return np.where(hit, pos, -1)
+
+
+@pytest.mark.parametrize("index_max", [None, 7], ids=["a row an entry", "rows grouped"])
+def test_patch_lookup_equals_a_search_of_every_key(cloud, index_max, monkeypatch):
+    """The compiled lookup by row index finds the cell a search of all keys finds, for points
+    of the cloud, beyond the grid, on cell edges and not finite; also with the rows grouped
+    (a grid of more rows than ROW_INDEX_MAX); no patches find no cell."""
+    import analysis.detect.patches as patches
+
+    if index_max is not None:
+        monkeypatch.setattr(patches, "ROW_INDEX_MAX", index_max)
+    pts = cloud - cloud.mean(axis=0)
+    cells = surface_cells(pts, CELL_M)
+    rng = np.random.default_rng(3)
+    probe = np.concatenate(
+        [
+            pts[rng.choice(len(pts), 20_000, replace=False)],
+            rng.uniform(-30, 30, (5_000, 3)),  # most beyond the grid or in empty cells
+            cells.lo + CELL_M * rng.integers(0, 8, (2_000, 3)),  # exactly on cell corners
+            np.array([[np.nan, 0, 0], [0, np.inf, 0], [0, 0, -np.inf], [1e300, 0, 0]]),
+        ]
+    )
+    got = cells.lookup(probe)
+    assert (got >= 0).sum() >= 20_000  # the cloud's own points find their cells
+    assert np.array_equal(got, _reference_lookup(probe, cells))
+    empty = Patches.none()
+    assert (empty.lookup(probe) == -1).all()

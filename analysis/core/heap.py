@@ -9,6 +9,11 @@ LAS 1.4 export of 9.1M points peaked at 610 MB with glibc's default arenas, 599 
 with 1 (two runs each, no slower); after the read the process held 498 MiB with the default,
 423 with one arena. The API's threads wait on files and sockets, and after a burst it hands its
 freed pages back (``malloc_trim``, :mod:`service.api.memory`).
+
+The cap binds only the arenas made after it, and a forked child inherits its parent's (glibc
+hands them to the child's threads): the CLI sets it before its threads start
+(``service.cli.entry``), a worker before its own allocate (``service.runs.runner.warm_up``,
+Celery's ``worker_init`` in its main process), so that the analysis's forked child has one.
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ def _libc():
     ``ctypes.util.find_library`` takes 10 ms, a fiftieth of the CLI's start)."""
     try:
         return ctypes.CDLL(None)
-    except OSError:
+    except (OSError, TypeError):  # TypeError: a platform without dlopen(NULL)
         return None
 
 
@@ -37,6 +42,15 @@ def limit_arenas(arenas: int = ANALYSIS_ARENAS) -> bool:
         return False
     mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
     return bool(mallopt(M_ARENA_MAX, arenas))
+
+
+def flush_stdio() -> None:
+    """Flush the C library's own output buffers (what C code printed to a piped stdout), as a
+    normal exit does; nothing where the library has no fflush."""
+    fflush = getattr(_libc(), "fflush", None)
+    if fflush is not None:
+        fflush.argtypes, fflush.restype = [ctypes.c_void_p], ctypes.c_int
+        fflush(None)
 
 
 def malloc_trim() -> Callable[[], int] | None:

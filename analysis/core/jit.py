@@ -20,8 +20,10 @@ import numba
 # reference machine has 2; beyond 4 the passes are memory-bound).
 MAX_THREADS = 4
 # A range shorter than this is not split (thread start-up is ~50 us; a point costs ~20-150 ns, so a
-# half of 50,000 points is still 1-4 ms of work): the wall planes' passes over a segment's 100,000-
+# half of 50,000 points is 0.5-4 ms of work): the wall planes' passes over a segment's 100,000-
 # 400,000 sample points run on both cores (at 200,000 they did not: wall_planes 0.70 -> 0.62 s at 10M).
+# The passes that sum per range (the wall planes' moments, the final pass's cells) and the voxel grid's
+# parts (one per thread) make the last bits of a result depend on the machine's core count.
 MIN_RANGE = 50_000
 
 
@@ -34,7 +36,9 @@ def inline(fn):
     """:func:`jit` for a per-point helper of a pass: inlined into its caller by numba, not
     called. A called helper receives its arrays as structs (and their reference counts) at
     every point; the surface rule alone took 0.72 s called, 0.37-0.42 s inlined, for 7.4M
-    points on one core."""
+    points on one core. numba's cache knows a caller by its own file only: after an edit of an
+    inlined helper in another module, clear the callers' caches (``__pycache__/*.nbi``, or
+    ``NUMBA_CACHE_DIR``) before measuring; a fresh clone compiles everything."""
     return numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")(fn)
 
 

@@ -22,44 +22,53 @@ MAX_FLATNESS = 0.12  # smallest / middle PCA eigenvalue of a plane patch (2 cm A
 MAX_WALL_TILT = np.sin(np.radians(35.0))  # |n_z| of a wall-like patch (tapers of historic towers: < 5 deg)
 
 
-def row_starts(keys: np.ndarray, dims) -> np.ndarray:
-    """Where each row of cells along x (one per (z, y) index, the keys' sort order) begins in
-    the sorted ``keys`` (R + 1,), so that a point's cell is searched among its row's few keys:
-    a binary search of all 32,872 patch keys of a shuffled 10M export was half the final pass
-    (1.1 of 2.1 s on one core). 4 bytes a row: 45 kB for a 30 m tower at 0.25 m, 3 MB for a
-    500 m ALS tile."""
+ROW_INDEX_MAX = 1 << 22  # entries of a grid's row index at most (16 MB): a larger grid shares an entry among rows
+
+
+def row_index(keys: np.ndarray, dims) -> tuple[np.ndarray, int]:
+    """(starts, group): where each group of ``group`` rows of cells along x (one row per (z, y)
+    index, the keys' sort order) begins in the sorted ``keys``, so that a point's cell is
+    searched among its rows' few keys: a binary search of all 32,872 patch keys of a shuffled
+    10M export was half the final pass (1.1 of 2.1 s on one core). One row a group (4 bytes a
+    row: 45 kB for a 30 m tower at 0.25 m) up to ROW_INDEX_MAX entries; a grid of more rows (a
+    scene kilometres wide) groups them, so the index stays within 16 MB."""
     rows = int(dims[1]) * int(dims[2])
-    return np.searchsorted(keys, np.arange(rows + 1, dtype=np.int64) * int(dims[0])).astype(np.int32)
+    group = -(-rows // ROW_INDEX_MAX)
+    entries = -(-rows // group)
+    at = np.arange(entries + 1, dtype=np.int64) * (group * int(dims[0]))
+    return np.searchsorted(keys, at).astype(np.int32 if len(keys) < 2**31 else np.int64), group
 
 
 @_jit.inline
-def cell_index(x, y, z, lo, size, dims, keys, rows):
+def cell_index(x, y, z, lo, size, dims, keys, index):
     """Index into the sorted ``keys`` of the point's cubic cell (corner ``lo``, edge ``size``,
-    ``dims`` cells, ``rows`` = :func:`row_starts`), -1 for a cell not among them."""
-    i = np.int64(np.floor((x - lo[0]) / size))
-    j = np.int64(np.floor((y - lo[1]) / size))
-    k = np.int64(np.floor((z - lo[2]) / size))
-    if i < 0 or j < 0 or k < 0 or i >= dims[0] or j >= dims[1] or k >= dims[2]:
+    ``dims`` cells, ``index`` = :func:`row_index`), -1 for a cell not among them (or a
+    coordinate that is not finite: the float cell is checked before it is made an integer)."""
+    starts, group = index
+    fi, fj, fk = np.floor((x - lo[0]) / size), np.floor((y - lo[1]) / size), np.floor((z - lo[2]) / size)
+    if not (0 <= fi < dims[0] and 0 <= fj < dims[1] and 0 <= fk < dims[2]):
         return -1
-    row = k * dims[1] + j
-    key = row * dims[0] + i
-    a, b = np.int64(rows[row]), np.int64(rows[row + 1])
+    row = np.int64(fk) * dims[1] + np.int64(fj)
+    key = row * dims[0] + np.int64(fi)
+    e = row // group
+    a, b = np.int64(starts[e]), np.int64(starts[e + 1])
+    end = b
     while a < b:  # the first key >= key
         m = (a + b) >> 1
         if keys[m] < key:
             a = m + 1
         else:
             b = m
-    if a >= rows[row + 1] or keys[a] != key:
+    if a >= end or keys[a] != key:
         return -1
     return a
 
 
 @_jit.jit
-def _lookup(pts, start, stop, lo, size, dims, keys, rows, out):
+def _lookup(pts, start, stop, lo, size, dims, keys, index, out):
     for n in range(start, stop):
         out[n] = cell_index(
-            np.float64(pts[n, 0]), np.float64(pts[n, 1]), np.float64(pts[n, 2]), lo, size, dims, keys, rows
+            np.float64(pts[n, 0]), np.float64(pts[n, 1]), np.float64(pts[n, 2]), lo, size, dims, keys, index
         )
 
 
@@ -67,15 +76,15 @@ class _Grid:
     """The lookup of a cubic grid's occupied cells (``lo``, ``size``, ``dims``, sorted ``keys``)."""
 
     @cached_property
-    def row_starts(self) -> np.ndarray:
-        return row_starts(self.keys, self.dims)
+    def row_index(self) -> tuple[np.ndarray, int]:
+        return row_index(self.keys, self.dims)
 
     def lookup(self, points: np.ndarray) -> np.ndarray:
         """Cell index (M,) of each point, -1 for a point in a cell that held no point here."""
-        pts = np.ascontiguousarray(points)
+        pts = np.ascontiguousarray(points, dtype=np.float64)  # the compiled lookup's one signature
         out = np.empty(len(pts), dtype=np.int64)
         table = (np.asarray(self.lo, dtype=float), float(self.size), np.asarray(self.dims, dtype=np.int64))
-        table += (np.ascontiguousarray(self.keys, dtype=np.int64), self.row_starts)
+        table += (np.ascontiguousarray(self.keys, dtype=np.int64), self.row_index)
         _jit.run(lambda a, b: _lookup(pts, a, b, *table, out), _jit.ranges(len(pts)))
         return out
 
@@ -130,7 +139,7 @@ class Patches(_Grid):
 
     def arrays(self) -> tuple:
         """The table as the compiled rule takes it."""
-        return self.lo, self.size, self.dims, self.keys, self.row_starts, self.normal, self.thickness
+        return self.lo, self.size, self.dims, self.keys, self.row_index, self.normal, self.thickness
 
     @staticmethod
     def none() -> "Patches":

@@ -71,8 +71,8 @@ def surface_ok(x, y, z, wx, wy, wz, thr, patches, cos_slack):
     """The surface rule of a wall inlier (``tower.Patches``): its patch is not a thick one (not
     flat, and thicker than the inlier distance ``thr``) and does not face away from the wall
     (w); no patch: True. ``patches``: the ``Patches.arrays()`` tuple."""
-    lo, size, dims, keys, rows, normal, thick = patches
-    pos = cell_index(x, y, z, lo, size, dims, keys, rows)
+    lo, size, dims, keys, index, normal, thick = patches
+    pos = cell_index(x, y, z, lo, size, dims, keys, index)
     if pos < 0:
         return True
     if thick[pos] >= thr:

@@ -17,7 +17,7 @@ import logging
 import os
 import sys
 
-from analysis.core.heap import limit_arenas
+from analysis.core.heap import flush_stdio, limit_arenas
 from analysis.errors import HBIMError
 from analysis.version import __version__
 from service.cli import analyze, compare, serve, submit, synth, templates
@@ -44,7 +44,6 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
     )
-    limit_arenas()  # before the decoder's and the passes' threads start (analysis.core.heap); serve sets its own
     try:
         return args.func(args)
     except HBIMError as exc:
@@ -66,16 +65,24 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def entry() -> None:
-    """The ``hbim-symmetry`` command: :func:`main`, its exit handlers (``atexit``: logging's
-    flush, finalizers of temporary folders), then the process ends without the interpreter's
-    finalization. Freeing every module and object one by one (numba's and LLVM's, pxr's,
-    ifcopenshell's, matplotlib's) took 0.45-0.55 s after an analysis, 8 % of a 10M-point run;
-    every file is closed by then (the writers use ``with``, the libraries close their own).
-    Tests call :func:`main`, which returns."""
+    """The ``hbim-symmetry`` command: the C heap's arena cap (before any thread starts:
+    analysis.core.heap; ``serve`` sets the API's own), :func:`main`, its exit handlers
+    (``atexit``: logging's flush, finalizers of temporary folders), the output buffers, Python's
+    and the C library's; then the process ends without the interpreter's finalization. Freeing
+    every module and object one by one (numba's and LLVM's, pxr's, ifcopenshell's,
+    matplotlib's) took 0.45-0.55 s after an analysis, 8 % of a 10M-point run; every file is
+    closed by then (the writers use ``with``, the libraries close their own). Threads still
+    running are not joined: the commands leave none (their pools are joined where they are
+    used). Tests call :func:`main`, which returns and changes nothing of the process."""
+    limit_arenas()
     code = main()
     atexit._run_exitfuncs()  # what a normal exit runs first (the private name is the only way to ask)
-    sys.stdout.flush()
-    sys.stderr.flush()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe (| head) or stream: nothing left to say there
+            pass
+    flush_stdio()
     os._exit(0 if code is None else int(code))
 
 

@@ -16,8 +16,9 @@ import logging
 import threading
 
 from celery import Celery
-from celery.signals import worker_process_init
+from celery.signals import worker_init, worker_process_init
 
+from analysis.core.heap import limit_arenas
 from service.runs.runner import run_job, warm_up
 from service.settings import Settings
 from service.store import Store, WorkerId
@@ -72,6 +73,13 @@ def broker_ok() -> bool:
     with app.connection_for_write() as conn:
         conn.ensure_connection(max_retries=1, timeout=2)
     return True
+
+
+@worker_init.connect
+def _cap_arenas(**_) -> None:
+    """The worker's main process caps the C heap's arenas before its pool processes are
+    forked (they inherit its arenas; analysis.core.heap)."""
+    limit_arenas()
 
 
 @worker_process_init.connect

@@ -95,7 +95,7 @@ class Child:
             code = 70  # EX_SOFTWARE unless work returns
             try:
                 os.close(read_fd)
-                limit_arenas()  # one C heap arena for the analysis's threads (analysis.core.heap)
+                limit_arenas()  # the analysis's threads: no arena beyond the worker's (analysis.core.heap)
                 die_with_parent(parent)
                 signal.signal(signal.SIGTERM, signal.SIG_DFL)
                 out = os.fdopen(write_fd, "w", buffering=1)

@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from analysis.core.heap import limit_arenas
 from service.runs import analysis as analysis_run
 from service.runs import comparison as comparison_run
 from service.runs.analysis import PROGRESS_READ
@@ -172,7 +173,10 @@ def warm_up() -> None:
     starts with it loaded (and shares its pages): the pipeline with the scipy modules its
     stages import when they run, the LAS/E57 libraries and the exporters' (ifcopenshell,
     ifctester, pxr, matplotlib). open3d (compressed PCD only) is
-    left to the child that needs it."""
+    left to the child that needs it. First the C heap's arena cap (analysis.core.heap): it binds
+    only the arenas made after it, and a forked child inherits its parent's, so the worker sets
+    it before any thread of its own allocates."""
+    limit_arenas()
     import ifcopenshell.api  # noqa: F401
     import laspy  # noqa: F401
     import pxr.Usd  # noqa: F401

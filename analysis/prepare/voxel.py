@@ -43,7 +43,10 @@ MAX_LOAD = 0.5  # linear probing stays short below half full
 RESERVE_MAX = 1 << 23  # cells reserved up front at most (8M, 192 MB of address space, which a job's memory cap
 # counts though untouched pages cost no RSS): a file's announced count is an upper bound of its cells, or a lie
 KEEP_REACH_M = 10_000.0  # voxel_size 0: points farther from the origin lose float32 precision (1 mm at 10 km)
-GROWTH = 1.5  # the cell arrays grow by this factor beyond the reservation
+GROWTH = 1.125  # the cell arrays grow by this factor beyond the reservation. ndarray.resize zero-fills the
+# rows it adds, so the slack is resident: at x1.5, up to a third of the arrays (sparse-shuffled 80.8M, prepare_file:
+# 2967 MiB; 25.2M: 1208 MiB); at x1.125 2405 and 1043-1067 MiB, and no slower (the grown rows are touched once
+# either way; 23.6 vs 24.2 s, 6.6-6.9 vs 7.4-7.5 s)
 _EMPTY = -1
 BLOCK_MASK = ~np.int64((3 << (2 * KEY_BITS)) | (3 << KEY_BITS) | 3)  # a key less its 2 low bits per axis
 

@@ -178,8 +178,14 @@ class _Part:
             for cells in (self.keys, self.sums, self.counts):
                 cells.resize((self.cap, *cells.shape[1:]), refcheck=False)  # no view of them outlives a call
         if self.n >= MAX_LOAD * len(self.table):
+            # the table holds only cell indices and the keys are the cells', so the larger table is
+            # made in place of the old one (realloc), emptied and filled from the keys: never both
+            # resident (sparse-shuffled 25.2M, prepare_file 1062 -> 1019-1021 MiB; 80.8M 2396 -> 2378)
             self.bits += TABLE_GROWTH_BITS
-            self.table = np.full(1 << self.bits, _EMPTY, dtype=np.int32 if self.cap < 2**31 else np.int64)
+            if self.cap >= 2**31 and self.table.dtype != np.int64:  # more cells than an int32 can number
+                self.table = np.empty(0, dtype=np.int64)
+            self.table.resize(1 << self.bits, refcheck=False)
+            self.table.fill(_EMPTY)
             _rehash(self.keys, self.n, self.bits, self.table)
 
     def centroids(self, size: float) -> np.ndarray:

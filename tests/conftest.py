@@ -242,19 +242,21 @@ def tower(shared):
     return get
 
 
+def _report(syn: sy.Synthetic, auto: bool) -> dict:
+    """The report dict of a synthetic tower or scan analysed with auto or its true bounds."""
+    params = AnalysisParams(n_sides=syn.spec.n_sides, segment_bounds=None if auto else tuple(syn.spec.bounds))
+    return analyze(syn.points, params).to_dict()
+
+
 @pytest.fixture(scope="session")
 def analysed(tower, shared):
     """``analysed(preset, sensor="tls", seed=7, auto=False)`` -> (Synthetic, truth, report
     dict) for a preset tower, manual or auto bounds; analysed once per session, the dicts
     fresh copies."""
 
-    def make(syn: sy.Synthetic, auto: bool) -> dict:
-        params = AnalysisParams(n_sides=syn.spec.n_sides, segment_bounds=None if auto else tuple(syn.spec.bounds))
-        return analyze(syn.points, params).to_dict()
-
     def get(preset: str, sensor: str = "tls", seed: int = 7, auto: bool = False):
         syn, truth = tower(preset, sensor, seed)
-        report = shared.get(("analysed", preset, sensor, seed, auto), lambda: make(syn, auto))
+        report = shared.get(("analysed", preset, sensor, seed, auto), lambda: _report(syn, auto))
         return syn, truth, copy.deepcopy(report)
 
     return get
@@ -281,12 +283,7 @@ class Scans:
     def report(self, name: str, auto: bool) -> dict:
         """The report (a fresh dict each call) of a scenario analysed with auto or true bounds."""
 
-        def make() -> dict:
-            syn = self.scan(name)[0]
-            params = AnalysisParams(n_sides=syn.spec.n_sides, segment_bounds=None if auto else tuple(syn.spec.bounds))
-            return analyze(syn.points, params).to_dict()
-
-        return copy.deepcopy(self._shared.get(("report", name, auto), make))
+        return copy.deepcopy(self._shared.get(("report", name, auto), lambda: _report(self.scan(name)[0], auto)))
 
 
 @pytest.fixture(scope="session")

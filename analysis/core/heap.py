@@ -13,7 +13,8 @@ freed pages back (``malloc_trim``, :mod:`service.api.memory`).
 The cap binds only the arenas made after it, and a forked child inherits its parent's (glibc
 hands them to the child's threads): the CLI sets it before its threads start
 (``service.cli.entry``), a worker before its own allocate (``service.runs.runner.warm_up``,
-Celery's ``worker_init`` in its main process), so that the analysis's forked child has one.
+Celery's ``worker_init`` in its main process), so that the analysis's forked child has one;
+the child inherits the cap itself too (it is the C library's state), so it sets nothing.
 """
 
 from __future__ import annotations

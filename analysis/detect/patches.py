@@ -79,12 +79,16 @@ class _Grid:
     def row_index(self) -> tuple[np.ndarray, int]:
         return row_index(self.keys, self.dims)
 
+    def grid(self) -> tuple:
+        """The grid as :func:`cell_index` takes it: (lo, size, dims, keys, row index)."""
+        lo, dims = np.asarray(self.lo, dtype=float), np.asarray(self.dims, dtype=np.int64)
+        return lo, float(self.size), dims, np.ascontiguousarray(self.keys, dtype=np.int64), self.row_index
+
     def lookup(self, points: np.ndarray) -> np.ndarray:
         """Cell index (M,) of each point, -1 for a point in a cell that held no point here."""
         pts = np.ascontiguousarray(points, dtype=np.float64)  # the compiled lookup's one signature
         out = np.empty(len(pts), dtype=np.int64)
-        table = (np.asarray(self.lo, dtype=float), float(self.size), np.asarray(self.dims, dtype=np.int64))
-        table += (np.ascontiguousarray(self.keys, dtype=np.int64), self.row_index)
+        table = self.grid()
         _jit.run(lambda a, b: _lookup(pts, a, b, *table, out), _jit.ranges(len(pts)))
         return out
 
@@ -139,7 +143,7 @@ class Patches(_Grid):
 
     def arrays(self) -> tuple:
         """The table as the compiled rule takes it."""
-        return self.lo, self.size, self.dims, self.keys, self.row_index, self.normal, self.thickness
+        return (*self.grid(), self.normal, self.thickness)
 
     @staticmethod
     def none() -> "Patches":

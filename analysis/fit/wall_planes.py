@@ -272,11 +272,12 @@ def _require_seen(fitted, theta0: float, what: str) -> None:
         )
 
 
-def _wall_quantiles(u, lab, cnt, start, qs) -> list[np.ndarray]:
-    """np.percentile's linear interpolation of ``u`` per wall (N,) at each of ``qs``, as if
-    ``u`` were sorted by (wall, u) with wall j's values from ``start[j]``: the order
-    statistics by a partition of each wall's values (a lexsort of a segment's 250,000 inliers
-    took 20-25 ms a segment)."""
+def _wall_quantiles(u, lab, cnt, qs) -> list[np.ndarray]:
+    """np.percentile's linear interpolation of ``u`` per wall (N,) (``lab`` the values' walls,
+    ``cnt`` their counts) at each of ``qs``, with the arithmetic of the values sorted by (wall,
+    u), wall j's from its offset ``start[j]``: the order statistics by a partition of each
+    wall's values (a lexsort of a segment's 250,000 inliers took 20-25 ms a segment)."""
+    start = np.concatenate([[0], np.cumsum(cnt)[:-1]])
     pos = [start + (np.maximum(cnt, 1) - 1) * q for q in qs]
     out = [np.zeros(len(cnt)) for _ in qs]
     for j in np.flatnonzero(cnt):
@@ -308,8 +309,7 @@ def _check_planar_walls(points, labels, normals, d, fitted, wall_like: int, what
     lab = labels[has]
     u = np.einsum("ij,ij->i", points[has], t[lab])
     cnt = np.bincount(lab, minlength=len(d))
-    start = np.concatenate([[0], np.cumsum(cnt)[:-1]])
-    lo, hi = _wall_quantiles(u, lab, cnt, start, (0.02, 0.98))
+    lo, hi = _wall_quantiles(u, lab, cnt, (0.02, 0.98))
     width = np.abs(np.einsum("ij,ij->i", p - np.roll(p, 1, axis=0), t))
     spans = np.where((cnt >= 10) & (width > 0), (hi - lo) / np.where(width > 0, width, 1), 0.0)
     if np.median(spans[fitted]) < MIN_SPAN:

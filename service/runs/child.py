@@ -22,7 +22,6 @@ import traceback
 from pathlib import Path
 from typing import Callable
 
-from analysis.core.heap import limit_arenas
 from analysis.errors import HBIMError
 from service.settings import Settings
 
@@ -95,7 +94,6 @@ class Child:
             code = 70  # EX_SOFTWARE unless work returns
             try:
                 os.close(read_fd)
-                limit_arenas()  # the analysis's threads: no arena beyond the worker's (analysis.core.heap)
                 die_with_parent(parent)
                 signal.signal(signal.SIGTERM, signal.SIG_DFL)
                 out = os.fdopen(write_fd, "w", buffering=1)

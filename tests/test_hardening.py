@@ -252,13 +252,15 @@ def test_hostile_files_fail_with_a_code_and_bounded_worker_memory(srv, tmp_path)
 
 
 def test_memory_bomb_is_out_of_memory_for_that_job_alone(tmp_path, tower):
-    """A valid 340 KB LAZ that decodes to 50M identical points under HBIM_JOB_MEMORY_MB=1200.
+    """A valid 340 KB LAZ that decodes to 50M identical points under HBIM_JOB_MEMORY_MB=1000.
     Streamed into the voxel grid (the default) it is one cell: refused at once as too_few_points
     with little memory. With voxel_size 0 every point is kept (600 MB of float32 before the
-    analysis): that job fails as out_of_memory, a normal job on the other worker succeeds, no
-    worker dies. (The default cap, 8192 MB, runs every other service test.)"""
+    analysis, and as much again while its blocks are joined): that job fails as out_of_memory, a
+    normal job on the other worker succeeds, no worker dies. (The default cap, 8192 MB, runs every
+    other service test.) At a cap of 1200 it ran out only in the gross-outlier filter's int64 count
+    per point; without that count it fits, and fails as not_a_tower."""
     bomb = hf.laz_bomb(tmp_path)
-    s = Server(tmp_path / "mem", {"HBIM_WORKERS": "2", "HBIM_JOB_MEMORY_MB": "1200"}).start()
+    s = Server(tmp_path / "mem", {"HBIM_WORKERS": "2", "HBIM_JOB_MEMORY_MB": "1000"}).start()
     try:
         pids = worker_pids(s, expect=2)
         with s.client() as c:
@@ -269,7 +271,7 @@ def test_memory_bomb_is_out_of_memory_for_that_job_alone(tmp_path, tower):
         assert gridded["status"] == "failed" and gridded["error"]["code"] == "too_few_points", gridded
         assert gridded["peak_rss_mb"] < 600, gridded  # the grid's memory, not the file's 50M points
         assert bj["status"] == "failed" and bj["error"]["code"] == "out_of_memory", bj
-        assert "HBIM_JOB_MEMORY_MB = 1200" in bj["error"]["message"] and bj["attempts"] == 1
+        assert "HBIM_JOB_MEMORY_MB = 1000" in bj["error"]["message"] and bj["attempts"] == 1
         assert oj["status"] == "succeeded", oj
         assert worker_pids(s, expect=2) == pids
         print(

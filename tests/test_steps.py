@@ -14,7 +14,8 @@ from analysis.core.ransac import ransac_plane
 from analysis.derive.orient import cardinal_angle, wall_labels
 from analysis.derive.pcse import pcse, reference_prism
 from analysis.detect.extent import half_density_edge
-from analysis.prepare.preprocess import remove_gross_outliers
+from analysis.prepare import preprocess
+from analysis.prepare.preprocess import keep_rows, remove_gross_outliers
 from analysis.prepare.voxel import VoxelGrid
 from analysis.reference.edges import edges
 from analysis.reference.factors import RefLine, axial_factor, edge_factors, panel_angles
@@ -44,6 +45,30 @@ def test_gross_outliers_removed_surface_kept():
     stray = rng.uniform(-20, 20, (50, 3)) + [0, 10, 0]
     keep = remove_gross_outliers(np.vstack([wall, stray]))
     assert keep[:20000].mean() > 0.999 and keep[20000:].mean() < 0.1
+
+
+@pytest.mark.parametrize("kept", [0.0, 0.5, 0.999, 1.0])
+def test_rows_kept_in_place_equal_a_mask(kept, monkeypatch):
+    """keep_rows (in place, block by block) against numpy's boolean index, with blocks smaller
+    than the array so that kept rows move across block boundaries."""
+    monkeypatch.setattr(preprocess, "ARRAY_CHUNK", 1000)
+    rng = np.random.default_rng(3)
+    pts = rng.normal(size=(10_500, 3)).astype(np.float32)
+    keep = rng.random(len(pts)) < kept
+    want = pts[keep]
+    got = keep_rows(pts.copy(), keep)
+    assert got.shape == want.shape and np.array_equal(got, want)
+
+
+def test_gross_outliers_on_a_sparse_extent_match_the_dense_count(monkeypatch):
+    """The sorted path for a huge coarse grid keeps the same points as the bincount path."""
+    rng = np.random.default_rng(4)
+    wall = np.column_stack([rng.uniform(0, 5, 20000), np.zeros(20000), rng.uniform(0, 5, 20000)])
+    cloud = np.vstack([wall, rng.uniform(-20, 20, (50, 3)) + [0, 10, 0]])
+    dense = remove_gross_outliers(cloud)
+    real_keys = preprocess.cell_keys
+    monkeypatch.setattr(preprocess, "cell_keys", lambda *a: (real_keys(*a)[0], 10**9))  # the sorted path
+    assert np.array_equal(remove_gross_outliers(cloud), dense)
 
 
 def test_ransac_recovers_a_planted_plane_among_outliers():

@@ -40,6 +40,11 @@ _ITEM_LAYERS = {10: 9, 11: 1, 12: 2, 13: 1}
 _BYTE_ITEMS, _BYTE14 = (0, 14), 14
 # A real WKT CRS is a few KB; a longer one is ignored rather than scanned.
 MAX_WKT_CHARS = 65536
+# Points decoded at a time: a record buffer of 2^18 x 36 B = 9 MB (point format 7), ~5 LAZ chunks decoded in
+# parallel. lazrs keeps its buffers at the largest request's size through the read: decoding 2^20 at a time (the
+# sink's first block) held 51 MB more at the read's peak (sparse-shuffled 25.2M, prepare_file 942 -> 891 MiB), and
+# was no faster (10M: 2.19-2.39 s against 2.31-2.33)
+DECODE_POINTS = 1 << 18
 
 
 def _block(wkt: str, keyword: str) -> str | None:
@@ -320,18 +325,33 @@ def read_las(path: Path, sink, *, chunk_points: int, max_points: int = DEFAULT_M
 
 
 def _decode(reader, name: str, count: int, chunk_points: int, sink) -> None:
-    """``count`` points into ``sink``, chunk by chunk."""
+    """``count`` points into ``sink``: the first ``chunk_points`` as one block (a sink takes its
+    origin from its first block, whatever the format), decoded in blocks of at most
+    :data:`DECODE_POINTS` like the rest."""
     filled = 0
     sink.begin(count)
     scale, offset = np.asarray(reader.header.scales, dtype=float), np.asarray(reader.header.offsets, dtype=float)
+    step = min(chunk_points, DECODE_POINTS)
     try:
-        for chunk in reader.chunk_iterator(chunk_points):
+        first = []  # the first block's parts: X, Y, Z copied out of their records
+        while filled < min(count, chunk_points):
+            chunk = reader.read_points(min(step, chunk_points - filled))
+            if not len(chunk):
+                break
+            first.append((np.array(chunk.X), np.array(chunk.Y), np.array(chunk.Z)))
+            filled += len(chunk)
+            del chunk
+        if first:  # read_points never reads beyond the header's count
+            sink.add_scaled(*(np.concatenate(c) for c in zip(*first)), scale, offset)
+        del first
+        while filled < count:
+            chunk = reader.read_points(step)
+            if not len(chunk):
+                break
             n = min(len(chunk), count - filled)
             sink.add_scaled(chunk.X[:n], chunk.Y[:n], chunk.Z[:n], scale, offset)
             filled += n
-            del chunk  # before the next one is decoded: one record buffer alive, not two (38 MB at 2^20 x 36 B)
-            if filled >= count:
-                break
+            del chunk  # before the next one is decoded: one record buffer alive, not two
     except BaseException as exc:  # laspy and lazrs raise many types, lazrs panics too
         reraise_fatal(exc)
         if isinstance(exc, HBIMError):  # the sink's own refusal (a cloud beyond the voxel grid's reach)

@@ -60,6 +60,7 @@ def sample_rows(m: int, cap: int, rng: np.random.Generator) -> np.ndarray:
     return np.sort(rng.choice(rows, cap, replace=False))
 
 
+ARRAY_CHUNK = 1 << 20  # an array is merged into the grid in blocks of this many rows (bounded temporaries)
 READ_CHUNK = 1 << 20  # points per decoded block: a LAS record buffer of 2^20 x 34 B = 36 MB, ~20 LAZ chunks decoded
 # in parallel (2^21 decoded no faster on 2 cores and held 36 MB more)
 
@@ -73,19 +74,33 @@ def remove_gross_outliers(points: np.ndarray, cell: float = 0.25, min_fraction: 
     key, n_keys = cell_keys(points, lo, hi, cell)
     if n_keys <= 50_000_000:
         counts = np.bincount(key, minlength=n_keys)
-        per_point = counts[key]
         occupied = counts[counts > 0]
     else:  # a huge, sparse extent: group by sorting instead
-        uniq, inv, occupied = np.unique(key, return_inverse=True, return_counts=True)
-        per_point = occupied[inv]
+        _, key, counts = np.unique(key, return_inverse=True, return_counts=True)
+        occupied = counts
     limit = max(2.0, min_fraction * float(np.median(occupied)))
-    return per_point >= limit
+    return (counts >= limit)[key]  # a bool per cell, then per point: no int64 count per point (8 B/pt)
+
+
+def keep_rows(points: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """``points[keep]`` made in place of ``points`` (which must own its rows; it is spent):
+    the kept rows moved forward block by block, the array then shrunk. ``points[keep]``
+    holds both arrays and an int64 index of the kept rows at once (sparse-shuffled 25.2M:
+    the read's peak, 1004 MiB; 942 in place)."""
+    if keep.all():
+        return points
+    n = 0
+    for s in range(0, len(points), ARRAY_CHUNK):
+        rows = points[s : s + ARRAY_CHUNK][keep[s : s + ARRAY_CHUNK]]  # a copy: its source may overlap its target
+        points[n : n + len(rows)] = rows
+        n += len(rows)
+    points.resize((n, *points.shape[1:]), refcheck=False)
+    return points
 
 
 # A file streamed into the voxel grid costs memory by its cells, not its points: the points it
 # may hold are bounded only by a cell's int32 count (a 2e9-point LAZ decodes in ~6 min here).
 STREAM_MAX_POINTS = 2**31 - 1
-ARRAY_CHUNK = 1 << 20  # an array is merged into the grid in blocks of this many rows (bounded temporaries)
 
 
 def _finish(grid: VoxelGrid, roi, metadata) -> Prepared:
@@ -97,13 +112,14 @@ def _finish(grid: VoxelGrid, roi, metadata) -> Prepared:
             "no point lies inside roi; check its centre, radius and heights against the cloud's own coordinates."
         )
     keep = remove_gross_outliers(vox) if len(vox) else np.zeros(0, dtype=bool)
-    kept = vox[keep] if not keep.all() else vox
+    after_voxel = len(vox)
+    kept = keep_rows(vox, keep)
     return Prepared(
         points=np.ascontiguousarray(kept),
         origin=grid.origin,
         input_count=n_in,
-        after_voxel=len(vox),
-        outliers_removed=int(len(vox) - len(kept)),
+        after_voxel=after_voxel,
+        outliers_removed=int(after_voxel - len(kept)),
         voxel_size=grid.size,
         roi=roi,
         metadata=metadata,

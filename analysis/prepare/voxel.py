@@ -36,10 +36,14 @@ KEY_BITS = 21
 HALF = 1 << (KEY_BITS - 1)
 _MASK = (1 << KEY_BITS) - 1
 TABLE_START_BITS = 16  # 65,536 slots (256 KB) to start with, whatever the point count: cells are fewer
-TABLE_GROWTH_BITS = 1  # x2 when half full: every slot is touched, so the table is at most 4 slots (16 B) per
+TABLE_GROWTH_BITS = 1  # x2 when MAX_LOAD full: every slot is touched, so the table is at most 2.7 slots (11 B) per
 # cell; the rehashes move each cell about twice in all (10M-point LAZ: x4 growth left 2^24 slots per
 # thread for 3.4M cells, 128 MB; x2 stops at 2^23, 64 MB)
-MAX_LOAD = 0.5  # linear probing stays short below half full
+MAX_LOAD = 0.75  # the table doubles when 3/4 full. At 1/2, sparse-shuffled 25.2M (10.3M cells a part) held 2^25 slots
+# a part, 268 MB in all, the read's largest part after the cells: at 3/4 2^24, and prepare_file 1069 -> 1004 MiB.
+# The 64-slot runs keep the probes short: the merge no slower (10M: sparse-shuffled 0.82-0.89 s against 0.99-1.05,
+# denser 0.60-0.64 against 0.59-0.72). (Tried at 3/4 before the table grew in place: +40 MiB at 10M, when the
+# old and the new table were both resident)
 RESERVE_MAX = 1 << 23  # cells reserved up front at most (8M, 192 MB of address space, which a job's memory cap
 # counts though untouched pages cost no RSS): a file's announced count is an upper bound of its cells, or a lie
 KEEP_REACH_M = 10_000.0  # voxel_size 0: points farther from the origin lose float32 precision (1 mm at 10 km)
@@ -302,14 +306,18 @@ class VoxelGrid:
         if self._parts is None:
             return np.empty((0, 3), dtype=np.float32)
         parts, self._parts = self._parts, None
-        out = parts[0].centroids(self.size)
-        n = len(out)
-        out.resize((n + sum(p.n for p in parts[1:]), 3), refcheck=False)  # grown in place where it can be
-        for p in parts[1:]:  # each part's rows after the one before, each part dropped once copied
-            rows = p.centroids(self.size)
-            out[n : n + len(rows)] = rows
-            n += len(rows)
-            del rows
+        # every part's centroids first, each in place of its sums with its table, keys and counts
+        # dropped: growing the first part's rows while another part still held its cells was the
+        # read's peak (sparse-shuffled 25.2M: 1000 MiB against 926 before the centroids)
+        rows = [p.centroids(self.size) for p in parts]
+        del parts
+        out, n = rows[0], len(rows[0])
+        out.resize((sum(len(r) for r in rows), 3), refcheck=False)  # grown in place where it can be
+        for r in rows[1:]:  # each part's rows after the one before, each dropped once copied
+            out[n : n + len(r)] = r
+            n += len(r)
+        del r
+        rows.clear()
         return out
 
 

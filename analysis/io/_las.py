@@ -40,11 +40,12 @@ _ITEM_LAYERS = {10: 9, 11: 1, 12: 2, 13: 1}
 _BYTE_ITEMS, _BYTE14 = (0, 14), 14
 # A real WKT CRS is a few KB; a longer one is ignored rather than scanned.
 MAX_WKT_CHARS = 65536
-# Points decoded at a time: a record buffer of 2^18 x 36 B = 9 MB (point format 7), ~5 LAZ chunks decoded in
-# parallel. lazrs keeps its buffers at the largest request's size through the read: decoding 2^20 at a time (the
-# sink's first block) held 51 MB more at the read's peak (sparse-shuffled 25.2M, prepare_file 942 -> 891 MiB), and
-# was no faster (10M: 2.19-2.39 s against 2.31-2.33)
-DECODE_POINTS = 1 << 18
+# Points decoded at a time: 8 of LASzip's 50,000-point chunks, decoded in parallel, a record buffer of 14 MB at
+# point format 7's 36 B. lazrs keeps its buffers at the largest request's size through the read: decoding only
+# (sparse-shuffled 10M) held +62 MB at 2^20 points a request, +26 at 400,000, +21 at 2^18, +11 at 100,000. Below
+# 400,000 the CLI's read grew slower by the requests (2^18: 2.75-2.85 s against 2.57-2.67 at 2^20); 400,000:
+# 2.60-2.75 against 2.77-2.91 in the same interleaved runs, and the CLI's peak 527-536 MB against 580-584
+DECODE_POINTS = 400_000
 
 
 def _block(wkt: str, keyword: str) -> str | None:

@@ -402,3 +402,81 @@ def test_e57_lying_record_count_and_dtd(tmp_path):
     )
     with pytest.raises(CorruptFileError, match="DTD"):
         read_cloud(path)
+
+
+# --- the text readers' compiled fast path (analysis.io._rows) --------------------------------
+def _numpy_rows(text: str, cols, delimiter, max_rows=None):
+    import io
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        return np.loadtxt(
+            io.StringIO(text), usecols=list(cols), delimiter=delimiter, ndmin=2, comments="#", max_rows=max_rows
+        )
+
+
+def _fast_rows(text: str, cols, delimiter, max_rows=None):
+    from analysis.io._rows import plain_rows
+
+    block = text.encode("utf-8")
+    return plain_rows(block, np.flatnonzero(np.frombuffer(block, dtype=np.uint8) == 10), cols, delimiter, max_rows)
+
+
+@pytest.mark.parametrize("fmt", ["%.3f", "%.6f", "%.9f", "%g", "%.15g", "%e", "%.12e", "%d"])
+def test_plain_rows_are_numpys_doubles_bit_for_bit(fmt):
+    """Exports' number formats, blank- and comma-separated, LF and CRLF, magnitudes 1e-3 to 1e7
+    (1e5 at nine decimals: at most 15 significant digits): the compiled parser takes every row
+    and gives numpy's doubles exactly (a product by an inexact 10^-k would not)."""
+    rng = np.random.default_rng(5)
+    top = 5 if fmt == "%.9f" else 7
+    for k, (sep, delim, eol) in enumerate(
+        [(" ", None, "\n"), ("\t", None, "\r\n"), (",", ",", "\n"), ("; ", ";", "\n")]
+    ):
+        v = rng.uniform(-1, 1, size=(4000, 5)) * 10.0 ** rng.integers(-2, top + 1, size=(4000, 5))
+        v = np.round(v) if fmt == "%d" else v
+        text = eol.join(sep.join(fmt % x for x in row) for row in v) + (eol if k % 2 else "")
+        got, want = _fast_rows(text, (0, 2, 4), delim), _numpy_rows(text, (0, 2, 4), delim)
+        assert got is not None, (fmt, sep)
+        assert got.shape == want.shape and np.array_equal(got.view(np.int64), want.view(np.int64)), (fmt, sep)
+
+
+def test_rows_the_fast_path_takes_numpy_reads_the_same():
+    """Random rows mixing plain numbers with what is not (nan, comments, stray bytes, short
+    rows, a CR inside a row, 20-digit numbers): whenever the compiled parser takes a block,
+    numpy reads it too, to the same doubles; what it declines, numpy parses or refuses."""
+    rng = np.random.default_rng(6)
+    odd = ["nan", "inf", "#", "#x", "abc", "-", ".", "1e", "1,5", "\u00a0", "1\r", "1\v2", "", "  ", "0x10", "1_0"]
+    odd += ["12345678901234567890", "9007199254740993", "1e23", "0.000000000000000000000001", "5e-324", "+3.", ".5"]
+    taken = 0
+    for _ in range(4000):
+        delim = [None, ",", ";"][rng.integers(3)]
+        rows = []
+        for _ in range(rng.integers(1, 5)):
+            toks = [
+                f"{rng.normal() * 10.0 ** rng.integers(-3, 7):.{rng.integers(0, 8)}f}"
+                if rng.random() < 0.75
+                else odd[rng.integers(len(odd))]
+                for _ in range(rng.integers(1, 7))
+            ]
+            rows.append((delim or " ").join(toks) + ("\r" if rng.random() < 0.2 else ""))
+        text = "\n".join(rows) + ("\n" if rng.random() < 0.8 else "")
+        cols = [(0, 1, 2), (1, 2, 3), (0, 2, 4)][rng.integers(3)]
+        got = _fast_rows(text, cols, delim)
+        if got is None:
+            continue
+        taken += 1
+        want = _numpy_rows(text, cols, delim)  # raises if numpy refuses what the fast path took
+        assert got.shape == want.shape and np.array_equal(got.view(np.int64), want.view(np.int64)), repr(text)
+    assert taken > 200
+
+
+def test_a_text_file_with_comments_and_nan_reads_through_numpy(tmp_path):
+    """Rows the fast path declines (a comment line, nan) are read by numpy as before."""
+    p = tmp_path / "mixed.xyz"
+    p.write_text("1.5 2.5 3.5\n# a comment\n4 5 6\nnan 1 2\n")
+    sink = ArraySink()
+    with open(p, "rb") as fh:
+        n = parse_numeric_lines(fh, None, (0, 1, 2), name=p.name, sink=sink)
+    assert n == 3 and sink.nonfinite == 1
+    assert np.array_equal(sink.array(), [[1.5, 2.5, 3.5], [4, 5, 6]])

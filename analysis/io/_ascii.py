@@ -3,7 +3,8 @@ or count lines; the first three numeric columns are x, y, z.
 
 Bounded work per byte, whatever the bytes: lines are split into tokens (no regular
 expression), every line is capped in length before it is decoded, and the rows are parsed by
-numpy's C parser in blocks of ``BLOCK_BYTES``, so memory is one block plus the points.
+compiled code (:mod:`analysis.io._rows`, plain decimal rows) or else numpy's C parser, in blocks
+of ``BLOCK_BYTES``, so memory is one block plus the points.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import numpy as np
 
 from analysis.errors import CorruptFileError, EmptyCloudError, TooManyPointsError
 from analysis.io._common import DEFAULT_MAX_POINTS, CloudMetadata, human_bytes
+from analysis.io._rows import plain_rows
 
 # A point row is x y z and a few attributes (colour, intensity, normals, time, ...): no
 # writer we know puts more than ~20 numbers on a row, 30 leaves room.
@@ -130,8 +132,9 @@ def read_line(fh, name: str, line_no: int, max_cols: int = MAX_COLUMNS) -> bytes
 
 
 def _blocks(fh, name: str, first_line: int, max_cols: int, block_bytes: int):
-    """Yield (block of whole lines, number of its first line), contiguous from the current
-    position; every line is checked against the length cap before anything is decoded."""
+    """Yield (block of whole lines, number of its first line, the positions of its newlines),
+    contiguous from the current position; every line is checked against the length cap before
+    anything is decoded."""
     cap = _line_cap(max_cols)
     carry = b""
     line_no = first_line
@@ -140,7 +143,7 @@ def _blocks(fh, name: str, first_line: int, max_cols: int, block_bytes: int):
         buf = carry + data if carry else data
         if not data:
             if buf:
-                yield buf, line_no
+                yield buf, line_no, np.flatnonzero(np.frombuffer(buf, dtype=np.uint8) == 10)
             return
         cut = buf.rfind(b"\n") + 1
         block, carry = buf[:cut], buf[cut:]
@@ -153,7 +156,7 @@ def _blocks(fh, name: str, first_line: int, max_cols: int, block_bytes: int):
         if len(carry) > cap:
             raise _too_long(name, line_no + len(ends), _rest_of_line(fh, len(carry)), max_cols)
         if block:
-            yield block, line_no
+            yield block, line_no, ends
         line_no += len(ends)
 
 
@@ -162,8 +165,7 @@ def skip_lines(fh, n: int, *, name: str, max_cols: int = MAX_COLUMNS) -> None:
     start, consumed = fh.tell(), 0
     if n <= 0:
         return
-    for block, _ in _blocks(fh, name, 1, max_cols, BLOCK_BYTES):
-        ends = np.flatnonzero(np.frombuffer(block, dtype=np.uint8) == 10)
+    for block, _, ends in _blocks(fh, name, 1, max_cols, BLOCK_BYTES):
         if n <= len(ends):
             fh.seek(start + consumed + int(ends[n - 1]) + 1)
             return
@@ -195,25 +197,11 @@ def parse_numeric_lines(
     """
     cols = list(cols)
     read = 0
-    for block, line_no in _blocks(fh, name, first_line, max_cols, block_bytes):
+    for block, line_no, ends in _blocks(fh, name, first_line, max_cols, block_bytes):
         want = None if count is None else count - read
-        try:
-            with warnings.catch_warnings():  # "no data" and "empty line not counted" are no news here
-                warnings.simplefilter("ignore", UserWarning)
-                part = np.loadtxt(
-                    io.StringIO(block.decode("utf-8", errors="replace")),
-                    delimiter=delimiter,
-                    usecols=cols,
-                    dtype=np.float64,
-                    ndmin=2,
-                    comments="#",
-                    max_rows=want,
-                )
-        except ValueError as exc:
-            raise CorruptFileError(
-                f"{name}: in the rows from line {line_no}, a row is not numeric or has fewer than {max(cols) + 1} "
-                f"columns ({exc})."
-            ) from exc
+        part = plain_rows(block, ends, cols, delimiter, want)
+        if part is None:  # not plain rows: numpy parses them, or says what is wrong
+            part = _numpy_rows(block, cols, delimiter, want, name, line_no)
         sink.add_xyz(part)
         read += len(part)
         if read > max_points:
@@ -226,6 +214,27 @@ def parse_numeric_lines(
     if count is not None and read < count:
         raise CorruptFileError(f"{name} is truncated: {read} of the {count} announced points are present.")
     return read
+
+
+def _numpy_rows(block: bytes, cols: list, delimiter, want, name: str, line_no: int) -> np.ndarray:
+    """The rows of ``block`` as numpy's parser reads them (any row the text readers accept)."""
+    try:
+        with warnings.catch_warnings():  # "no data" and "empty line not counted" are no news here
+            warnings.simplefilter("ignore", UserWarning)
+            return np.loadtxt(
+                io.StringIO(block.decode("utf-8", errors="replace")),
+                delimiter=delimiter,
+                usecols=cols,
+                dtype=np.float64,
+                ndmin=2,
+                comments="#",
+                max_rows=want,
+            )
+    except ValueError as exc:
+        raise CorruptFileError(
+            f"{name}: in the rows from line {line_no}, a row is not numeric or has fewer than {max(cols) + 1} "
+            f"columns ({exc})."
+        ) from exc
 
 
 def _skip_header(fh, name: str) -> tuple[int, int | None, bytes]:

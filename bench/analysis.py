@@ -13,19 +13,23 @@ Four families of clouds, each written once and cached under ``--out``:
   per 1 cm voxel (``SPARSE_DENSITY``): the voxel grid merges almost nothing;
 - ``e57``: the 10M ``denser`` tower as 4 scans (one per quadrant of azimuth, as 4 stations
   see it), each in its own scanner frame with its pose (rotation about z and translation),
-  written by pye57; its decode is pye57 reading every scan with its pose applied.
+  written by pye57; its decode is pye57 reading every scan with its pose applied;
+- ``pts``: the 10M ``denser`` tower as a PTS text export (Leica Cyclone's: a count line, then
+  x y z intensity r g b, coordinates to the millimetre), in scan order; its decode is
+  ``np.loadtxt`` of its x, y, z.
 
 Every LAS cloud is written in parts of at most ``PART_POINTS`` points (another seed each), each
 part in scan order (columns of azimuth about the tower, bottom to top in a column) as a
 terrestrial scanner writes it, not in the generator's order (``sparse-shuffled``: then shuffled).
 
 For each cloud, each in a fresh process as a user starts it, ``--runs`` times (the table
-gives the runs' range): ``laspy.read`` of the file (the decode; pye57 for E57),
+gives the runs' range): ``laspy.read`` of the file (the decode; pye57 for E57, np.loadtxt for PTS),
 ``hbim-symmetry analyze`` with the true bounds (total wall time with imports, the seconds per
 stage from ``--timings``, peak RSS per input point from ``wait4``), the same with
 ``--segment-bounds auto``, and for the 10M cloud once with ``--voxel-size 0``.
 
-    .venv/bin/python bench/analysis.py [--sizes 1,10,30,100] [--families denser,wider,sparse-shuffled,e57] [--runs 2]
+    .venv/bin/python bench/analysis.py [--sizes 1,10,30,100] [--runs 2] \
+        [--families denser,wider,sparse-shuffled,e57,pts]
 
 Not a timed test: it prints the table the README shows.
 """
@@ -65,7 +69,7 @@ def _spec(family: str, millions: float):
     from analysis.simulate import synthetic as sy
 
     spec, _ = sy.preset(PRESET)
-    if family in ("denser", "e57") or (family == "wider" and millions <= WIDER_BASE_M):
+    if family in ("denser", "e57", "pts") or (family == "wider" and millions <= WIDER_BASE_M):
         return spec, BASE_DENSITY * millions / PRESET_POINTS_M
     if family == "sparse-shuffled":  # the wall area that holds the points at SPARSE_DENSITY
         k = float(np.sqrt(millions / PRESET_POINTS_M * BASE_DENSITY / SPARSE_DENSITY))
@@ -94,7 +98,7 @@ def make_cloud(family: str, millions: float, out: Path, seed: int = 7) -> tuple[
     ``seed`` + 1, ...: another seed is another scan of the same tower); returns it and the
     segments' true bounds."""
     fam = "denser" if family == "wider" and millions <= WIDER_BASE_M else family
-    suffix = ".e57" if fam == "e57" else ".laz"
+    suffix = {"e57": ".e57", "pts": ".pts"}.get(fam, ".laz")
     path = out / (
         f"tower_{fam}_{millions:g}M{suffix}" if seed == 7 else f"tower_{fam}_{millions:g}M_seed{seed}{suffix}"
     )
@@ -106,6 +110,8 @@ def make_cloud(family: str, millions: float, out: Path, seed: int = 7) -> tuple[
     parts = _parts(spec, density, millions, seed)
     if fam == "e57":
         count = _write_e57(tmp, spec, parts)
+    elif fam == "pts":
+        count = _write_pts(tmp, parts, seed)
     else:
         count = _write_las(tmp, spec, parts, shuffled=fam == "sparse-shuffled", seed=seed)
     tmp.rename(path)
@@ -190,6 +196,20 @@ def _write_e57(path: Path, spec, parts) -> int:
     return len(pts)
 
 
+def _write_pts(path: Path, parts, seed: int) -> int:
+    """A count line, then one row per point: x y z to the millimetre, an intensity (-2047..2047,
+    Cyclone's range) and an RGB colour."""
+    pts = np.concatenate(list(parts))
+    rng = np.random.default_rng(seed)
+    with open(path, "w") as fh:
+        fh.write(f"{len(pts)}\n")
+        for s in range(0, len(pts), 1_000_000):
+            block = pts[s : s + 1_000_000]
+            attrs = np.column_stack([rng.integers(-2047, 2048, len(block)), rng.integers(0, 256, (len(block), 3))])
+            np.savetxt(fh, np.column_stack([block, attrs]), fmt="%.3f %.3f %.3f %d %d %d %d")
+    return len(pts)
+
+
 def _quaternion(yaw: float) -> np.ndarray:
     """(w, x, y, z) of a rotation by ``yaw`` about z."""
     return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
@@ -212,11 +232,16 @@ def _timed(cmd: list[str]) -> tuple[float, int, str]:
 
 def decode_seconds(path: Path) -> float:
     """``laspy.read`` of ``path`` and its coordinates as float64 (E57: pye57 reading every
-    scan with its pose applied), in a fresh process."""
+    scan with its pose applied; PTS: np.loadtxt of x, y, z), in a fresh process."""
     code = (
         "import sys,time,numpy as np,laspy;t=time.perf_counter();l=laspy.read(sys.argv[1]);"
         "x=np.column_stack([l.x,l.y,l.z]);print(time.perf_counter()-t)"
     )
+    if path.suffix == ".pts":
+        code = (
+            "import sys,time,numpy as np;t=time.perf_counter();"
+            "x=np.loadtxt(sys.argv[1],skiprows=1,usecols=(0,1,2));print(time.perf_counter()-t)"
+        )
     if path.suffix == ".e57":
         code = (
             "import sys,time,numpy as np,pye57;t=time.perf_counter();e=pye57.E57(sys.argv[1]);"
@@ -339,7 +364,7 @@ def table(rows: list[dict]) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", default="1,10,30,100", help="millions of points")
-    ap.add_argument("--families", default="denser,wider,sparse-shuffled,e57")
+    ap.add_argument("--families", default="denser,wider,sparse-shuffled,e57,pts")
     ap.add_argument("--runs", type=int, default=2, help="runs of each cloud (the table shows their range)")
     ap.add_argument("--out", default=str(ROOT / "bench" / "out"))
     ap.add_argument("--json", help="also write the rows to this file")

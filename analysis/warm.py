@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from analysis.io import read_cloud
 from analysis.params import AnalysisParams
 from analysis.pipeline import analyze, analyze_file
 from analysis.prepare.voxel import VoxelGrid
@@ -36,6 +37,9 @@ def main() -> int:
         path = sy.write_cloud(syn.points, Path(tmp) / "warm.laz")
         analyze_file(path, AnalysisParams(n_sides=spec.n_sides))
         analyze_file(path, replace(given, voxel_size=0.0))
+        text = Path(tmp) / "warm.xyz"  # the text readers' compiled rows
+        np.savetxt(text, syn.points[:1000], fmt="%.3f")
+        read_cloud(text)
     grid = VoxelGrid(0.01)  # an E57 scan's contiguous float64 columns
     grid.add_columns(*np.ascontiguousarray(syn.points.T))
     grid.points()

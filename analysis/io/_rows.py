@@ -124,7 +124,9 @@ def _parse(buf, ends, lo, hi, slot, delim, pow10, out):
 def plain_rows(block: bytes, ends: np.ndarray, cols, delimiter: str | None, max_rows: int | None) -> np.ndarray | None:
     """Columns ``cols`` of the rows of ``block`` (whole lines of text; ``ends`` the positions of
     its newlines) as float64 (M, len(cols)), at most ``max_rows`` rows; None when a row is not
-    plain (numpy is then the parser)."""
+    plain (numpy is then the parser). Every row holds at least a byte per number and per
+    separator, so the output is at most 12 bytes per byte of ``block`` (4 of 4 MB of rows of
+    "1 2 3": 16 MB)."""
     buf = np.frombuffer(block, dtype=np.uint8)
     if not len(buf):
         return None
@@ -132,6 +134,8 @@ def plain_rows(block: bytes, ends: np.ndarray, cols, delimiter: str | None, max_
         ends = np.append(ends, len(buf))
     if max_rows is not None:
         ends = ends[:max_rows]
+    if len(ends) and np.diff(ends, prepend=-1).min() < 2 * (max(cols) + 1):
+        return None  # a row too short for its numbers and their separators (a blank line, or a bomb of them)
     last = ends[-1] + 1 if len(ends) else 0
     before = buf[np.maximum(ends - 1, 0)] == _CR
     if np.count_nonzero(buf[:last] == _CR) != np.count_nonzero(before):

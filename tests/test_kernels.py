@@ -260,3 +260,41 @@ def test_patch_lookup_equals_a_search_of_every_key(cloud, index_max, monkeypatch
     assert np.array_equal(got, _reference_lookup(probe, cells))
     empty = Patches.none()
     assert (empty.lookup(probe) == -1).all()
+
+
+def test_passes_run_in_a_forked_child_after_the_parents():
+    """The process's pass pool (analysis.core.jit) is forgotten in a forked child, which makes
+    its own: a pass after the fork finishes instead of waiting on the parent's threads."""
+    import os
+    import select
+    import time
+
+    from analysis.core import jit
+
+    spans = [(0, 1), (1, 2)]
+    # the parent's pool with both threads started and idle (a slow span each): a child that
+    # kept it would hand its spans to threads that the fork did not copy
+    assert jit.run(lambda lo, hi: time.sleep(0.05) or lo, spans) == [0, 1]
+    time.sleep(0.1)
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: one pass, its answer down the pipe, then out at once
+        try:
+            os.write(w, bytes(jit.run(lambda lo, hi: 10 + lo, spans)))
+        finally:
+            os._exit(0)
+    os.close(w)
+    ready, _, _ = select.select([r], [], [], 30)
+    answer = os.read(r, 2) if ready else b""
+    os.close(r)
+    if not ready:
+        os.kill(pid, 9)
+    os.waitpid(pid, 0)
+    assert answer == bytes([10, 11])
+
+
+def test_a_pass_inside_a_pass_runs_in_its_thread():
+    from analysis.core import jit
+
+    inner = lambda lo, hi: sum(jit.run(lambda a, b: a + b, [(lo, lo + 1), (lo + 1, lo + 2)]))  # noqa: E731
+    assert jit.run(inner, [(0, 1), (10, 11)]) == [1 + 3, 21 + 23]

@@ -4,14 +4,16 @@ The analysis fits on bounded samples; what must touch every point (the voxel gri
 reading, the final assignment of the points to walls and cells) is a compiled loop that
 releases the GIL, run on both cores by threads over row ranges. Threads, not numba's
 ``parallel=True``: the service forks the analysis into a child process, and a thread pool
-started in a parent does not survive a fork; a ``ThreadPoolExecutor`` started in the child
-does. Compiled code is cached next to the sources (or in ``NUMBA_CACHE_DIR``), so only the
+started in a parent does not survive a fork. The process keeps one ``ThreadPoolExecutor``,
+made at its first pass and forgotten in a forked child (``os.register_at_fork``), which makes
+its own. Compiled code is cached next to the sources (or in ``NUMBA_CACHE_DIR``), so only the
 first run on a machine compiles (``make setup`` warms the cache: ``python -m analysis.warm``).
 """
 
 from __future__ import annotations
 
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
@@ -58,9 +60,34 @@ def ranges(m: int, parts: int | None = None) -> list[tuple[int, int]]:
     return [(s, min(s + step, m)) for s in range(0, m, step)] if m else [(0, 0)]
 
 
+_POOL_PREFIX = "hbim-pass"
+_pool: ThreadPoolExecutor | None = None
+_pool_lock = threading.Lock()
+
+
+def _forget_pool() -> None:
+    """In a forked child: the parent's pool threads are not there, so the child makes its own."""
+    global _pool, _pool_lock
+    _pool, _pool_lock = None, threading.Lock()
+
+
+os.register_at_fork(after_in_child=_forget_pool)
+
+
+def _workers(n: int) -> ThreadPoolExecutor:
+    """The process's pool, with at least ``n`` threads. A pool per call cost ~0.6 ms a call in
+    thread starts (a 10M-point text cloud makes ~220 calls, a LAS one ~50); this one ~30 us."""
+    global _pool
+    with _pool_lock:
+        if _pool is None or _pool._max_workers < n:
+            _pool = ThreadPoolExecutor(max_workers=max(n, threads()), thread_name_prefix=_POOL_PREFIX)
+        return _pool
+
+
 def run(fn, spans: list[tuple[int, int]]) -> list:
-    """``fn(start, stop)`` for every span, on threads when there are several; results in order."""
-    if len(spans) == 1:
-        return [fn(*spans[0])]
-    with ThreadPoolExecutor(max_workers=len(spans)) as pool:
-        return list(pool.map(lambda s: fn(*s), spans))
+    """``fn(start, stop)`` for every span, on threads when there are several; results in order.
+    Called from one of the pool's own threads, the spans run one after the other in it (a pass
+    waiting on the pool from inside it could wait for ever)."""
+    if len(spans) == 1 or threading.current_thread().name.startswith(_POOL_PREFIX):
+        return [fn(*s) for s in spans]
+    return list(_workers(len(spans)).map(lambda s: fn(*s), spans))

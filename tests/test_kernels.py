@@ -69,6 +69,22 @@ def test_grid_equals_a_group_by_of_its_cells(cloud, block):
     assert grid.points_in == len(cloud) and grid.nonfinite == 0
 
 
+@pytest.mark.parametrize("threads", [1, 3])
+def test_grid_of_one_part_and_of_an_odd_thread_count(cloud, threads, monkeypatch):
+    """One usable core (one part: a container limited to one CPU) and three (two parts, a
+    power of two): the same cells."""
+    from analysis.core import jit
+
+    monkeypatch.setattr(jit, "threads", lambda: threads)
+    origin = np.floor(cloud.mean(axis=0))
+    grid = VoxelGrid(0.02, origin=origin)
+    grid.add_xyz(cloud)
+    assert len(grid._parts) == (1 if threads == 1 else 2)
+    got = grid.points()
+    ref, _ = _reference_voxels(cloud, origin, 0.02)
+    assert got.shape == ref.shape and _same_set(got, ref, 10 * F32_REL)
+
+
 def test_scaled_integers_equal_floats(cloud):
     scale, offset = np.array([0.001, 0.001, 0.001]), np.array([581000.0, 6060000.0, 100.0])
     ints = np.round((cloud - offset) / scale).astype(np.int32)

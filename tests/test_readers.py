@@ -448,6 +448,8 @@ def test_rows_the_fast_path_takes_numpy_reads_the_same():
     rng = np.random.default_rng(6)
     odd = ["nan", "inf", "#", "#x", "abc", "-", ".", "1e", "1,5", "\u00a0", "1\r", "1\v2", "", "  ", "0x10", "1_0"]
     odd += ["12345678901234567890", "9007199254740993", "1e23", "0.000000000000000000000001", "5e-324", "+3.", ".5"]
+    odd += ["9007199254740993e1", "0.9007199254740993", "18446744073709551616", "36893488147419103232e-3"]
+    odd += ["0." + "0" * 40 + "1e45", "1e022", "1E+0", "007", "-0", "1..2", "+-1", "\x00"]
     taken = 0
     for _ in range(4000):
         delim = [None, ",", ";"][rng.integers(3)]
@@ -469,6 +471,24 @@ def test_rows_the_fast_path_takes_numpy_reads_the_same():
         want = _numpy_rows(text, cols, delim)  # raises if numpy refuses what the fast path took
         assert got.shape == want.shape and np.array_equal(got.view(np.int64), want.view(np.int64)), repr(text)
     assert taken > 200
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "0.9007199254740993 9007.199254740993 3\n",  # a mantissa of 2^53 + 1: not an exact double
+        "9007199254740993e1 2 3\n",
+        "18446744073709551616 2 3\n",  # 2^64: a uint64 mantissa would wrap to 0
+        "-18446.744073709551616E16 1 2\n",
+        "0." + "0" * 999 + "1e1001 2 3\n",  # 1e1 written with a thousand fraction digits
+        "1e100001 2 3\n",
+    ],
+)
+def test_numbers_beyond_the_fast_path_are_numpys(text):
+    """Mantissas beyond 2^53 or 19 digits and exponents the fraction offsets: the fast path
+    declines them or gives numpy's doubles (its review found each of these read wrongly)."""
+    got, want = _fast_rows(text, (0, 1, 2), None), _numpy_rows(text, (0, 1, 2), None)
+    assert got is None or np.array_equal(got.view(np.int64), want.view(np.int64))
 
 
 def test_a_text_file_with_comments_and_nan_reads_through_numpy(tmp_path):

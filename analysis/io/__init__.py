@@ -99,7 +99,8 @@ def read_cloud(path: str | Path, *, chunk_points: int = 1_000_000, max_points: i
     Parameters
     ----------
     path : path of the file.
-    chunk_points : points decoded per chunk for the formats read incrementally.
+    chunk_points : points handed to the sink per block (its first block sets a voxel grid's
+        origin) for the formats read incrementally; LAS decodes in smaller requests.
     max_points : the most points accepted; a header that announces more, or a file that
         holds more, raises TooManyPointsError before the points are allocated.
 

@@ -25,7 +25,7 @@ MIN_COLUMNS, MAX_COLUMNS = 3, 30
 # 30 numbers of up to 40 characters each and their separators fit in 1.3 KB; a 4 KiB line is
 # no point row. The cap is what keeps one 54 MB "line" from being decoded at all.
 MAX_LINE_BYTES = 4096
-# Bytes of text handed to numpy at once: ~0.7M short rows, a few tens of MB while parsing
+# Bytes of text parsed at once (analysis.io._rows, or numpy): ~0.7M short rows, a few tens of MB while parsing
 # (a block of nothing but newlines costs 16 bytes per byte in line-end positions: 64 MB).
 BLOCK_BYTES = 4 * 1024 * 1024
 # Header and count lines tolerated before the first row (PTS, CSV headers, comments).

@@ -334,16 +334,17 @@ def _decode(reader, name: str, count: int, chunk_points: int, sink) -> None:
     scale, offset = np.asarray(reader.header.scales, dtype=float), np.asarray(reader.header.offsets, dtype=float)
     step = min(chunk_points, DECODE_POINTS)
     try:
-        first = []  # the first block's parts: X, Y, Z copied out of their records
-        while filled < min(count, chunk_points):
-            chunk = reader.read_points(min(step, chunk_points - filled))
+        first, decoded = [], 0  # the first block's parts: X, Y, Z copied out of their records
+        while decoded < min(count, chunk_points):
+            chunk = reader.read_points(min(step, chunk_points - decoded))
             if not len(chunk):
                 break
             first.append((np.array(chunk.X), np.array(chunk.Y), np.array(chunk.Z)))
-            filled += len(chunk)
+            decoded += len(chunk)
             del chunk
         if first:  # read_points never reads beyond the header's count
             sink.add_scaled(*(np.concatenate(c) for c in zip(*first)), scale, offset)
+            filled = decoded
         del first
         while filled < count:
             chunk = reader.read_points(step)

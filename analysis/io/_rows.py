@@ -3,9 +3,9 @@
 numpy's text parser (``np.loadtxt``, in :mod:`analysis.io._ascii`) holds the GIL and parses a
 10M-point PTS export (467 MB: x y z intensity r g b) in 1.8 s here, on one core. The rows text
 exports hold are plain decimal numbers, and for those this parser gives the same doubles, bit
-for bit: a number of at most :data:`MAX_DIGITS` significant digits times a power of ten up to
-10^22 is one correctly rounded product or quotient of two exact doubles (Clinger's fast path),
-which is what a correctly rounded parser such as numpy's returns.
+for bit: a decimal mantissa up to 2^53 (an exact double) times a power of ten up to 10^22 (an
+exact double too) is one correctly rounded product or quotient of two exact doubles (Clinger's
+fast path), which is what a correctly rounded parser such as numpy's returns.
 
 A block with anything else is handed back to numpy, which parses it or says what is wrong:
 a blank or comment line, nan or inf, a longer or larger number, a row with fewer columns than
@@ -19,8 +19,10 @@ import numpy as np
 
 from analysis.core import jit as _jit
 
-MAX_DIGITS = 19  # significant digits that fit a uint64 mantissa (10^19 < 2^64)
-EXACT_MANTISSA = 1 << 53  # a mantissa up to this is an exact double
+MAX_DIGITS = 19  # significant digits read at most: the mantissa then never wraps a uint64 (10^19 < 2^64)
+EXACT_MANTISSA = np.uint64(1 << 53)  # a mantissa up to this is an exact double (compared as uint64, not float64)
+MAX_EXPONENT = 100_000  # an exponent beyond this is not plain: below it, exponent and fraction digits (at most
+# a 4 KiB line's) add up exactly in int64
 MAX_EXACT_POW10 = 22  # 10^22 is the largest power of ten that is an exact double
 MIN_SPLIT_ROWS = 10_000  # a block is parsed on several threads from this many rows (~2 ms of work each)
 _POW10 = np.array([10.0**k for k in range(MAX_EXACT_POW10 + 1)])
@@ -45,11 +47,11 @@ def _number(buf, i, end, pow10):
         c = buf[i]
         if _ZERO <= c <= _NINE:
             seen = True
-            m = m * np.uint64(10) + np.uint64(c - _ZERO)
-            if m != 0:
+            if digits > 0 or c != _ZERO:  # a significant digit (leading zeros are not)
                 digits += 1
                 if digits > MAX_DIGITS:
                     return 0.0, i, False
+                m = m * np.uint64(10) + np.uint64(c - _ZERO)
             if frac:
                 exp -= 1
         elif c == _DOT and not frac:
@@ -67,7 +69,9 @@ def _number(buf, i, end, pow10):
             i += 1
         e, eseen = 0, False
         while i < end and _ZERO <= buf[i] <= _NINE:
-            e = min(e * 10 + (buf[i] - _ZERO), 1000)
+            e = e * 10 + (buf[i] - _ZERO)
+            if e > MAX_EXPONENT:
+                return 0.0, i, False
             eseen = True
             i += 1
         if not eseen:
@@ -140,6 +144,8 @@ def plain_rows(block: bytes, ends: np.ndarray, cols, delimiter: str | None, max_
     before = buf[np.maximum(ends - 1, 0)] == _CR
     if np.count_nonzero(buf[:last] == _CR) != np.count_nonzero(before):
         return None  # numpy reads a CR inside a row as a line end (and refuses it)
+    if min(cols) < 0 or len(set(cols)) != len(cols):
+        return None  # numpy's meaning of a column from the end or read twice
     slot = np.full(max(cols) + 1, -1, dtype=np.int64)
     slot[list(cols)] = np.arange(len(cols))
     delim = 0 if delimiter is None else ord(delimiter)

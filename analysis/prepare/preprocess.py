@@ -60,9 +60,11 @@ def sample_rows(m: int, cap: int, rng: np.random.Generator) -> np.ndarray:
     return np.sort(rng.choice(rows, cap, replace=False))
 
 
-ARRAY_CHUNK = 1 << 20  # an array is merged into the grid in blocks of this many rows (bounded temporaries)
-READ_CHUNK = 1 << 20  # points per decoded block: a LAS record buffer of 2^20 x 34 B = 36 MB, ~20 LAZ chunks decoded
-# in parallel (2^21 decoded no faster on 2 cores and held 36 MB more)
+ARRAY_CHUNK = 1 << 20  # an array is merged into the grid, and kept rows are moved (keep_rows), in blocks of this
+# many rows (bounded temporaries)
+READ_CHUNK = 1 << 20  # the first block a reader hands the grid (its origin is that block's median), and the blocks
+# of the readers that read in points (binary PLY and PCD; E57 hands on a scan at a time); LAS decodes in smaller
+# requests and joins its first ones into this block (analysis.io._las.DECODE_POINTS)
 
 
 def remove_gross_outliers(points: np.ndarray, cell: float = 0.25, min_fraction: float = 0.02) -> np.ndarray:
@@ -89,6 +91,8 @@ def keep_rows(points: np.ndarray, keep: np.ndarray) -> np.ndarray:
     the read's peak, 1004 MiB; 942 in place)."""
     if keep.all():
         return points
+    if not points.flags.owndata:  # a view: compacting it would move its base's rows
+        return points[keep]
     n = 0
     for s in range(0, len(points), ARRAY_CHUNK):
         rows = points[s : s + ARRAY_CHUNK][keep[s : s + ARRAY_CHUNK]]  # a copy: its source may overlap its target

@@ -37,8 +37,8 @@ HALF = 1 << (KEY_BITS - 1)
 _MASK = (1 << KEY_BITS) - 1
 TABLE_START_BITS = 16  # 65,536 slots (256 KB) to start with, whatever the point count: cells are fewer
 TABLE_GROWTH_BITS = 1  # x2 when MAX_LOAD full: every slot is touched, so the table is at most 2.7 slots (11 B) per
-# cell; the rehashes move each cell about twice in all (10M-point LAZ: x4 growth left 2^24 slots per
-# thread for 3.4M cells, 128 MB; x2 stops at 2^23, 64 MB)
+# cell; the rehashes move each cell about twice in all (10M-point LAZ at a load of 1/2: x4 growth left 2^24 slots
+# per thread for 3.4M cells, 128 MB; x2 stopped at 2^23, 64 MB)
 MAX_LOAD = 0.75  # the table doubles when 3/4 full. At 1/2, sparse-shuffled 25.2M (10.3M cells a part) held 2^25 slots
 # a part, 268 MB in all, the read's largest part after the cells: at 3/4 2^24, and prepare_file 1069 -> 1004 MiB.
 # The 64-slot runs keep the probes short: the merge no slower (10M: sparse-shuffled 0.82-0.89 s against 0.99-1.05,
@@ -313,11 +313,10 @@ class VoxelGrid:
         del parts
         out, n = rows[0], len(rows[0])
         out.resize((sum(len(r) for r in rows), 3), refcheck=False)  # grown in place where it can be
-        for r in rows[1:]:  # each part's rows after the one before, each dropped once copied
-            out[n : n + len(r)] = r
-            n += len(r)
-        del r
-        rows.clear()
+        for k in range(1, len(rows)):  # each part's rows after the one before, each dropped once copied
+            out[n : n + len(rows[k])] = rows[k]
+            n += len(rows[k])
+            rows[k] = None
         return out
 
 

@@ -341,17 +341,13 @@ def block_origin(xs, ys, zs, scale=_NO_SCALE, offset=_NO_OFFSET, roi=None) -> np
     shift of the cloud by whole metres shifts it by as much): the roi's centre and the middle
     of its heights where it gives them, else the median of the block's finite points (robust
     to strays); None when the block has no finite point."""
-    v = np.column_stack(
-        [
-            np.asarray(xs, dtype=float) * scale[0] + offset[0],
-            np.asarray(ys, dtype=float) * scale[1] + offset[1],
-            np.asarray(zs, dtype=float) * scale[2] + offset[2],
-        ]
-    )
-    v = v[np.isfinite(v).all(axis=1)]
-    if not len(v):
+    cols = [np.asarray(c, dtype=float) * scale[k] + offset[k] for k, c in enumerate((xs, ys, zs))]
+    finite = np.isfinite(cols[0]) & np.isfinite(cols[1]) & np.isfinite(cols[2])
+    if not finite.any():
         return None
-    out = np.floor(np.median(v, axis=0))
+    # the median of each contiguous column: the same numbers as np.median(axis=0) of the (M, 3) rows, without
+    # them (an E57 scan's 2.5M points: 0.10-0.11 -> 0.025-0.039 s)
+    out = np.floor(np.array([np.median(c if finite.all() else c[finite]) for c in cols]))
     if roi is not None and roi.center is not None:
         out[:2] = np.floor(np.asarray(roi.center, dtype=float))
     if roi is not None and roi.z_min is not None and roi.z_max is not None:

@@ -166,3 +166,12 @@ def test_docs_modules_is_the_tree():
         timeout=120,
     )
     assert res.returncode == 0, res.stdout + res.stderr
+
+
+def test_the_api_process_does_not_load_the_compiled_kernels():
+    """The API serves uploads and pages; numba and LLVM (~70 MB resident) load in the processes
+    that analyse. A module-level import of a compiled kernel on the API's import path (the text
+    readers' fast path was one) would load them into every API process."""
+    code = "import sys, service.api.app; sys.exit(1 if 'numba' in sys.modules or 'llvmlite' in sys.modules else 0)"
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:] or "numba was imported by service.api.app"

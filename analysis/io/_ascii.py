@@ -17,7 +17,6 @@ import numpy as np
 
 from analysis.errors import CorruptFileError, EmptyCloudError, TooManyPointsError
 from analysis.io._common import DEFAULT_MAX_POINTS, CloudMetadata, human_bytes
-from analysis.io._rows import plain_rows
 
 # A point row is x y z and a few attributes (colour, intensity, normals, time, ...): no
 # writer we know puts more than ~20 numbers on a row, 30 leaves room.
@@ -195,6 +194,8 @@ def parse_numeric_lines(
     (an over-long line, a row that is not numeric, fewer rows than ``count``) and
     TooManyPointsError (more than ``max_points`` rows).
     """
+    from analysis.io._rows import plain_rows  # numba: loaded with the first text cloud, not by the API's imports
+
     cols = list(cols)
     read = 0
     for block, line_no, ends in _blocks(fh, name, first_line, max_cols, block_bytes):

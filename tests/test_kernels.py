@@ -314,3 +314,24 @@ def test_a_pass_inside_a_pass_runs_in_its_thread():
 
     inner = lambda lo, hi: sum(jit.run(lambda a, b: a + b, [(lo, lo + 1), (lo + 1, lo + 2)]))  # noqa: E731
     assert jit.run(inner, [(0, 1), (10, 11)]) == [1 + 3, 21 + 23]
+
+
+def test_a_failing_span_is_raised_after_every_span_has_ended():
+    """A pass whose span raises (the memory cap in the voxel grid's growth) comes back only
+    when its other spans have ended: none keeps writing into the caller's arrays after it."""
+    import time
+
+    from analysis.core import jit
+
+    done = []
+
+    def span(lo, hi):
+        if lo == 0:
+            time.sleep(0.05)
+            raise MemoryError("planted")
+        time.sleep(0.3)
+        done.append(lo)
+
+    with pytest.raises(MemoryError, match="planted"):
+        jit.run(span, [(0, 1), (1, 2)])
+    assert done == [1]

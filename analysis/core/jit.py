@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import os
 import threading
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 
 import numba
 
@@ -62,13 +62,14 @@ def ranges(m: int, parts: int | None = None) -> list[tuple[int, int]]:
 
 _POOL_PREFIX = "hbim-pass"
 _pool: ThreadPoolExecutor | None = None
+_pool_size = 0
 _pool_lock = threading.Lock()
 
 
 def _forget_pool() -> None:
     """In a forked child: the parent's pool threads are not there, so the child makes its own."""
-    global _pool, _pool_lock
-    _pool, _pool_lock = None, threading.Lock()
+    global _pool, _pool_size, _pool_lock
+    _pool, _pool_size, _pool_lock = None, 0, threading.Lock()
 
 
 os.register_at_fork(after_in_child=_forget_pool)
@@ -77,17 +78,23 @@ os.register_at_fork(after_in_child=_forget_pool)
 def _workers(n: int) -> ThreadPoolExecutor:
     """The process's pool, with at least ``n`` threads. A pool per call cost ~0.6 ms a call in
     thread starts (a 10M-point text cloud makes ~220 calls, a LAS one ~50); this one ~30 us."""
-    global _pool
+    global _pool, _pool_size
     with _pool_lock:
-        if _pool is None or _pool._max_workers < n:
-            _pool = ThreadPoolExecutor(max_workers=max(n, threads()), thread_name_prefix=_POOL_PREFIX)
+        if _pool is None or _pool_size < n:  # a larger pool replaces it; the old one's threads end when idle
+            _pool_size = max(n, threads())
+            _pool = ThreadPoolExecutor(max_workers=_pool_size, thread_name_prefix=_POOL_PREFIX)
         return _pool
 
 
 def run(fn, spans: list[tuple[int, int]]) -> list:
     """``fn(start, stop)`` for every span, on threads when there are several; results in order.
-    Called from one of the pool's own threads, the spans run one after the other in it (a pass
-    waiting on the pool from inside it could wait for ever)."""
+    Every span has ended before a result or a span's exception comes back (a span still running
+    would write into the caller's arrays after it). Called from one of the pool's own threads,
+    the spans run one after the other in it (a pass waiting on the pool from inside it could
+    wait for ever)."""
     if len(spans) == 1 or threading.current_thread().name.startswith(_POOL_PREFIX):
         return [fn(*s) for s in spans]
-    return list(_workers(len(spans)).map(lambda s: fn(*s), spans))
+    pool = _workers(len(spans))
+    running = [pool.submit(fn, *s) for s in spans]
+    wait(running)
+    return [f.result() for f in running]

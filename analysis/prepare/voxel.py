@@ -40,10 +40,11 @@ TABLE_GROWTH_BITS = 1  # x2 when MAX_LOAD full: every slot is touched, so the ta
 # cell; the rehashes move each cell about twice in all (10M-point LAZ at a load of 1/2: x4 growth left 2^24 slots
 # per thread for 3.4M cells, 128 MB; x2 stopped at 2^23, 64 MB)
 MAX_LOAD = 0.625  # the table doubles when 5/8 full. At 1/2, sparse-shuffled 25.2M (10.3M cells a part) held 2^25
-# slots a part, 268 MB in all, the read's largest part after the cells: at 5/8 2^24, and prepare_file 1069 -> 1004
-# MiB. Fuller is slower where a table fills past 5/8 (linear probing: ~4 probes for a new cell at 5/8, ~8.5 at
-# 3/4): 80.8M (32.8M cells a part, 2^26 slots at every load tried) prepare_file 29.4-30.9 s at 1/2, 30.1-30.3 at
-# 5/8, 32.2-33.8 at 3/4, the peak the same. At 10M the merge no slower (the same 2^23 slots)
+# slots a part, 268 MB in all, the read's largest part after the cells: at 3/4 and 5/8 2^24, and prepare_file 1069
+# -> 1004 MiB (measured at 3/4; at 5/8 that file has 2 % to spare: 10.5M cells a part double the table, +134 MB).
+# Fuller is slower where a table fills past 5/8 (linear probing: ~4 probes for a new cell at 5/8, ~8.5 at 3/4):
+# 80.8M (32.8M cells a part, 2^26 slots at every load tried) prepare_file 29.4-30.9 s at 1/2, 30.1-30.3 at 5/8,
+# 32.2-33.8 at 3/4, the peak the same. At 10M the merge no slower (the same 2^23 slots)
 RESERVE_MAX = 1 << 23  # cells reserved up front at most (8M, 192 MB of address space, which a job's memory cap
 # counts though untouched pages cost no RSS): a file's announced count is an upper bound of its cells, or a lie
 KEEP_REACH_M = 10_000.0  # voxel_size 0: points farther from the origin lose float32 precision (1 mm at 10 km)
@@ -347,7 +348,8 @@ def block_origin(xs, ys, zs, scale=_NO_SCALE, offset=_NO_OFFSET, roi=None) -> np
         return None
     # the median of each contiguous column: the same numbers as np.median(axis=0) of the (M, 3) rows, without
     # them (an E57 scan's 2.5M points: 0.10-0.11 -> 0.025-0.039 s)
-    out = np.floor(np.array([np.median(c if finite.all() else c[finite]) for c in cols]))
+    every = finite.all()
+    out = np.floor(np.array([np.median(c if every else c[finite]) for c in cols]))
     if roi is not None and roi.center is not None:
         out[:2] = np.floor(np.asarray(roi.center, dtype=float))
     if roi is not None and roi.z_min is not None and roi.z_max is not None:

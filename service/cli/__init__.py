@@ -71,9 +71,9 @@ def entry() -> None:
     and the C library's; then the process ends without the interpreter's finalization. Freeing
     every module and object one by one (numba's and LLVM's, pxr's, ifcopenshell's,
     matplotlib's) took 0.45-0.55 s after an analysis, 8 % of a 10M-point run; every file is
-    closed by then (the writers use ``with``, the libraries close their own). Threads still
-    running are not joined: the commands leave none (their pools are joined where they are
-    used). Tests call :func:`main`, which returns and changes nothing of the process."""
+    closed by then (the writers use ``with``, the libraries close their own). Threads are not
+    joined: the commands leave none running (the passes' pool, :mod:`analysis.core.jit`, is idle
+    between passes). Tests call :func:`main`, which returns and changes nothing of the process."""
     limit_arenas()
     code = main()
     atexit._run_exitfuncs()  # what a normal exit runs first (the private name is the only way to ask)

@@ -13,7 +13,7 @@ import pye57
 import pytest
 
 from analysis.errors import CorruptFileError, EmptyCloudError, InputError, TooManyPointsError, UnsupportedFormatError
-from analysis.io import ArraySink, _e57, read_cloud, sniff_format
+from analysis.io import ArraySink, _ascii, _e57, read_cloud, sniff_format
 from analysis.io import _pcd as pcd_reader
 from analysis.io._ascii import parse_numeric_lines
 from analysis.pipeline import analyze
@@ -406,14 +406,8 @@ def test_e57_lying_record_count_and_dtd(tmp_path):
 
 # --- the text readers' compiled fast path (analysis.io._rows) --------------------------------
 def _numpy_rows(text: str, cols, delimiter, max_rows=None):
-    import io
-    import warnings
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        return np.loadtxt(
-            io.StringIO(text), usecols=list(cols), delimiter=delimiter, ndmin=2, comments="#", max_rows=max_rows
-        )
+    """numpy's reading of the rows (the readers' own numpy path, which the fast path stands in for)."""
+    return _ascii._numpy_rows(text.encode("utf-8"), list(cols), delimiter, max_rows, "rows.txt", 1)
 
 
 def _fast_rows(text: str, cols, delimiter, max_rows=None):

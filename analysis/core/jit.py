@@ -52,10 +52,11 @@ def threads() -> int:
     return max(1, min(MAX_THREADS, cores))
 
 
-def ranges(m: int, parts: int | None = None) -> list[tuple[int, int]]:
-    """[start, stop) ranges covering 0..m, one per thread (one for a short range)."""
+def ranges(m: int, parts: int | None = None, min_range: int = MIN_RANGE) -> list[tuple[int, int]]:
+    """[start, stop) ranges covering 0..m, one per thread, none shorter than ``min_range``
+    (one for a short range)."""
     parts = threads() if parts is None else parts
-    parts = max(1, min(parts, m // MIN_RANGE))
+    parts = max(1, min(parts, m // min_range))
     step = -(-m // parts) if m else 0
     return [(s, min(s + step, m)) for s in range(0, m, step)] if m else [(0, 0)]
 

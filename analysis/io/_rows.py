@@ -140,19 +140,15 @@ def plain_rows(block: bytes, ends: np.ndarray, cols, delimiter: str | None, max_
         ends = ends[:max_rows]
     if len(ends) and np.diff(ends, prepend=-1).min() < 2 * (max(cols) + 1):
         return None  # a row too short for its numbers and their separators (a blank line, or a bomb of them)
-    last = ends[-1] + 1 if len(ends) else 0
-    before = buf[np.maximum(ends - 1, 0)] == _CR
-    if np.count_nonzero(buf[:last] == _CR) != np.count_nonzero(before):
+    last = int(ends[-1]) + 1 if len(ends) else 0
+    if block.count(b"\r", 0, last) != np.count_nonzero(buf[np.maximum(ends - 1, 0)] == _CR):
         return None  # numpy reads a CR inside a row as a line end (and refuses it)
     if min(cols) < 0 or len(set(cols)) != len(cols):
         return None  # numpy's meaning of a column from the end or read twice
     slot = np.full(max(cols) + 1, -1, dtype=np.int64)
     slot[list(cols)] = np.arange(len(cols))
     delim = 0 if delimiter is None else ord(delimiter)
-    m = len(ends)
-    out = np.empty((m, len(cols)))
-    parts = max(1, min(_jit.threads(), m // MIN_SPLIT_ROWS))
-    step = -(-m // parts) if m else 1
-    spans = [(s, min(s + step, m)) for s in range(0, m, step)] or [(0, 0)]
+    out = np.empty((len(ends), len(cols)))
+    spans = _jit.ranges(len(ends), min_range=MIN_SPLIT_ROWS)
     bad = _jit.run(lambda lo, hi: _parse(buf, ends, lo, hi, slot, delim, _POW10, out), spans)
     return out if max(bad) < 0 else None

@@ -73,8 +73,11 @@ def entry() -> None:
     matplotlib's) took 0.45-0.55 s after an analysis, 8 % of a 10M-point run; every file is
     closed by then (the writers use ``with``, the libraries close their own). Threads are not
     joined: the commands leave none running (the passes' pool, :mod:`analysis.core.jit`, is idle
-    between passes). Tests call :func:`main`, which returns and changes nothing of the process."""
+    between passes). ``analyze`` may settle the garbage collector in this process only
+    (:data:`service.cli.analyze.OWN_PROCESS`). Tests call :func:`main`, which returns and changes
+    nothing of the process."""
     limit_arenas()
+    analyze.OWN_PROCESS = True
     code = main()
     atexit._run_exitfuncs()  # what a normal exit runs first (the private name is the only way to ask)
     for stream in (sys.stdout, sys.stderr):

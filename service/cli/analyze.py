@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import gc
+import importlib
 import json
 import sys
 from pathlib import Path
@@ -20,8 +22,9 @@ def run_analysis(cloud_path: Path, out: Path, params, *, progress=None, export=N
     gained 0.6-0.8 s at 10M points but were the run's peak of memory (sparse-shuffled 10M:
     620-628 MB, 68-69 B/pt; after it the read's 573 MB is the peak)."""
     from analysis.pipeline import Timings, analyze_file  # scipy, numba: when the analysis runs
-    from service.export import export_all, export_points, warm_browser
+    from service.export import EXPORTER_MODULES, export_all, export_points, warm_browser
 
+    _settled(())
     timings = Timings()
     browser = warm_browser(export)
     try:
@@ -34,11 +37,31 @@ def run_analysis(cloud_path: Path, out: Path, params, *, progress=None, export=N
         else:
             points = export_points(prep)
             del prep  # the voxel cloud (12 B a point) is not needed beyond the exports' sample
+            _settled(EXPORTER_MODULES)
             paths = export_all(report, out, export, points=points, timings=timings, browser=browser)
     finally:
         if browser is not None:
             browser.close()
     return {"paths": paths, "report": paths["report.json"], "timings": timings.stages, "result": report}
+
+
+# Set by service.cli.entry, in the command's own process (not by main(), which tests call).
+OWN_PROCESS = False
+
+
+def _settled(modules) -> None:
+    """Import ``modules``; then, in the command's own process, move every object alive into the
+    collector's permanent generation (``gc.freeze``), as run_analysis does once the analysis's
+    modules are in and again once the exporters' are. The modules' objects (numba's, scipy's,
+    ifcopenshell's, pxr's, matplotlib's) live as long as the process, and every full collection
+    walked them all: the collector took 0.30-0.35 s of a denser 10M run, 0.12-0.13 s with both
+    freezes. What the run makes after them is collected as before; what was garbage in a cycle
+    at a freeze is never collected, which a process that ends with the command can afford and
+    a test process calling main() again and again should not."""
+    for name in modules:
+        importlib.import_module(name)
+    if OWN_PROCESS:
+        gc.freeze()
 
 
 def run(args) -> int:

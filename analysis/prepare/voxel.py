@@ -57,14 +57,19 @@ BLOCK_MASK = ~np.int64((3 << (2 * KEY_BITS)) | (3 << KEY_BITS) | 3)  # a key les
 
 
 @_jit.jit
-def _slot(key, bits):
-    """Slot of a cell: the hash of its 4x4x4 block picks a run of 64 slots, the cell's place in
-    the block its slot in the run, so neighbouring cells (a scan's consecutive points) share
-    cache lines of the table."""
+def _home(key, bits, tag_bits):
+    """Home slot and tag of a cell. The hash of its 4x4x4 block picks a run of 64 slots, the
+    cell's place in the block its slot in the run, so neighbouring cells (a scan's consecutive
+    points) share cache lines of the table. The tag (``tag_bits`` wide) is the hash's next bits
+    mixed with that place: a slot's entry carries it beside the cell's index, so a probe passes
+    an other cell's slot without reading that cell's key (a cache miss a probe, the merge's
+    largest cost where most points start a cell of their own)."""
     block = key & BLOCK_MASK
-    h = np.int64((np.uint64(block) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(64 - bits))
+    product = np.uint64(block) * np.uint64(0x9E3779B97F4A7C15)
+    h = np.int64(product >> np.uint64(64 - bits))
     local = (key & 3) | ((key >> (KEY_BITS - 2)) & 12) | ((key >> (2 * KEY_BITS - 4)) & 48)
-    return (h & ~np.int64(63)) | local
+    below = np.int64((product << np.uint64(bits)) >> np.uint64(64 - tag_bits)) if tag_bits > 0 else np.int64(0)
+    return (h & ~np.int64(63)) | local, (below ^ (local * 37)) & ((np.int64(1) << tag_bits) - 1)
 
 
 @_jit.jit
@@ -72,12 +77,13 @@ def _insert(block, start, frame, part, parts, cells, n_cells, limit, tally):
     """Merge points ``start``.. of the block (``block`` = xs, ys, zs, scale, offset: x = xs *
     scale + offset) whose cell belongs to ``part`` (of ``parts``, a power of two) until the
     block is done or the table holds ``limit`` cells. ``frame`` = (origin (3,), size, roi (6,):
-    has-cylinder, cx, cy, r^2, z_min, z_max); ``cells`` = (bits, table, keys, sums, counts),
-    the part's hash table. Part 0 tallies (4,): points kept, non-finite, outside roi, beyond
-    the key range. Returns (next point, cells). Consecutive points in one cell skip the table."""
+    has-cylinder, cx, cy, r^2, z_min, z_max); ``cells`` = (bits, index_bits, table, keys, sums,
+    counts), the part's hash table (an entry: its tag above ``index_bits``, the cell's index
+    below). Part 0 tallies (4,): points kept, non-finite, outside roi, beyond the key range.
+    Returns (next point, cells). Consecutive points in one cell skip the table."""
     xs, ys, zs, scale, offset = block
     origin, size, roi = frame
-    bits, table, keys, sums, counts = cells
+    bits, index_bits, table, keys, sums, counts = cells
     inv, mask, sel = 1.0 / size, (np.int64(1) << bits) - 1, np.int64(parts - 1)
     kept = nonfinite = outside = far = 0
     last_key, last_c = np.int64(-1), np.int64(0)
@@ -105,7 +111,7 @@ def _insert(block, start, frame, part, parts, cells, n_cells, limit, tally):
             if n_cells >= limit:
                 i, kept = i - 1, kept - 1
                 break
-            last_key, last_c = key, _find(key, bits, mask, table, keys, n_cells)
+            last_key, last_c = key, _find(key, bits, index_bits, mask, table, keys, n_cells)
             if last_c == n_cells:
                 counts[last_c], sums[last_c, 0], sums[last_c, 1], sums[last_c, 2] = 0, 0.0, 0.0, 0.0
                 n_cells += 1
@@ -124,28 +130,35 @@ def _insert(block, start, frame, part, parts, cells, n_cells, limit, tally):
 
 
 @_jit.jit
-def _find(key, bits, mask, table, keys, n_cells):
+def _find(key, bits, index_bits, mask, table, keys, n_cells):
     """The cell of ``key``: its index, or ``n_cells`` after entering it as new."""
-    s = _slot(key, bits)
+    s, tag = _home(key, bits, _entry_bits(table) - index_bits)
+    low = (np.int64(1) << index_bits) - 1
     while True:
-        c = table[s]
-        if c == _EMPTY:
-            table[s] = n_cells
+        e = np.int64(table[s])
+        if e == _EMPTY:
+            table[s] = (tag << index_bits) | n_cells
             keys[n_cells] = key
             return n_cells
-        if keys[c] == key:
-            return c
+        if (e >> index_bits) == tag and keys[e & low] == key:
+            return e & low
         s = (s + 1) & mask
 
 
 @_jit.jit
-def _rehash(keys, n_cells, bits, table):
+def _entry_bits(table):
+    """The bits of a table entry below its sign (an empty slot is -1)."""
+    return 8 * table.itemsize - 1
+
+
+@_jit.jit
+def _rehash(keys, n_cells, bits, index_bits, table):
     mask = (np.int64(1) << bits) - 1
     for c in range(n_cells):
-        s = _slot(keys[c], bits)
+        s, tag = _home(keys[c], bits, _entry_bits(table) - index_bits)
         while table[s] != _EMPTY:
             s = (s + 1) & mask
-        table[s] = c
+        table[s] = (tag << index_bits) | c
 
 
 @_jit.jit
@@ -159,22 +172,32 @@ def _centroids(keys, sums, counts, n_cells, size):
         sums[c, 2] = np.float32((np.float64((k >> (2 * KEY_BITS)) & _MASK) - HALF) * size + np.float64(sums[c, 2]) / n)
 
 
+def _index_bits(cap: int) -> int:
+    """The bits that number ``cap`` cells (0 .. cap - 1)."""
+    return max(1, (cap - 1).bit_length())
+
+
 class _Part:
     """One thread's table and cells."""
 
     def __init__(self, reserve: int):
         self.bits = TABLE_START_BITS
-        self.table = np.full(1 << self.bits, _EMPTY, dtype=np.int32)
-        self.cap = max(reserve, int(MAX_LOAD * len(self.table)))
+        self.cap = max(reserve, int(MAX_LOAD * (1 << self.bits)))
+        self.index_bits = _index_bits(self.cap)
+        self.table = np.full(1 << self.bits, _EMPTY, dtype=np.int64 if self.index_bits > 31 else np.int32)
         self.keys = np.empty(self.cap, dtype=np.int64)
         self.sums = np.empty((self.cap, 3), dtype=np.float32)
         self.counts = np.empty(self.cap, dtype=np.int32)
         self.n = 0
 
+    def cells(self) -> tuple:
+        return self.bits, self.index_bits, self.table, self.keys, self.sums, self.counts
+
     def limit(self) -> int:
         return min(int(MAX_LOAD * len(self.table)), self.cap)
 
     def grow(self) -> None:
+        refill = False
         if self.n >= self.cap:
             # in place (realloc: a large block is remapped, not copied), so the old and the new
             # arrays are never both resident: at 25M one-point-per-voxel points both threads'
@@ -182,16 +205,20 @@ class _Part:
             self.cap = int(self.cap * GROWTH) + 1
             for cells in (self.keys, self.sums, self.counts):
                 cells.resize((self.cap, *cells.shape[1:]), refcheck=False)  # no view of them outlives a call
+            refill = _index_bits(self.cap) != self.index_bits  # the entries' split moves: the tags narrow
         if self.n >= MAX_LOAD * len(self.table):
-            # the table holds only cell indices and the keys are the cells', so the larger table is
-            # made in place of the old one (realloc), emptied and filled from the keys: never both
-            # resident (sparse-shuffled 25.2M, prepare_file 1062 -> 1019-1021 MiB; 80.8M 2396 -> 2378)
             self.bits += TABLE_GROWTH_BITS
-            if self.cap >= 2**31 and self.table.dtype != np.int64:  # more cells than an int32 can number
+            refill = True
+        if refill:
+            # the table holds only tags and cell indices and the keys are the cells', so the new table
+            # is made in place of the old one (realloc), emptied and filled from the keys: never both
+            # resident (sparse-shuffled 25.2M, prepare_file 1062 -> 1019-1021 MiB; 80.8M 2396 -> 2378)
+            self.index_bits = _index_bits(self.cap)
+            if self.index_bits > 31 and self.table.dtype != np.int64:  # more cells than an int32 can number
                 self.table = np.empty(0, dtype=np.int64)
             self.table.resize(1 << self.bits, refcheck=False)
             self.table.fill(_EMPTY)
-            _rehash(self.keys, self.n, self.bits, self.table)
+            _rehash(self.keys, self.n, self.bits, self.index_bits, self.table)
 
     def centroids(self, size: float) -> np.ndarray:
         """The part's centroids (n, 3) float32, in place of its sums (the part is spent)."""
@@ -271,8 +298,7 @@ class VoxelGrid:
         p, tally, start = self._parts[t], np.zeros(4, dtype=np.int64), 0
         block, frame = (xs, ys, zs, scale, offset), (self.origin, self.size, self._roi)
         while start < len(xs):
-            cells = (p.bits, p.table, p.keys, p.sums, p.counts)
-            start, p.n = _insert(block, start, frame, t, len(self._parts), cells, p.n, p.limit(), tally)
+            start, p.n = _insert(block, start, frame, t, len(self._parts), p.cells(), p.n, p.limit(), tally)
             if start < len(xs):
                 p.grow()
         return tally

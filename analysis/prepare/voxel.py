@@ -39,12 +39,13 @@ TABLE_START_BITS = 16  # 65,536 slots (256 KB) to start with, whatever the point
 TABLE_GROWTH_BITS = 1  # x2 when MAX_LOAD full: every slot is touched, so the table is at most 3.2 slots (13 B) per
 # cell; the rehashes move each cell about twice in all (10M-point LAZ at a load of 1/2: x4 growth left 2^24 slots
 # per thread for 3.4M cells, 128 MB; x2 stopped at 2^23, 64 MB)
-MAX_LOAD = 0.625  # the table doubles when 5/8 full. At 1/2, sparse-shuffled 25.2M (10.3M cells a part) held 2^25
-# slots a part, 268 MB in all, the read's largest part after the cells: at 3/4 and 5/8 2^24, and prepare_file 1069
-# -> 1004 MiB (measured at 3/4; at 5/8 that file has 2 % to spare: 10.5M cells a part double the table, +134 MB).
-# Fuller is slower where a table fills past 5/8 (linear probing: ~4 probes for a new cell at 5/8, ~8.5 at 3/4):
-# 80.8M (32.8M cells a part, 2^26 slots at every load tried) prepare_file 29.4-30.9 s at 1/2, 30.1-30.3 at 5/8,
-# 32.2-33.8 at 3/4, the peak the same. At 10M the merge no slower (the same 2^23 slots)
+MAX_LOAD = 0.75  # the table doubles when 3/4 full. At 1/2, sparse-shuffled 25.2M (10.3M cells a part) held 2^25
+# slots a part, 268 MB in all, the read's largest part after the cells; at 5/8 2^24 (prepare_file 1069 -> 1004 MiB),
+# but a 30.0M-point export of one point per voxel (12.2M cells a part) doubled again: at 3/4 it keeps 2^24,
+# prepare_file's peak 1159-1179 -> 1114 MB, 10.4-11.4 s either way. Fuller was slower while a probe read a key per
+# slot it passed (linear probing: ~4 slots for a new cell at 5/8, ~8.5 at 3/4; 80.8M 30.1-30.3 s at 5/8, 32.2-33.8 at
+# 3/4); with the entries' tags (_home) the slots it passes are one or two cache lines of the table. At 10M the same
+# 2^23 slots, the same time and peak (sparse-shuffled 524-534 MB, denser 499-510)
 RESERVE_MAX = 1 << 23  # cells reserved up front at most (8M, 192 MB of address space, which a job's memory cap
 # counts though untouched pages cost no RSS): a file's announced count is an upper bound of its cells, or a lie
 KEEP_REACH_M = 10_000.0  # voxel_size 0: points farther from the origin lose float32 precision (1 mm at 10 km)

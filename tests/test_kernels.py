@@ -85,21 +85,24 @@ def test_grid_of_one_part_and_of_an_odd_thread_count(cloud, threads, monkeypatch
     assert got.shape == ref.shape and _same_set(got, ref, 10 * F32_REL)
 
 
-@pytest.mark.parametrize("index_bits", [30, 31, 40])
-def test_grid_whatever_the_width_of_its_tags(cloud, index_bits, monkeypatch):
+@pytest.mark.parametrize("index_bits,dtype", [(30, np.int32), (31, np.int32), (40, np.int64), ("+15", np.int64)])
+def test_grid_whatever_the_width_of_its_tags(cloud, index_bits, dtype, monkeypatch):
     """A table entry is a tag above the cell's index: with 1 tag bit (every other probe reads a
-    key), none (every probe does, as with more cells than an int32's tags can spare) and an
-    int64 table (more cells than an int32 numbers), the same cells; the tables grow from an
-    unknown count."""
+    key), none (every probe does, as with more cells than an int32's tags can spare), an int64
+    table from the start (more cells than an int32 numbers) and one that turns int64 as its
+    cells grow (31 index bits, then 32), the same cells; the tables grow from an unknown count."""
     from analysis.prepare import voxel
 
     natural = voxel._index_bits
-    monkeypatch.setattr(voxel, "_index_bits", lambda cap: max(natural(cap), index_bits))
+    wider = (lambda cap: natural(cap) + 15) if index_bits == "+15" else (lambda cap: max(natural(cap), index_bits))
+    monkeypatch.setattr(voxel, "_index_bits", wider)
     origin = np.floor(cloud.mean(axis=0))
     grid = VoxelGrid(0.02, origin=origin)
-    for s in range(0, len(cloud), 5_000):
+    grid.add_xyz(cloud[:5_000])
+    assert grid._parts[0].table.dtype == (np.int32 if index_bits == "+15" else dtype)
+    for s in range(5_000, len(cloud), 5_000):
         grid.add_xyz(cloud[s : s + 5_000])
-    assert grid._parts[0].table.dtype == (np.int64 if index_bits > 31 else np.int32)
+    assert grid._parts[0].table.dtype == dtype
     got = grid.points()
     ref, _ = _reference_voxels(cloud, origin, 0.02)
     assert got.shape == ref.shape and _same_set(got, ref, 10 * F32_REL)

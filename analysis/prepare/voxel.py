@@ -36,7 +36,7 @@ KEY_BITS = 21
 HALF = 1 << (KEY_BITS - 1)
 _MASK = (1 << KEY_BITS) - 1
 TABLE_START_BITS = 16  # 65,536 slots (256 KB) to start with, whatever the point count: cells are fewer
-TABLE_GROWTH_BITS = 1  # x2 when MAX_LOAD full: every slot is touched, so the table is at most 3.2 slots (13 B) per
+TABLE_GROWTH_BITS = 1  # x2 when MAX_LOAD full: every slot is touched, so the table is at most 2.7 slots (10.7 B) per
 # cell; the rehashes move each cell about twice in all (10M-point LAZ at a load of 1/2: x4 growth left 2^24 slots
 # per thread for 3.4M cells, 128 MB; x2 stopped at 2^23, 64 MB)
 MAX_LOAD = 0.75  # the table doubles when 3/4 full. At 1/2, sparse-shuffled 25.2M (10.3M cells a part) held 2^25
@@ -63,7 +63,7 @@ def _home(key, bits, tag_bits):
     cell's place in the block its slot in the run, so neighbouring cells (a scan's consecutive
     points) share cache lines of the table. The tag (``tag_bits`` wide) is the hash's next bits
     mixed with that place: a slot's entry carries it beside the cell's index, so a probe passes
-    an other cell's slot without reading that cell's key (a cache miss a probe, the merge's
+    another cell's slot without reading that cell's key (a cache miss a probe, the merge's
     largest cost where most points start a cell of their own)."""
     block = key & BLOCK_MASK
     product = np.uint64(block) * np.uint64(0x9E3779B97F4A7C15)
@@ -288,7 +288,7 @@ class VoxelGrid:
             return
         if self._parts is None:
             parts = 1 << int(math.log2(_jit.threads()))  # a power of two: the cell's part is a bit mask
-            reserve = min(self._expected or len(xs), RESERVE_MAX) // parts + 1
+            reserve = -(-min(self._expected or len(xs), RESERVE_MAX) // parts)  # 2^22, not 2^22 + 1: a tag bit
             self._parts = [_Part(reserve) for _ in range(parts)]
         tallies = _jit.run(
             lambda t, _: self._fill(t, xs, ys, zs, scale, offset), [(t, t + 1) for t in range(len(self._parts))]

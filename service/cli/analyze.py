@@ -37,7 +37,7 @@ def run_analysis(cloud_path: Path, out: Path, params, *, progress=None, export=N
         else:
             points = export_points(prep)
             del prep  # the voxel cloud (12 B a point) is not needed beyond the exports' sample
-            _settled(EXPORTER_MODULES)
+            _settled(EXPORTER_MODULES, collect=True)
             paths = export_all(report, out, export, points=points, timings=timings, browser=browser)
     finally:
         if browser is not None:
@@ -49,18 +49,21 @@ def run_analysis(cloud_path: Path, out: Path, params, *, progress=None, export=N
 OWN_PROCESS = False
 
 
-def _settled(modules) -> None:
+def _settled(modules, collect: bool = False) -> None:
     """Import ``modules``; then, in the command's own process, move every object alive into the
     collector's permanent generation (``gc.freeze``), as run_analysis does once the analysis's
     modules are in and again once the exporters' are. The modules' objects (numba's, scipy's,
     ifcopenshell's, pxr's, matplotlib's) live as long as the process, and every full collection
-    walked them all: the collector took 0.30-0.35 s of a denser 10M run, 0.12-0.13 s with both
-    freezes. What the run makes after them is collected as before; what was garbage in a cycle
-    at a freeze is never collected, which a process that ends with the command can afford and
-    a test process calling main() again and again should not."""
+    walked them all: the collector took 0.30-0.35 s of a denser 10M run, 0.16-0.19 s with both
+    freezes. What the run makes after them is collected as before. What is garbage in a cycle
+    at a freeze would never be collected: ``collect`` (after the analysis, whose arrays such a
+    cycle could hold) collects first; a test process, calling main() again and again, does not
+    freeze at all."""
     for name in modules:
         importlib.import_module(name)
     if OWN_PROCESS:
+        if collect:
+            gc.collect()
         gc.freeze()
 
 

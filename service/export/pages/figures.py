@@ -24,13 +24,13 @@ from matplotlib.backends.backend_svg import FigureCanvasSVG
 from matplotlib.cm import ScalarMappable
 from matplotlib.colors import ListedColormap, Normalize
 from matplotlib.figure import Figure
-from matplotlib.patches import FancyArrowPatch
 
 from analysis.core.cells import distinct
 from analysis.derive.orient import cardinal_rotation
 from analysis.derive.unroll import unroll
 from analysis.results import Report
 from service.export import colours
+from service.export.pages import glyphs
 
 # the colour map's resolution: 256 steps are finer than the eye tells apart
 # empty cells of the PCSE image: transparent
@@ -65,7 +65,8 @@ def svg_text(fig: Figure, salt: str = "") -> str:
     with _RC_LOCK, rc_context({**SVG_RC, "svg.hashsalt": SVG_RC["svg.hashsalt"] + salt}):
         FigureCanvasSVG(fig).print_svg(buf, metadata={"Date": None, "Creator": None})
     text = buf.getvalue()
-    return text[text.index("<svg") :]
+    end = text.rindex("</svg>")  # the figure's own arrows and labels (glyphs), last: drawn over it
+    return text[text.index("<svg") : end] + glyphs.svg(fig) + text[end:]
 
 
 def inline(svg: str, fig_id: str) -> str:
@@ -415,21 +416,20 @@ def edges_figure(report: Report) -> Figure:
 
 
 def _arrow(ax, x0, y0, x1, y1, value, norm, gid) -> None:
-    """An arrow coloured by ``value`` (m) on the map; its patch's id is ``gid`` + ``-arrow``.
-    A patch, not an annotation: an annotation is also a text, laid out on every draw (256
-    empty ones in an octagon of four segments)."""
-    patch = FancyArrowPatch(
-        (x0, y0),
-        (x1, y1),
-        arrowstyle="<->" if gid.endswith(("dl_bot_m", "dl_top_m")) else "->",
-        color=CMAP(norm(value * 1000)),
+    """An arrow coloured by ``value`` (m) on the map, its element's id ``gid`` + ``-arrow``: a
+    glyph of the figure's SVG (:mod:`service.export.pages.glyphs`), not an artist."""
+    glyphs.of(ax.figure).arrow(
+        ax,
+        x0,
+        y0,
+        x1,
+        y1,
+        CMAP(norm(value * 1000)),
+        both=gid.endswith(("dl_bot_m", "dl_top_m")),
         lw=1.6,
-        shrinkA=0,
-        shrinkB=0,
-        mutation_scale=SVG_RC["font.size"],  # an annotation's: its text's size
+        scale=SVG_RC["font.size"],  # an annotation's mutation scale: its text's size
+        gid=gid,
     )
-    patch.set_gid(gid + "-arrow")
-    ax.add_artist(patch)  # not add_patch: the limits are fixed, no data limits to update
 
 
 def _wall_glyph(ax, seg: int, w, cx: float, norm) -> None:
@@ -437,18 +437,19 @@ def _wall_glyph(ax, seg: int, w, cx: float, norm) -> None:
     hb, ht = 0.5, TOP_WIDTH / 2
     ax.plot([cx - hb, cx - ht, cx + ht, cx + hb, cx - hb], [0, 1, 1, 0, 0], color="#aaa", lw=0.6)
     mark = {"partial": " \u25d0", "imputed": " \u25cb"}.get(getattr(w, "status", None) or "measured", "")
-    ax.text(cx, 0.5, w.label + mark, ha="center", va="center", fontsize=8, fontweight="bold")
+    sheet = glyphs.of(ax.figure)
+    sheet.label(ax, cx, 0.5, w.label + mark, size=8, weight="bold")
     gid = f"s{seg}-w{w.eta}-"
     for key, y, half in (("dl_top_m", 1.22, ht), ("dl_bot_m", -0.22, hb)):
         if getattr(w, key) is not None:
             _arrow(ax, cx - half, y, cx + half, y, getattr(w, key), norm, gid + key)
-            ax.text(
+            sheet.label(
+                ax,
                 cx,
                 y + 0.1 if y > 0.5 else y - 0.1,
                 mm(getattr(w, key)),
-                ha="center",
                 va="bottom" if y > 0.5 else "top",
-                fontsize=6.5,
+                size=6.5,
                 gid=gid + key,
             )
     for pos, y in (("top", 0.8), ("bot", 0.2)):
@@ -456,7 +457,7 @@ def _wall_glyph(ax, seg: int, w, cx: float, norm) -> None:
         if dm is None or delta is None:
             continue
         _arrow(ax, cx, y, cx + 0.35 * float(np.sign(dm) or 1.0), y, dm, norm, gid + f"dm_{pos}_m")
-        ax.text(cx, y + 0.08, deg(delta), ha="center", va="bottom", fontsize=6, gid=gid + f"delta_{pos}_deg")
+        sheet.label(ax, cx, y + 0.08, deg(delta), va="bottom", size=6, gid=gid + f"delta_{pos}_deg")
     for side, sx in (("left", -1), ("right", 1)):
         for pos, y, half in (("top", 1.0, ht), ("bot", 0.0, hb)):
             key = f"dz_{pos}_{side}_m"
@@ -466,12 +467,12 @@ def _wall_glyph(ax, seg: int, w, cx: float, norm) -> None:
             up = 1 if pos == "top" else -1
             _arrow(ax, x, y, x + sx * 0.18, y + up * 0.12, getattr(w, key), norm, gid + key)
             # centred beyond the arrow's tip: clear of the neighbouring wall's label (WALL_PITCH apart)
-            ax.text(
+            sheet.label(
+                ax,
                 x + sx * 0.25,
                 y + up * 0.14,
                 mm(getattr(w, key)),
-                fontsize=5.5,
-                ha="center",
+                size=5.5,
                 va="bottom" if up > 0 else "top",
                 gid=gid + key,
             )

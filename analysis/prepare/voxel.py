@@ -86,6 +86,7 @@ def _insert(block, start, frame, part, parts, cells, n_cells, limit, tally):
     origin, size, roi = frame
     bits, index_bits, table, keys, sums, counts = cells
     inv, mask, sel = 1.0 / size, (np.int64(1) << bits) - 1, np.int64(parts - 1)
+    tag_bits = _entry_bits(table) - index_bits
     kept = nonfinite = outside = far = 0
     last_key, last_c = np.int64(-1), np.int64(0)
     i = start
@@ -112,7 +113,7 @@ def _insert(block, start, frame, part, parts, cells, n_cells, limit, tally):
             if n_cells >= limit:
                 i, kept = i - 1, kept - 1
                 break
-            last_key, last_c = key, _find(key, bits, index_bits, mask, table, keys, n_cells)
+            last_key, last_c = key, _find(key, bits, index_bits, tag_bits, mask, table, keys, n_cells)
             if last_c == n_cells:
                 counts[last_c], sums[last_c, 0], sums[last_c, 1], sums[last_c, 2] = 0, 0.0, 0.0, 0.0
                 n_cells += 1
@@ -131,9 +132,9 @@ def _insert(block, start, frame, part, parts, cells, n_cells, limit, tally):
 
 
 @_jit.jit
-def _find(key, bits, index_bits, mask, table, keys, n_cells):
+def _find(key, bits, index_bits, tag_bits, mask, table, keys, n_cells):
     """The cell of ``key``: its index, or ``n_cells`` after entering it as new."""
-    s, tag = _home(key, bits, _entry_bits(table) - index_bits)
+    s, tag = _home(key, bits, tag_bits)
     low = (np.int64(1) << index_bits) - 1
     while True:
         e = np.int64(table[s])
@@ -154,9 +155,9 @@ def _entry_bits(table):
 
 @_jit.jit
 def _rehash(keys, n_cells, bits, index_bits, table):
-    mask = (np.int64(1) << bits) - 1
+    mask, tag_bits = (np.int64(1) << bits) - 1, _entry_bits(table) - index_bits
     for c in range(n_cells):
-        s, tag = _home(keys[c], bits, _entry_bits(table) - index_bits)
+        s, tag = _home(keys[c], bits, tag_bits)
         while table[s] != _EMPTY:
             s = (s + 1) & mask
         table[s] = (tag << index_bits) | c

@@ -14,16 +14,17 @@ inch: a point is a unit).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cache
 from html import escape
 
 import numpy as np
+from matplotlib import font_manager
 from matplotlib.colors import to_hex
 
 SVG_DPI = 72.0  # matplotlib's SVG: one user unit a point
 # a "->" arrow head as matplotlib's ArrowStyle draws it: its length and half-width in units of
 # the arrow's mutation scale (ArrowStyle.CurveB's head_length 0.4 and head_width 0.2)
 HEAD_LENGTH, HEAD_HALF_WIDTH = 0.4, 0.2
-FONT = "DejaVu Sans"  # matplotlib's default family, which the figure's other texts are in
 _ANCHOR = {"center": "middle", "left": "start", "right": "end"}
 _BASELINE = {"bottom": "text-after-edge", "top": "text-before-edge", "center": "central", "baseline": "auto"}
 
@@ -63,7 +64,7 @@ def svg(fig) -> str:
         p[..., 1] = height - p[..., 1]
         return p
 
-    out = ['<g id="glyphs">']
+    out = ['<g class="glyphs">']  # no id: each figure on a page has its own group
     for ax, x0, y0, x1, y1, rgba, both, lw, head, gid in glyphs.arrows:
         a, b = at(ax, [(x0, y0), (x1, y1)])
         d = f"M {_xy(a)} L {_xy(b)}" + _head(a, b, head) + (_head(b, a, head) if both else "")
@@ -74,10 +75,17 @@ def svg(fig) -> str:
     for ax, x, y, text, size, weight, ha, va, gid in glyphs.labels:
         p = at(ax, (x, y))
         ident = f' id="{escape(gid)}"' if gid else ""
-        style = f"font: {weight} {size:g}px '{FONT}'; text-anchor: {_ANCHOR[ha]}; dominant-baseline: {_BASELINE[va]}"
+        font = f"font: {weight} {size:g}px '{_family()}'"
+        style = f"{font}; text-anchor: {_ANCHOR[ha]}; dominant-baseline: {_BASELINE[va]}"
         out.append(f'<text{ident} x="{p[0]:.3f}" y="{p[1]:.3f}" style="{style}">{escape(text)}</text>')
     out.append("</g>")
     return "\n".join(out) + "\n"
+
+
+@cache
+def _family() -> str:
+    """The family of matplotlib's default font, which the figure's own texts are written in."""
+    return font_manager.get_font(font_manager.findfont(font_manager.FontProperties())).family_name
 
 
 def _xy(p) -> str:
